@@ -218,8 +218,21 @@ def cmd_ablate(a) -> int:
         over["epochs"] = a.epochs
     if a.device:
         over["device"] = a.device
+    shard = (0, 1)
+    if a.shard:
+        try:
+            i, n = (int(v) for v in a.shard.split("/"))
+        except ValueError:
+            raise ValueError(f"--shard must look like 0/2 (this process / number of processes), got {a.shard!r}") from None
+        if not 0 <= i < n:
+            raise ValueError(f"--shard {a.shard}: need 0 <= i < n")
+        shard = (i, n)
+    if a.threads:
+        import torch
+
+        torch.set_num_threads(a.threads)
     run_suite(preset=a.preset, seeds=a.seeds, scenes=a.scenes, tables=a.tables, out=a.out, runs_dir=a.runs,
-              root=a.root, progress=not a.no_progress, overrides=over)
+              root=a.root, progress=not a.no_progress, overrides=over, shard=shard, only=a.only)
     return 0
 
 
@@ -333,6 +346,10 @@ def build_parser() -> argparse.ArgumentParser:
     ab.add_argument("--epochs", type=_positive)
     ab.add_argument("--max-steps", dest="max_steps", type=_positive)
     ab.add_argument("--device")
+    ab.add_argument("--shard", help="i/n: run only jobs i, i+n, ... (start n processes, i = 0..n-1, to use n "
+                    "cores; they share ablation.json)")
+    ab.add_argument("--only", nargs="+", help="run ids (indoor/G-next/seed1) or run keys (G|-|next) to run")
+    ab.add_argument("--threads", type=_positive, help="torch threads for this process (1 per shard is fastest)")
     ab.add_argument("--no-progress", action="store_true")
     ab.set_defaults(func=cmd_ablate)
     return p

@@ -7,11 +7,14 @@ Read top-down, as in the paper:
    runs. The twin streams *are one module*: weights are shared by construction, and a pair goes through the
    backbone as one concatenated batch (one call).
 2. **GPRU**, the global pose regression unit: ``FC(D, 1024) -> ReLU -> Dropout(0.2)``, then ``FC(1024, 3)``
-   for the position and ``FC(1024, 4)`` for the (unnormalised) quaternion. It runs on each stream.
+   for the position and ``FC(1024, 4)`` for the (unnormalised) quaternion. It runs on each stream (one call on
+   the features of all streams together).
 3. **RPRU**, the relative pose regression unit: the same structure on the concatenation ``[f, f_ref]`` (2D
    inputs); it predicts the relative pose of the pair directly and is what joins the twins.
 
-Both units are Xavier-initialised (paper, Setup). Testing uses one stream only: ``model(img)``.
+Both units are Xavier-initialised (paper, Setup). Testing uses one stream only: ``model(img)``. Under mixed
+precision only the backbone runs in bf16; both units always run in float32 (a pose in bf16 keeps 8 significant
+bits: 0.25 m steps 50 m from the origin).
 
 Because a pair is one batch, in training mode BatchNorm normalises the current and the reference images with
 statistics of both (the twins see the same batch statistics, as two calls on one module could not guarantee).
@@ -23,6 +26,7 @@ dropping units of the 3- and 4-dimensional outputs themselves would randomly zer
 
 from __future__ import annotations
 
+import contextlib
 import os
 from pathlib import Path
 from typing import NamedTuple, Optional
@@ -134,6 +138,14 @@ def build_backbone(name: str = "resnet50", pretrained: bool = False,
     return net, dim
 
 
+def _no_autocast(t: Tensor):
+    """A context that turns autocast off on ``t``'s device: the pose units always run in float32. Under bf16
+    autocast their outputs would otherwise be rounded to 8 significant bits (0.25 m steps at 50 m from the
+    origin, Cambridge's scale), and for the small heads the casts cost more than bf16 saves (benchmarks/)."""
+    kind = t.device.type
+    return torch.autocast(kind, enabled=False) if kind in ("cpu", "cuda", "mps", "xpu") else contextlib.nullcontext()
+
+
 class PoseRegressionUnit(nn.Module):
     """A pose regression unit: ``FC(in, hidden) -> ReLU -> Dropout``, then ``FC(hidden, 3)`` (position) and
     ``FC(hidden, 4)`` (raw quaternion). The GPRU takes one feature (in = D), the RPRU a pair's (in = 2D)."""
@@ -177,8 +189,10 @@ class SiameseNet(nn.Module):
         self.rpru = PoseRegressionUnit(2 * self.feat_dim, hidden, dropout)
 
     def stream(self, f: Tensor) -> PoseOut:
-        """GPRU on backbone features ``f`` (B, D)."""
-        x, q = self.gpru(f)
+        """GPRU on backbone features ``f`` (B, D), in float32 (see :meth:`forward`)."""
+        with _no_autocast(f):
+            f = f.float()
+            x, q = self.gpru(f)
         return PoseOut(x, q, f)
 
     def forward(self, img: Tensor, img_ref: Tensor | None = None, img_neg: Tensor | None = None):
@@ -192,11 +206,15 @@ class SiameseNet(nn.Module):
         imgs = [img, img_ref] + ([img_neg] if img_neg is not None else [])
         if any(t.shape != img.shape for t in imgs):
             raise ValueError(f"pair images must have the same shape, got {[tuple(t.shape) for t in imgs]}")
-        feats = self.backbone(torch.cat(imgs)).chunk(len(imgs))  # one backbone call: (len(imgs) * B, D)
-        cur, ref = self.stream(feats[0]), self.stream(feats[1])
-        neg = self.stream(feats[2]) if img_neg is not None else None
-        x_rel, q_rel = self.rpru(torch.cat((feats[0], feats[1]), dim=1))  # RPRU input: (B, 2D)
-        return PairOut(cur, ref, x_rel, q_rel, neg)
+        n = len(imgs)
+        f_all = self.backbone(torch.cat(imgs))  # one backbone call: (n * B, D)
+        with _no_autocast(f_all):
+            f_all = f_all.float()
+            x_all, q_all = self.gpru(f_all)  # one GPRU call for every stream (shared weights)
+            f, x, q = f_all.chunk(n), x_all.chunk(n), q_all.chunk(n)
+            x_rel, q_rel = self.rpru(torch.cat((f[0], f[1]), dim=1))  # RPRU input: (B, 2D)
+        streams = [PoseOut(x[i], q[i], f[i]) for i in range(n)]
+        return PairOut(streams[0], streams[1], x_rel, q_rel, streams[2] if img_neg is not None else None)
 
 
 def count_parameters(module: nn.Module) -> int:

@@ -83,6 +83,27 @@ def test_metric_distance_loss_by_hand():
     assert L.metric_distance_loss(f, f_ref, x, q, x_ref, q_ref, alpha=1.0).item() == pytest.approx(expected_a1)
 
 
+def test_metric_distance_loss_is_sign_invariant_in_q():
+    # q_ref = -q is the same rotation: d_q = 0, so the margin is d_x alone (the literal ||q - q_ref|| would be 2)
+    f, f_ref = torch.zeros(1, 2), torch.tensor([[0.5, 0.0]])
+    x, x_ref = torch.zeros(1, 3), torch.tensor([[1.0, 0, 0]])
+    q = torch.tensor([[S, 0, 0, S]])
+    assert L.metric_distance_loss(f, f_ref, x, q, x_ref, -q).item() == pytest.approx((1 - 0.5) ** 2 / 2)
+    # two orientations 2 degrees apart about z on either side of w = 0 (labels on the w >= 0 hemisphere)
+    a, b = math.radians(179.0), math.radians(181.0)
+    q1 = torch.tensor([[math.cos(a / 2), 0, 0, math.sin(a / 2)]])
+    q2 = torch.tensor([[math.cos(b / 2), 0, 0, math.sin(b / 2)]])
+    q2 = -q2  # w >= 0 again: q2 = (0.0087, 0, 0, -1.0) against q1 = (0.0087, 0, 0, 1.0)
+    d_q = 2 * math.sin(math.radians(2.0) / 4)  # chord between the two unit quaternions, 1 degree of half-angle
+    expected = max(1 + 10 * d_q - 0.5, 0) ** 2 / 2
+    assert L.metric_distance_loss(f, f_ref, x, q1, x_ref, q2).item() == pytest.approx(expected, rel=1e-5)
+    # same result whichever sign either label carries
+    for s1 in (1, -1):
+        for s2 in (1, -1):
+            got = L.metric_distance_loss(f, f_ref, x, s1 * q1, x_ref, s2 * q2).item()
+            assert got == pytest.approx(expected, rel=1e-5)
+
+
 def test_contrastive_loss_by_hand():
     f = torch.zeros(2, 3)
     f_ref = torch.tensor([[0.5, 0, 0], [3.0, 0, 0]])

@@ -71,6 +71,27 @@ def test_eval_single_stream_equals_current_stream(backbone):
         assert torch.allclose(a, b, atol=1e-5)
 
 
+def test_heads_run_in_float32_under_bf16_autocast():
+    """Only the backbone is autocast: both pose units compute in float32 from the (bf16) features, so poses are
+    not rounded to bf16's 8 significant bits; a GPRU call covers all streams at once."""
+    m = SiameseNet("compact").eval()
+    img, ref, neg = (torch.randn(2, 3, 32, 32) for _ in range(3))
+    gpru_rows = []
+    m.gpru.register_forward_hook(lambda mod, inp, out: gpru_rows.append((inp[0].shape[0], inp[0].dtype)))
+    with torch.no_grad(), torch.autocast("cpu", dtype=torch.bfloat16):
+        pair, one = m(img, ref, neg), m(img)
+    assert gpru_rows == [(6, torch.float32), (2, torch.float32)]
+    for out in (pair.cur, pair.ref, pair.neg, one):
+        assert out.x.dtype == out.q.dtype == out.feat.dtype == torch.float32
+    assert pair.x_rel.dtype == pair.q_rel.dtype == torch.float32
+    # the heads are exactly the float32 units applied to the (bf16-rounded) features
+    x, q = m.gpru(one.feat)
+    assert torch.equal(x, one.x) and torch.equal(q, one.q)
+    assert torch.equal(one.feat, one.feat.bfloat16().float())  # the backbone itself did run in bf16
+    xr, qr = m.rpru(torch.cat((pair.cur.feat, pair.ref.feat), 1))
+    assert torch.equal(xr, pair.x_rel) and torch.equal(qr, pair.q_rel)
+
+
 def test_xavier_initialised_heads():
     m = SiameseNet("compact")
     for lin in (m.gpru.fc, m.gpru.fc_x, m.gpru.fc_q, m.rpru.fc):
