@@ -208,6 +208,26 @@ def cmd_bench(a) -> int:
                     + (["--full"] if a.full else []))
 
 
+def _settings(items) -> dict:
+    """``["alpha=100", "lr=3e-4", "amp=off"]`` -> ``{"alpha": 100, "lr": 0.0003, "amp": "off"}`` (JSON values,
+    else strings); keys must be Config fields."""
+    import dataclasses
+
+    fields = {f.name for f in dataclasses.fields(Config)}
+    out = {}
+    for item in items:
+        key, eq, value = item.partition("=")
+        if not eq or not key:
+            raise ValueError(f"--set takes KEY=VALUE, got {item!r}")
+        if key not in fields:
+            raise ValueError(f"--set {key}: not a Config field (fields: {', '.join(sorted(fields))})")
+        try:
+            out[key] = json.loads(value)
+        except json.JSONDecodeError:
+            out[key] = value
+    return out
+
+
 def cmd_ablate(a) -> int:
     from .ablate import run_suite
 
@@ -218,6 +238,7 @@ def cmd_ablate(a) -> int:
         over["epochs"] = a.epochs
     if a.device:
         over["device"] = a.device
+    over.update(_settings(a.set or []))
     shard = (0, 1)
     if a.shard:
         try:
@@ -349,6 +370,8 @@ def build_parser() -> argparse.ArgumentParser:
     ab.add_argument("--shard", help="i/n: run only jobs i, i+n, ... (start n processes, i = 0..n-1, to use n "
                     "cores; they share ablation.json)")
     ab.add_argument("--only", nargs="+", help="run ids (indoor/G-next/seed1) or run keys (G|-|next) to run")
+    ab.add_argument("--set", nargs="+", metavar="KEY=VALUE", help="Config overrides for every run of the suite "
+                    "(e.g. --set alpha=100 lr=3e-4), to study one setting; use a separate --out and --runs")
     ab.add_argument("--threads", type=_positive, help="torch threads for this process (1 per shard is fastest)")
     ab.add_argument("--no-progress", action="store_true")
     ab.set_defaults(func=cmd_ablate)

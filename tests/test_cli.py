@@ -1,5 +1,6 @@
 """Command line (python -m rgsiam ...): help, one-line errors, and tiny end-to-end runs."""
 
+import json
 import subprocess
 import sys
 
@@ -34,6 +35,10 @@ def test_every_subcommand_has_help(cmd, capsys):
     (["train", "--preset", "tiny", "--terms", "G+X"], "terms"),
     (["evaluate", "--checkpoint", "/no/such.pt"], "no checkpoint at /no/such.pt"),
     (["frobnicate"], "invalid choice"),
+    (["ablate", "--preset", "tiny", "--shard", "2/2"], "need 0 <= i < n"),
+    (["ablate", "--preset", "tiny", "--shard", "half"], "--shard must look like 0/2"),
+    (["ablate", "--preset", "tiny", "--set", "alpha"], "--set takes KEY=VALUE"),
+    (["ablate", "--preset", "tiny", "--set", "alfa=3"], "--set alfa: not a Config field"),
 ])
 def test_bad_arguments_give_one_line_and_exit_2(argv, message, capsys):
     with pytest.raises(SystemExit) as e:
@@ -92,3 +97,32 @@ def test_bench_quick_writes_markdown(tmp_path, capsys):
     assert code in (0, 1)  # 1 = ratio above 1.10, which a 2-repeat smoke run cannot judge
     text = out.read_text()
     assert "Siamese step" in text and "torch" in text and "latency" in text
+
+
+def test_ablate_shard_only_set_threads(tmp_path, monkeypatch):
+    """The ablate flags reach run_suite: one shard of the listed runs, with the --set overrides, on 1 thread."""
+    import torch
+
+    import rgsiam.train as T
+
+    calls, real = [], T.fit
+
+    def fit(cfg, *a, **k):
+        calls.append((cfg.terms, cfg.seed, cfg.alpha, cfg.lr, torch.get_num_threads()))
+        return real(cfg, *a, **k)
+
+    monkeypatch.setattr(T, "fit", fit)
+    threads = torch.get_num_threads()
+    try:
+        code = main(["ablate", "--preset", "tiny", "--seeds", "2", "--scenes", "indoor", "--tables", "loss",
+                     "--max-steps", "1", "--out", str(tmp_path / "r"), "--runs", str(tmp_path / "runs"),
+                     "--only", "G|-|next", "G+C|-|next", "--shard", "1/2", "--threads", "1",
+                     "--set", "alpha=100", "lr=3e-4", "--no-progress"])
+    finally:
+        torch.set_num_threads(threads)
+    assert code == 0
+    # jobs in suite order: G/s0, G+C/s0, G/s1, G+C/s1; shard 1 of 2 takes the 2nd and 4th
+    assert calls == [("G+C", 0, 100.0, 3e-4, 1), ("G+C", 1, 100.0, 3e-4, 1)]
+    data = json.loads((tmp_path / "r" / "ablation.json").read_text())
+    assert sorted(data["runs"]) == ["indoor/GC-next/seed0", "indoor/GC-next/seed1"]
+    assert data["meta"]["overrides"] == {"max_steps": 1, "alpha": 100, "lr": 3e-4}
