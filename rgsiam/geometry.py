@@ -36,6 +36,7 @@ __all__ = [
     "compose_pose",
     "position_error",
     "rotation_error_deg",
+    "quat_distance",
     "euler_to_quat",
     "quat_to_euler",
     "euler_to_matrix",
@@ -227,6 +228,19 @@ def rotation_error_deg(q_pred: Tensor, q: Tensor) -> Tensor:
     err = torch.rad2deg(2 * torch.acos(dot.clamp(0.0, 1.0)))
     err = torch.where((na > 0) & (nb > 0), err, torch.full_like(err, float("nan")))
     return err.to(q_pred.dtype)
+
+
+def quat_distance(q1: Tensor, q2: Tensor) -> Tensor:
+    """Sign-invariant chordal distance ``(...)`` between unit quaternions ``(..., 4)``:
+    ``min(||q1 - q2||, ||q1 + q2||)``, the ``d_q`` of MDLoss (rgsiam.losses.metric_distance_loss).
+
+    ``q`` and ``-q`` are the same rotation, so the plain ``||q1 - q2||`` can be near 2 for two almost equal
+    orientations stored on opposite hemispheres. For unit inputs the result is ``2 sin(theta / 4)``, theta being
+    :func:`rotation_error_deg` in radians; in [0, sqrt(2)]. Leading dimensions broadcast."""
+    _check_last(q1, 4, "q1")
+    _check_last(q2, 4, "q2")
+    _check_broadcast(q1, q2, "q1", "q2")
+    return torch.minimum(torch.linalg.vector_norm(q1 - q2, dim=-1), torch.linalg.vector_norm(q1 + q2, dim=-1))
 
 
 # ----------------------------------------------------------------------------------------------------------

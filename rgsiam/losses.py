@@ -18,7 +18,7 @@ from typing import Any, Mapping
 import torch
 from torch import Tensor, nn
 
-from .geometry import _check_last, _check_same, qnormalize, relative_pose
+from .geometry import _check_last, _check_same, qnormalize, quat_distance, relative_pose
 
 __all__ = [
     "global_loss",
@@ -148,7 +148,7 @@ def metric_distance_loss(f: Tensor, f_ref: Tensor, x: Tensor, q: Tensor, x_ref: 
     _check_pose(x_ref, q_ref, "x_ref", "q_ref")
     if x.shape[0] != f.shape[0]:
         raise ValueError(f"features {tuple(f.shape)} and poses {tuple(x.shape)} have different batch sizes")
-    d_q = torch.minimum(_l2(q, q_ref), _l2(q, -q_ref))  # sign-invariant: q and -q are one rotation
+    d_q = quat_distance(q, q_ref)  # sign-invariant: q and -q are one rotation
     margin = _l2(x, x_ref) + alpha * d_q
     hinge = torch.clamp(margin - _l2(f, f_ref), min=0)
     return hinge.pow(2).sum() / (2 * f.shape[0])

@@ -123,6 +123,22 @@ def test_rotation_error_matches_scipy_and_is_double_cover_invariant():
     assert torch.isnan(g.rotation_error_deg(torch.zeros(1, 4), torch.tensor([[1.0, 0, 0, 0]]))).all()
 
 
+def test_quat_distance_is_sign_invariant_chord_of_the_rotation_angle():
+    ra, qa = scipy_quats(seed=5)
+    rb, qb = scipy_quats(seed=6)
+    theta = (ra.inv() * rb).magnitude()  # scipy's rotation angle, radians
+    d = g.quat_distance(qa, qb)
+    assert np.allclose(d.numpy(), 2 * np.sin(theta / 4), atol=1e-9)
+    for sa in (1, -1):
+        for sb in (1, -1):
+            assert torch.allclose(g.quat_distance(sa * qa, sb * qb), d, atol=1e-12)
+    assert d.max() <= math.sqrt(2) + 1e-12 and torch.allclose(g.quat_distance(qa, -qa), torch.zeros(N, dtype=d.dtype))
+    # where the labels agree in sign it is the plain ||q1 - q2|| of the paper's eq. e:metric_distance_loss
+    same = (qa * qb).sum(-1) >= 0
+    assert same.any() and torch.allclose(d[same], (qa - qb).norm(dim=-1)[same])
+    assert g.quat_distance(qa[:3, None], qb[None, :5]).shape == (3, 5)
+
+
 def test_errors_broadcast_over_leading_dimensions():
     _, qa = scipy_quats(5, seed=7)
     _, qb = scipy_quats(4, seed=8)
@@ -193,6 +209,8 @@ def test_gradcheck_float64():
         (g.position_error, (torch.zeros(2, 3), torch.zeros(3, 3))),
         (g.rotation_error_deg, (torch.zeros(2, 4), torch.zeros(3, 4))),
         (g.rotation_error_deg, (torch.zeros(2, 3), torch.zeros(2, 3))),
+        (g.quat_distance, (torch.zeros(2, 4), torch.zeros(3, 4))),
+        (g.quat_distance, (torch.zeros(2, 3), torch.zeros(2, 3))),
         (g.euler_to_quat, (torch.zeros(4),)),
         (g.axis_angle_to_quat, (torch.zeros(2, 4),)),
         (g.qnormalize, (np.zeros(4),)),
