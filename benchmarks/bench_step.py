@@ -209,8 +209,9 @@ def render(results: dict) -> str:
     lines += ["| single-image inference | latency (ms) |", "|:---|---:|"]
     for k, v in lat.items():
         lines.append(f"| {k.replace('latency_', '').replace('_ms', '')} | {v:.2f} |")
-    lines += ["", "The Siamese step sends the pair through the backbone as one concatenated batch, so its extra "
-              "cost over the plain step is the GPRU on both streams, the RPRU and the losses."]
+    lines += ["", "The Siamese step sends the pair through the backbone as one concatenated batch (bf16 where "
+              "autocast is on), so its extra cost over the plain step is one GPRU call on the features of both "
+              "streams, the RPRU (both in float32) and the losses, with their share of the Adam update."]
     return "\n".join(lines) + "\n"
 
 

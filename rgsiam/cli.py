@@ -16,7 +16,7 @@ from pathlib import Path
 
 from .config import PRESETS, Config
 
-__all__ = ["main", "build_parser", "demo_config"]
+__all__ = ["main", "build_parser", "config_from_args", "demo_config"]
 
 # Failures that are the user's to fix; anything else is a bug and keeps its traceback.
 _EXPECTED = (FileNotFoundError, NotADirectoryError, ValueError, KeyError, RuntimeError)
@@ -112,7 +112,9 @@ def cmd_generate(a) -> int:
     return 0
 
 
-def _config_from_args(a) -> Config:
+def config_from_args(a) -> Config:
+    """The Config that ``python -m rgsiam train ...`` would train: ``a`` is ``build_parser().parse_args(argv)``
+    of a ``train`` (or ``demo``) command line. Raises ValueError for missing --scene/--root with real data."""
     over = {}
     for key in ("data", "root", "scene", "terms", "metric", "pairs", "epochs", "device", "amp", "seed",
                 "lr", "batch_size", "max_steps", "num_workers", "scene_size", "weights_path", "eval_every"):
@@ -140,7 +142,7 @@ def _default_out(cfg: Config) -> Path:
 def cmd_train(a) -> int:
     from .train import fit
 
-    cfg = _config_from_args(a)
+    cfg = config_from_args(a)
     if cfg.data != "synthetic":
         root = Path(cfg.root)
         if not root.is_dir():

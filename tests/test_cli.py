@@ -126,3 +126,14 @@ def test_ablate_shard_only_set_threads(tmp_path, monkeypatch):
     data = json.loads((tmp_path / "r" / "ablation.json").read_text())
     assert sorted(data["runs"]) == ["indoor/GC-next/seed0", "indoor/GC-next/seed1"]
     assert data["meta"]["overrides"] == {"max_steps": 1, "alpha": 100, "lr": 3e-4}
+
+
+def test_config_from_args_is_what_train_would_use():
+    from rgsiam.cli import build_parser, config_from_args
+
+    a = build_parser().parse_args("train --preset tiny --terms G+M --pairs random --lr 3e-4 --seed 4".split())
+    cfg = config_from_args(a)
+    assert (cfg.preset, cfg.terms, cfg.pairs, cfg.lr, cfg.seed) == ("tiny", "G+M", "random", 3e-4, 4)
+    tiny = type(cfg).preset("tiny")
+    assert cfg.diff(tiny) == {"terms": ("G+M", "G+C+R+M"), "pairs": ("random", "next"), "lr": (3e-4, tiny.lr),
+                              "seed": (4, 0)}
