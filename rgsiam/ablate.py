@@ -36,7 +36,7 @@ from .config import RUNTIME_FIELDS, Config, atomic_write_text
 
 __all__ = ["Run", "TABLES", "SCENES", "suite_runs", "run_suite", "write_report", "similarity_rows",
            "similarity_markdown", "load_results", "mean_pose_rows", "aliased_pair", "aliasing_figure",
-           "headline_ratios", "ablation_table", "ablation_figure", "ALIAS_MIN_DISTANCE"]
+           "headline_ratios", "ablation_table", "ablation_figure", "mean_std_text", "ALIAS_MIN_DISTANCE"]
 
 
 @dataclass(frozen=True)
@@ -414,7 +414,8 @@ RATIOS = [
 ]
 
 
-def _mean_std_text(v: Sequence[float], digits: int = 3) -> str:
+def mean_std_text(v: Sequence[float], digits: int = 3) -> str:
+    """``"0.650 ± 0.212"``: mean ± sample standard deviation of ``v`` (just the value for one element)."""
     import statistics
 
     if len(v) == 1:
@@ -451,8 +452,8 @@ def _checks_markdown(results: dict, scenes: Sequence[str], seeds: int) -> list[s
         b = base[kind]
         g = _seed_values(results, kind, Run("G"), seeds)
         g_text = "—" if g is None else \
-            f"{_mean_std_text(g[0])} m, {_mean_std_text(g[1], 2)}° ({len(g[0])} seed{'s' if len(g[0]) != 1 else ''})"
-        ratio = "—" if g is None else _mean_std_text([p / b["median_pos"] for p in g[0]])
+            f"{mean_std_text(g[0])} m, {mean_std_text(g[1], 2)}° ({len(g[0])} seed{'s' if len(g[0]) != 1 else ''})"
+        ratio = "—" if g is None else mean_std_text([p / b["median_pos"] for p in g[0]])
         rows.append([SCENES[kind][0], f"{b['median_pos']:.3f} m, {b['median_rot']:.2f}°", g_text, ratio])
     if rows:
         from .evaluate import to_markdown
@@ -487,7 +488,7 @@ def _checks_markdown(results: dict, scenes: Sequence[str], seeds: int) -> list[s
             any_ratio = True
         from .evaluate import to_markdown
 
-        rows = [[r["name"], ", ".join(map(str, r["seeds"])), _mean_std_text(r["pos"]), _mean_std_text(r["rot"])]
+        rows = [[r["name"], ", ".join(map(str, r["seeds"])), mean_std_text(r["pos"]), mean_std_text(r["rot"])]
                 for r in rs]
         lines += [f"{SCENES[kind][0]}:", "",
                   to_markdown([["Ratio", "seeds", "position", "orientation"]] + rows), ""]

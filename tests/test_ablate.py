@@ -121,7 +121,7 @@ def test_headline_ratios_per_seed():
     r = rs["full / G (relative geometry vs PoseNet-style global loss)"]
     assert r["seeds"] == [0, 1] and r["pos"] == pytest.approx([0.8, 0.5]) and r["rot"] == pytest.approx([0.5, 0.5])
     assert "Next / Random pairs (full loss)" not in rs  # the random run is missing
-    assert ablate._mean_std_text(r["pos"]) == "0.650 ± 0.212"
+    assert ablate.mean_std_text(r["pos"]) == "0.650 ± 0.212"
 
 
 def test_only_restricts_the_jobs(tmp_path, counted_fit):
