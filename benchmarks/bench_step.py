@@ -191,11 +191,12 @@ def render(results: dict) -> str:
               f"{'on' if m['channels_last'] else 'off'}",
               f"- model: {m['backbone']} at {m['image_size']} px, batch {m['batch_size']} pairs "
               f"({2 * m['batch_size']} images per step)", ""]
-    lines += ["| preset | backbone, px, pairs | Siamese step (s) | plain backbone step (s) | ratio (<= 1.10) | "
-              "CPU-time ratio | train images/s |", "|:---|:---|---:|---:|---:|---:|---:|"]
+    lines += ["| preset | backbone, px, pairs | threads | Siamese step (s) | plain backbone step (s) | ratio (<= 1.10) | "
+              "CPU-time ratio | train images/s |", "|:---|:---|---:|---:|---:|---:|---:|---:|"]
     for name, r in results["steps"].items():
-        lines.append(f"| {name} | {r['backbone']}, {r['image_size']}, {r['batch_size']} | {r['siamese_s']:.4f} | "
-                     f"{r['plain_s']:.4f} | {r['ratio']:.3f} | {r['cpu_ratio']:.3f} | {r['train_images_per_s']:.0f} |")
+        lines.append(f"| {name.split(',')[0]} | {r['backbone']}, {r['image_size']}, {r['batch_size']} | "
+                     f"{r.get('threads', m['threads'])} | {r['siamese_s']:.4f} | {r['plain_s']:.4f} | {r['ratio']:.3f} | "
+                     f"{r['cpu_ratio']:.3f} | {r['train_images_per_s']:.0f} |")
     lines += [""]
     if "loader" in results:
         L, s = results["loader"], results["steps"][m["preset"]]
@@ -225,6 +226,9 @@ def main(argv=None) -> int:
     ap.add_argument("--repeats", type=int, default=10)
     ap.add_argument("--device", default=None)
     ap.add_argument("--quick", action="store_true", help="few repeats (a smoke test, not a measurement)")
+    ap.add_argument("--threads", type=int, nargs="+", default=None,
+                    help="torch thread counts for the step comparison of the compact presets (default: the current "
+                    "count and 1, the ablation suite's one thread per process; the paper preset uses the current)")
     a = ap.parse_args(argv)
     reps = 2 if a.quick else a.repeats
     load_start = os.getloadavg()[0] if hasattr(os, "getloadavg") else None
@@ -234,14 +238,20 @@ def main(argv=None) -> int:
     names = [a.preset] + (a.also if a.also is not None else default_also)
     if a.full and "paper" not in names:
         names.append("paper")
+    threads0 = torch.get_num_threads()
+    thread_counts = a.threads or ([threads0] if a.quick or device.type != "cpu" else sorted({threads0, 1}, reverse=True))
     steps = {}
     for n in names:
         c = cfg if n == a.preset else Config.preset(n, device=cfg.device)
         if n == "paper" and device.type == "cpu":
             c = c.replace(batch_size=8)  # resnet50 at 224 px: 16 images per step on a CPU
-        steps[n] = bench_steps(c, device, repeats=reps)
-        print(f"{n}: siamese {steps[n]['siamese_s']:.4f} s, plain {steps[n]['plain_s']:.4f} s, "
-              f"ratio {steps[n]['ratio']:.3f}", flush=True)
+        for t in ([threads0] if n == "paper" else thread_counts):
+            torch.set_num_threads(t)
+            key = n if t == threads0 else f"{n}, {t} thread{'s' if t > 1 else ''}"
+            steps[key] = dict(bench_steps(c, device, repeats=reps), threads=t)
+            print(f"{key}: siamese {steps[key]['siamese_s']:.4f} s, plain {steps[key]['plain_s']:.4f} s, "
+                  f"ratio {steps[key]['ratio']:.3f}", flush=True)
+    torch.set_num_threads(threads0)
     results = {"steps": steps}
     if cfg.data == "synthetic":
         results["loader"] = bench_loader(cfg, max_batches=3 if a.quick else 20)

@@ -207,7 +207,7 @@ def cmd_bench(a) -> int:
     mod = _benchmarks_module()
     return mod.main(["--preset", a.preset, "--out", a.out, "--repeats", str(a.repeats)]
                     + (["--device", a.device] if a.device else []) + (["--quick"] if a.quick else [])
-                    + (["--full"] if a.full else []))
+                    + (["--full"] if a.full else []) + (["--threads", *map(str, a.threads)] if a.threads else []))
 
 
 def _settings(items) -> dict:
@@ -355,6 +355,8 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--device", help="auto, cpu, cuda, mps")
     b.add_argument("--quick", action="store_true", help="a few repeats, for a smoke test")
     b.add_argument("--full", action="store_true", help="also time the paper preset (resnet50 at 224 px)")
+    b.add_argument("--threads", type=_positive, nargs="+", help="torch thread counts for the compact presets' step "
+                   "comparison (default: the current count and 1)")
     b.set_defaults(func=cmd_bench)
 
     ab = add("ablate", "the paper's ablations on the synthetic indoor and outdoor scenes -> results/ablation.{json,md}")

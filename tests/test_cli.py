@@ -97,6 +97,10 @@ def test_bench_quick_writes_markdown(tmp_path, capsys):
     assert code in (0, 1)  # 1 = ratio above 1.10, which a 2-repeat smoke run cannot judge
     text = out.read_text()
     assert "Siamese step" in text and "torch" in text and "latency" in text
+    # one row per thread count asked for
+    assert main(["bench", "--preset", "tiny", "--quick", "--threads", "1", "2", "--out", str(out)]) in (0, 1)
+    rows = [line for line in out.read_text().splitlines() if line.startswith("| tiny |")]
+    assert [r.split("|")[3].strip() for r in rows] == ["1", "2"]
 
 
 def test_ablate_shard_only_set_threads(tmp_path, monkeypatch):
