@@ -470,9 +470,9 @@ def _checks_markdown(results: dict, scenes: Sequence[str], seeds: int) -> list[s
         lines += [f"**Perceptual aliasing, {SCENES[kind][0]}.** Training frames {a['i']} and {a['j']} "
                   f"(`{a['paths'][0]}`, `{a['paths'][1]}`) are {a['position_distance']:.2f} m and "
                   f"{a['rotation_distance']:.0f}° apart, yet their GIST distance is {a['gist_distance']:.3f}, against "
-                  f"a median of {a['next_median_gist']:.3f} for consecutive frames (every {a['stride']}th frame) and "
-                  f"{a['all_median_gist']:.3f} for all pairs at least {a['min_distance']:g} m apart "
-                  f"(the most similar such pair among every {a['stride']}th training frame).", ""]
+                  f"a median of {a['next_median_gist']:.3f} for frames {a['stride']} apart in one sequence and "
+                  f"{a['all_median_gist']:.3f} for all pairs at least {a['min_distance']:g} m apart (the most similar "
+                  f"such pair among one training frame in {a['stride']}).", ""]
         if (Path(results.get("_out", ".")) / f"ablation_aliasing_{kind}.png").is_file():
             lines += [f"![aliased pair, {kind}](ablation_aliasing_{kind}.png)", ""]
     any_ratio = False
