@@ -36,7 +36,8 @@ from .config import RUNTIME_FIELDS, Config, atomic_write_text
 
 __all__ = ["Run", "TABLES", "SCENES", "suite_runs", "run_suite", "write_report", "similarity_rows",
            "similarity_markdown", "load_results", "mean_pose_rows", "aliased_pair", "aliasing_figure",
-           "headline_ratios", "ablation_table", "ablation_figure", "mean_std_text", "ALIAS_MIN_DISTANCE"]
+           "headline_ratios", "ablation_table", "ablation_figure", "similarity_figure", "mean_std_text",
+           "ALIAS_MIN_DISTANCE"]
 
 
 @dataclass(frozen=True)
@@ -388,6 +389,36 @@ def similarity_markdown(rows: Sequence[dict]) -> str:
             + to_markdown([header] + paper))
 
 
+def similarity_figure(rows: Sequence[dict]):
+    """The paper's fig:Sim: average GIST distance of Next and Random pairs, per synthetic scene of ``rows``
+    (:func:`similarity_rows`) beside the paper's averages over the real scenes of each dataset family (its
+    tab:dataset_details; a reference: other images)."""
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    from .evaluate import PAPER_RESULTS
+
+    d = PAPER_RESULTS["tab:dataset_details"]
+    groups = [(SCENES[r["scene"]][0].replace(" (", "\n("), r["next"], r["random"]) for r in rows]
+    for kind in dict.fromkeys(r["scene"] for r in rows):
+        names = _PAPER_SCENES[kind]
+        groups.append((f"{SCENES[kind][2]} average\n(paper)", float(np.mean([d["Next"][n] for n in names])),
+                       float(np.mean([d["Random"][n] for n in names]))))
+    fig, ax = plt.subplots(figsize=(1.9 * len(groups) + 1.5, 3.4))
+    pos = np.arange(len(groups))
+    for off, j, label, color in ((-0.2, 1, "Next pairs", "tab:blue"), (0.2, 2, "Random pairs", "tab:orange")):
+        vals = [g[j] for g in groups]
+        bars = ax.bar(pos + off, vals, width=0.38, label=label, color=color)
+        ax.bar_label(bars, fmt="%.3f", fontsize="x-small")
+    ax.set_ylim(0, 1.25 * max(max(g[1], g[2]) for g in groups))  # room for the labels and the legend
+    ax.set_xticks(pos, [g[0] for g in groups], fontsize="small")
+    ax.set(ylabel="average GIST distance of a pair", title="Paired-image similarity (fig:Sim): lower = more alike")
+    ax.legend(fontsize="small")
+    ax.grid(axis="y", alpha=0.3)
+    fig.tight_layout()
+    return fig
+
+
 # ----------------------------------------------------------------------------------------------------------
 # Report
 # ----------------------------------------------------------------------------------------------------------
@@ -591,6 +622,13 @@ def write_report(results: dict, out, tables: Sequence[str] = tuple(TABLES),
             rows = [r for r in rows if r]
             if rows:
                 lines += [f"## {title} ({stem})", "", similarity_markdown(rows), ""]
+                if figures:
+                    import matplotlib.pyplot as plt
+
+                    fig = similarity_figure(rows)
+                    fig.savefig(out / "ablation_similarity.png", dpi=90, bbox_inches="tight")
+                    plt.close(fig)
+                    lines += ["![Paired-image similarity](ablation_similarity.png)", ""]
             continue
         for kind in scenes:
             t = ablation_table(results, tkey, kind, seeds)

@@ -130,3 +130,24 @@ def test_only_restricts_the_jobs(tmp_path, counted_fit):
                      only=["indoor/G-next/seed1", "G+C|-|next"], shard=(0, 1))
     assert counted_fit == [("indoor", "G+C", "md", "next", 0), ("indoor", "G", "md", "next", 1),
                            ("indoor", "G+C", "md", "next", 1)]
+
+
+def test_similarity_figure_has_ours_and_the_papers_averages(tmp_path):
+    rows = [{"scene": "indoor", "next": 0.17, "random": 0.87}, {"scene": "outdoor", "next": 0.54, "random": 0.96}]
+    fig = ablate.similarity_figure(rows)
+    ax = fig.axes[0]
+    heights = [round(b.get_height(), 4) for b in ax.patches]
+    # Next bars of indoor, outdoor, 7-Scenes average, Cambridge average, then the Random bars
+    from rgsiam.evaluate import PAPER_RESULTS
+
+    d = PAPER_RESULTS["tab:dataset_details"]
+    seven = sum(d["Next"][s] for s in ablate._PAPER_SCENES["indoor"]) / 7
+    assert heights[:2] == [0.17, 0.54] and heights[4:6] == [0.87, 0.96]
+    assert heights[2] == pytest.approx(seven, abs=1e-4)
+    labels = [t.get_text() for t in ax.get_xticklabels()]
+    assert "7-Scenes average\n(paper)" in labels and "Cambridge average\n(paper)" in labels
+    # and write_report embeds it
+    res = {"meta": {}, "runs": {}, "similarity": {r["scene"]: {**r, "train": 10, "test": 5, "extent": [1.0, 1.0]}
+                                                  for r in rows}}
+    md = ablate.write_report(res, tmp_path, tables=["similarity"], seeds=1).read_text()
+    assert "![Paired-image similarity](ablation_similarity.png)" in md and (tmp_path / "ablation_similarity.png").is_file()
