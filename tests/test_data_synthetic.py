@@ -174,3 +174,34 @@ def test_rendered_image_matches_pose_convention():
     assert abs(u.float().mean() + 0.5 - (f * Xc[0] / Xc[2] + W / 2)) < 1.0
     assert abs(v.float().mean() + 0.5 - (f * Xc[1] / Xc[2] + H / 2)) < 1.0
     assert u.float().mean() > W / 2 and v.float().mean() > H / 2
+
+
+@pytest.mark.parametrize("train", [True, False])
+def test_cached_items_are_bit_identical_to_uncached(train):
+    """cache=True also keeps the output of the transform's deterministic leading steps (ToImage, ToDtype, Resize,
+    and for the test transform everything): the items, random crops included, must not change."""
+    from torchvision.transforms import v2
+
+    scene = SyntheticScene(kind="indoor", size="tiny")
+    t = small_transforms(32, train, resize=36)
+    cached, plain = scene.dataset("train", transform=t, cache=True), scene.dataset("train", transform=t, cache=False)
+    for epoch in range(2):  # the second pass reads the cache
+        torch.manual_seed(epoch)
+        a = [cached[i]["image"] for i in range(len(cached))]
+        torch.manual_seed(epoch)
+        b = [plain[i]["image"] for i in range(len(plain))]
+        assert all(torch.equal(x, y) and type(x) is type(y) for x, y in zip(a, b))
+    assert len(cached._prefix_cache) == len(cached) and not plain._prefix_cache
+    prefix, rest = cached._split()
+    assert [type(s) for s in prefix.transforms][:3] == [v2.ToImage, v2.ToDtype, v2.Resize]
+    assert (rest is not None) == train  # the random crop and what follows it run on every access
+    # what a caller gets is a copy: modifying it leaves the cache alone
+    first = cached[0]["image"]
+    first.zero_()
+    torch.manual_seed(5)
+    again = cached[0]["image"]
+    torch.manual_seed(5)
+    assert torch.equal(again, plain[0]["image"]) and again.abs().sum() > 0
+    # a new transform replaces the cached prefix outputs
+    cached.transform = small_transforms(16, train, resize=20)
+    assert cached[0]["image"].shape[-1] == 16 and len(cached._prefix_cache) == 1

@@ -14,6 +14,11 @@ import torch
 import torch.nn.functional as F
 from PIL import Image, UnidentifiedImageError
 from torch.utils.data import Dataset
+from torchvision.transforms import v2
+
+# Transforms that draw no random numbers and map an image to one fixed result: their output can be cached.
+_DETERMINISTIC = (v2.ToImage, v2.ToDtype, v2.Resize, v2.CenterCrop, v2.Normalize, v2.ToPureTensor)
+_UNSET = object()
 
 README_HINT = "see data/README.md for how to obtain the datasets and lay them out"
 
@@ -70,6 +75,8 @@ class PoseDataset(Dataset):
             raise ValueError(f"cache must be True, False or a positive shorter-side size, got {cache!r}")
         self.transform, self.cache = transform, cache
         self._cache: dict = {}
+        self._prefix_cache: dict = {}  # i -> output of the transform's deterministic leading steps
+        self._split_for, self._prefix, self._rest = _UNSET, None, None
 
     def __len__(self) -> int:
         return len(self.paths)
@@ -101,13 +108,41 @@ class PoseDataset(Dataset):
             self.raw(i)
         return self
 
+    def _split(self):
+        """(prefix, rest) of ``self.transform``, recomputed when the transform is replaced. The prefix is the run of
+        leading steps of a ``v2.Compose`` that draw no random numbers (ToImage, ToDtype, Resize, CenterCrop,
+        Normalize, ToPureTensor): with ``cache`` on, their output is cached per image, so a training epoch only runs
+        the random crop and what follows it, and a test pass runs nothing twice. Items are bit-identical to running
+        the whole transform (the random steps draw the same numbers from the same state)."""
+        if self._split_for is not self.transform:
+            self._split_for, self._prefix_cache = self.transform, {}
+            self._prefix, self._rest = None, self.transform
+            if self.cache is not False and isinstance(self.transform, v2.Compose):
+                steps = list(self.transform.transforms)
+                k = 0
+                while k < len(steps) and type(steps[k]) in _DETERMINISTIC:
+                    k += 1
+                if k:
+                    self._prefix = v2.Compose(steps[:k])
+                    self._rest = v2.Compose(steps[k:]) if k < len(steps) else None
+        return self._prefix, self._rest
+
     def __getitem__(self, i: int) -> dict:
         if not -len(self) <= i < len(self):
             raise IndexError(f"index {i} out of range for {len(self)} frames")
         i = int(i) % len(self)
-        img = self.image(i)
-        if self.transform is not None:
-            img = self.transform(img)
+        prefix, rest = self._split()
+        if prefix is not None:
+            img = self._prefix_cache.get(i)
+            if img is None:
+                img = self._prefix_cache[i] = prefix(self.image(i))
+            img = img.clone()  # neither the random steps nor the caller can touch the cached copy
+            if rest is not None:
+                img = rest(img)
+        else:
+            img = self.image(i)
+            if self.transform is not None:
+                img = self.transform(img)
         return dict(image=img, x=self.x[i], q=self.q[i], seq=self.seq[i], frame=self.frame[i], path=self.paths[i],
                     index=i)
 
