@@ -130,7 +130,8 @@ def bench_steps(cfg: Config, device, repeats: int = 10, warmup: int = 2) -> dict
 
 def bench_loader(cfg: Config, max_batches: int = 20) -> dict:
     """Images/s of the training DataLoader (PairDataset, preset's transforms, workers, cache): a cold pass
-    (decoding from disk) and a warm pass (decoded images cached in memory when cfg.cache)."""
+    (decoding from disk) and a warm pass, after one untimed pass over every pair has filled the caches (when
+    cfg.cache; from the second epoch on, training reads only cached images)."""
     from rgsiam.data import PairDataset
     from rgsiam.train import build_datasets
 
@@ -138,6 +139,9 @@ def bench_loader(cfg: Config, max_batches: int = 20) -> dict:
     pairs = PairDataset(train, strategy=cfg.pairs, seed=cfg.seed)
     out = {}
     for name in ("cold", "warm"):
+        if name == "warm" and cfg.cache:
+            for i in range(len(pairs)):  # what the first epoch does: every image decoded once
+                pairs[i]
         loader = torch.utils.data.DataLoader(pairs, batch_size=cfg.batch_size, shuffle=True,
                                              num_workers=cfg.num_workers)
         n, t = 0, time.perf_counter()
