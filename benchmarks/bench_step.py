@@ -77,8 +77,11 @@ def _sync(device):
         torch.mps.synchronize()
 
 
-def bench_steps(cfg: Config, device, repeats: int = 10, warmup: int = 2) -> dict:
-    """Median seconds of a Siamese step and of a plain backbone step on the same 2B images (alternating)."""
+def make_steps(cfg: Config, device) -> tuple:
+    """``(siamese, baseline, use_amp, channels_last)``: two zero-argument functions that each run one training step
+    on the same 2B random images: the full Siamese step (TrainStep: pair through the backbone, both heads, every
+    loss, backward, Adam over the network and s_x, s_q) and a plain backbone step (forward, a trivial loss on the
+    features, backward, Adam). Shared by :func:`bench_steps` and ``profile_overhead.py``."""
     use_amp = resolve_amp(cfg.amp, device)
     cl = resolve_channels_last(cfg.channels_last, device, use_amp)
     torch.manual_seed(0)
@@ -110,6 +113,12 @@ def bench_steps(cfg: Config, device, repeats: int = 10, warmup: int = 2) -> dict
         loss.backward()
         opt_plain.step()
 
+    return siamese, baseline, use_amp, cl
+
+
+def bench_steps(cfg: Config, device, repeats: int = 10, warmup: int = 2) -> dict:
+    """Median seconds of a Siamese step and of a plain backbone step on the same 2B images (alternating)."""
+    siamese, baseline, use_amp, cl = make_steps(cfg, device)
     ts, tp, cs, cp = [], [], [], []  # wall-clock and process CPU seconds
     for i in range(warmup + repeats):
         order = ((siamese, ts, cs), (baseline, tp, cp)) if i % 2 == 0 else ((baseline, tp, cp), (siamese, ts, cs))

@@ -15,22 +15,11 @@ from pathlib import Path
 import torch
 from torch.profiler import profile
 
-ROOT = Path(__file__).resolve().parents[1]
-for p in (ROOT, ROOT / "benchmarks"):
-    if str(p) not in sys.path:
-        sys.path.insert(0, str(p))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from bench_step import _batch  # noqa: E402
+from bench_step import make_steps  # noqa: E402  (bench_step puts the repository root on sys.path)
 
 from rgsiam.config import PRESETS, Config  # noqa: E402
-from rgsiam.train import (  # noqa: E402
-    TrainStep,
-    build_loss,
-    build_model,
-    build_optimizer,
-    resolve_amp,
-    resolve_channels_last,
-)
 
 
 def per_step_self_time(fn, steps: int, warmup: int = 5) -> dict:
@@ -53,36 +42,7 @@ def main(argv=None) -> int:
     if a.threads:
         torch.set_num_threads(a.threads)
     cfg = Config.preset(a.preset, device="cpu", pretrained=False)
-    device = torch.device("cpu")
-    amp = resolve_amp(cfg.amp, device)
-    cl = resolve_channels_last(cfg.channels_last, device, amp)
-    torch.manual_seed(0)
-    model, loss_fn = build_model(cfg).train(), build_loss(cfg)
-    plain = build_model(cfg).backbone.train()
-    if cl:
-        model.to(memory_format=torch.channels_last)
-        plain.to(memory_format=torch.channels_last)
-    opt = build_optimizer(cfg, model, loss_fn)
-    opt_plain = torch.optim.Adam(plain.parameters(), lr=cfg.lr, betas=tuple(cfg.betas), weight_decay=cfg.weight_decay,
-                                 fused=True)
-    step = TrainStep(model, loss_fn, "cpu", amp)
-    batch = _batch(cfg, device, cl)
-    both = torch.cat((batch["image"], batch["image_ref"]))
-
-    def siamese():
-        total, _ = step(batch)
-        opt.zero_grad(set_to_none=True)
-        total.backward()
-        opt.step()
-
-    def baseline():
-        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=amp):
-            f = plain(both)
-        loss = f.float().pow(2).mean()
-        opt_plain.zero_grad(set_to_none=True)
-        loss.backward()
-        opt_plain.step()
-
+    siamese, baseline, amp, _ = make_steps(cfg, torch.device("cpu"))
     s, p = per_step_self_time(siamese, a.steps), per_step_self_time(baseline, a.steps)
     ts, tp = sum(v[0] for v in s.values()) / 1e3, sum(v[0] for v in p.values()) / 1e3
     print(f"{a.preset}: {cfg.backbone} at {cfg.image_size} px, {2 * cfg.batch_size} images, {torch.get_num_threads()} "

@@ -141,3 +141,19 @@ def test_config_from_args_is_what_train_would_use():
     tiny = type(cfg).preset("tiny")
     assert cfg.diff(tiny) == {"terms": ("G+M", "G+C+R+M"), "pairs": ("random", "next"), "lr": (3e-4, tiny.lr),
                               "seed": (4, 0)}
+
+
+def test_profile_overhead_lists_what_only_the_siamese_step_runs(capsys):
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / "profile_overhead.py"
+    spec = importlib.util.spec_from_file_location("profile_overhead", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    assert mod.main(["--preset", "tiny", "--steps", "1", "--top", "40"]) == 0
+    out = capsys.readouterr().out
+    assert "self CPU time per step: Siamese" in out
+    # the dropout mask and the heads' matrix products exist only in the Siamese step
+    rows = {line.split()[1]: line.split() for line in out.splitlines()[3:] if len(line.split()) >= 4}
+    assert rows["aten::bernoulli_"][-1] == "0" and rows["aten::addmm"][-1] == "0"
