@@ -141,7 +141,8 @@ def build_backbone(name: str = "resnet50", pretrained: bool = False,
 def _no_autocast(t: Tensor):
     """A context that turns autocast off on ``t``'s device: the pose units always run in float32. Under bf16
     autocast their outputs would otherwise be rounded to 8 significant bits (0.25 m steps at 50 m from the
-    origin, Cambridge's scale), and for the small heads the casts cost more than bf16 saves (benchmarks/)."""
+    origin, Cambridge's scale), and for the small heads the casts cost more than bf16 saves (measured on the
+    compact CNN with the profiler of benchmarks/profile_overhead.py)."""
     kind = t.device.type
     return torch.autocast(kind, enabled=False) if kind in ("cpu", "cuda", "mps", "xpu") else contextlib.nullcontext()
 

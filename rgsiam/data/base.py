@@ -59,7 +59,8 @@ class PoseDataset(Dataset):
 
     ``transform`` (e.g. :func:`rgsiam.data.small_transforms`) gets the float32 image in ``[0, 1]``; with
     ``transform=None`` that image is returned as is. ``cache=True`` keeps decoded images (uint8, before the
-    random transform) in memory; ``cache=n`` (an int) also resizes them so the shorter side is ``n`` pixels
+    random transform) in memory, and also the output of the transform's deterministic leading steps (float32 at
+    the resized size; see :meth:`_split`); ``cache=n`` (an int) also resizes them so the shorter side is ``n`` pixels
     first (for big real images). Call :meth:`preload` before a multi-worker ``DataLoader`` so workers share it.
     """
 
