@@ -289,8 +289,9 @@ def aliased_pair(kind: str, size: str = "cpu", root=None, stride: int | None = N
                  min_distance: float | None = None, progress: bool = False) -> dict:
     """The most similar pair of training frames (smallest GIST distance, rgsiam.gist) among pairs whose camera
     centres are at least ``min_distance`` metres apart (default :data:`ALIAS_MIN_DISTANCE`), over every
-    ``stride``-th training frame (default: about 500 frames). Also returns the median GIST distance of Next pairs over the same frames, so the
-    pair's distance can be read against that of consecutive frames. Indices are into the training split."""
+    ``stride``-th training frame (default: about 500 frames). Also returns the median GIST distance of neighbours
+    in that subsample (frames ``stride`` apart in one sequence), to read the pair's distance against. Indices are
+    into the training split."""
     from .data import SyntheticScene
     from .geometry import position_error, rotation_error_deg
     from .gist import dataset_gist
@@ -310,7 +311,7 @@ def aliased_pair(kind: str, size: str = "cpu", root=None, stride: int | None = N
     if not bool(far.any()):
         raise ValueError(f"no two training frames of the {kind} scene are {min_distance} m apart")
     a, b = divmod(int(torch.where(far, d_gist, torch.inf).argmin()), len(idx))
-    # consecutive frames of the subsample (same sequence): the Next pairs at this stride
+    # neighbours in the subsample (same sequence): frames `stride` apart
     seq = torch.as_tensor(train.seq)[idx]
     same = seq[1:] == seq[:-1]
     nxt = torch.linalg.vector_norm(g[1:] - g[:-1], dim=-1)[same]
@@ -337,7 +338,7 @@ def aliasing_figure(rec: dict, root=None):
         ax.axis("off")
     fig.suptitle(f"Perceptual aliasing, {SCENES[rec['scene']][0]}: {rec['position_distance']:.2f} m and "
                  f"{rec['rotation_distance']:.0f}° apart, GIST distance {rec['gist_distance']:.3f}\n"
-                 f"(median GIST distance of Next pairs {rec['next_median_gist']:.3f}, of all pairs "
+                 f"(median GIST distance of frames {rec['stride']} apart {rec['next_median_gist']:.3f}, of all pairs "
                  f">= {rec['min_distance']:g} m apart {rec['all_median_gist']:.3f})", fontsize="small")
     fig.tight_layout()
     return fig

@@ -140,10 +140,8 @@ def build_datasets(cfg: Config):
     """
     from . import data as D
 
-    if cfg.resize == 256 and cfg.image_size == 224:
-        t_train, t_test = D.paper_transforms(True), D.paper_transforms(False)
-    else:
-        t_train, t_test = _small_transforms(D, cfg, True), _small_transforms(D, cfg, False)
+    # the paper's recipe at the configured size (paper preset: paper_transforms, 256 then 224 crops)
+    t_train, t_test = (D.small_transforms(cfg.image_size, t, resize=cfg.resize) for t in (True, False))
     if cfg.data == "synthetic":
         scene = D.SyntheticScene(kind=cfg.scene, size=cfg.scene_size, **cfg.scene_params)
         scene.ensure(cfg.root)
@@ -155,10 +153,6 @@ def build_datasets(cfg: Config):
     cls = D.SevenScenes if cfg.data == "7scenes" else D.Cambridge
     return (cls(cfg.root, cfg.scene, "train", transform=t_train, cache=cfg.cache),
             cls(cfg.root, cfg.scene, "test", transform=t_test, cache=cfg.cache))
-
-
-def _small_transforms(D, cfg: Config, train: bool):
-    return D.small_transforms(cfg.image_size, train, resize=cfg.resize)
 
 
 def build_model(cfg: Config) -> SiameseNet:
