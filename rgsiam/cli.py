@@ -207,7 +207,8 @@ def cmd_bench(a) -> int:
     mod = _benchmarks_module()
     return mod.main(["--preset", a.preset, "--out", a.out, "--repeats", str(a.repeats)]
                     + (["--device", a.device] if a.device else []) + (["--quick"] if a.quick else [])
-                    + (["--full"] if a.full else []) + (["--threads", *map(str, a.threads)] if a.threads else []))
+                    + (["--no-paper"] if a.no_paper else [])
+                    + (["--sweep"] if a.sweep else []) + (["--threads", *map(str, a.threads)] if a.threads else []))
 
 
 def _settings(items) -> dict:
@@ -354,7 +355,10 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--repeats", type=_positive, default=10)
     b.add_argument("--device", help="auto, cpu, cuda, mps")
     b.add_argument("--quick", action="store_true", help="a few repeats, for a smoke test")
-    b.add_argument("--full", action="store_true", help="also time the paper preset (resnet50 at 224 px)")
+    b.add_argument("--no-paper", action="store_true", help="skip the paper's model (resnet50 at 224 px, about a "
+                   "minute on a CPU), on which the 1.10 step-ratio bound is checked")
+    b.add_argument("--sweep", action="store_true", help="also time variants of the cpu preset (narrower heads, "
+                   "larger images, resnet18): what sets the step ratio")
     b.add_argument("--threads", type=_positive, nargs="+", help="torch thread counts for the compact presets' step "
                    "comparison (default: the current count and 1)")
     b.set_defaults(func=cmd_bench)

@@ -94,9 +94,10 @@ def test_generate_tiny_is_idempotent(capsys):
 def test_bench_quick_writes_markdown(tmp_path, capsys):
     out = tmp_path / "bench.md"
     code = main(["bench", "--preset", "tiny", "--quick", "--out", str(out)])
-    assert code in (0, 1)  # 1 = ratio above 1.10, which a 2-repeat smoke run cannot judge
+    assert code == 0  # --quick does not time the paper's model, so there is no verdict to fail
     text = out.read_text()
     assert "Siamese step" in text and "torch" in text and "latency" in text
+    assert "did not time" in text and "extra (ms)" in text
     # one row per thread count asked for
     assert main(["bench", "--preset", "tiny", "--quick", "--threads", "1", "2", "--out", str(out)]) in (0, 1)
     rows = [line for line in out.read_text().splitlines() if line.startswith("| tiny |")]
@@ -141,6 +142,44 @@ def test_config_from_args_is_what_train_would_use():
     tiny = type(cfg).preset("tiny")
     assert cfg.diff(tiny) == {"terms": ("G+M", "G+C+R+M"), "pairs": ("random", "next"), "lr": (3e-4, tiny.lr),
                               "seed": (4, 0)}
+
+
+def _bench_module():
+    from rgsiam.cli import _benchmarks_module
+
+    return _benchmarks_module()
+
+
+def test_bench_verdict_is_on_the_paper_model():
+    mod = _bench_module()
+    row = dict(backbone="resnet50", image_size=224, batch_size=8, siamese_s=1.0, plain_s=1.0, cpu_ratio=1.0,
+               train_images_per_s=16.0)
+    compact = dict(row, backbone="compact", image_size=64, batch_size=32, siamese_s=0.06, plain_s=0.05,
+                   ratio=1.2, extra_ms=10.0)
+    for ratio, met in ((1.02, True), (1.10, True), (1.11, False)):
+        ok, text = mod.verdict({"steps": {"cpu": compact, "paper": dict(row, ratio=ratio)}})
+        assert ok is met and f"{ratio:.3f}" in text
+    ok, text = mod.verdict({"steps": {"cpu": compact}})
+    assert ok is None and "did not time" in text
+
+
+def test_bench_render_reports_extra_time_and_the_sweep():
+    mod = _bench_module()
+    base = dict(backbone="compact", image_size=64, batch_size=32, cpu_ratio=1.1, train_images_per_s=1000.0,
+                threads=2, amp=True, channels_last=True)
+    r = lambda s, p: dict(base, siamese_s=s, plain_s=p, ratio=s / p, extra_ms=1000 * (s - p))  # noqa: E731
+    machine = dict(preset="cpu", command="python -m rgsiam bench --preset cpu --sweep", date="2026-01-01", cpu="x",
+                   cores=2, threads=2, torch="2", python="3", platform="linux", device="cpu", amp=True,
+                   channels_last=True, backbone="compact", image_size=64, batch_size=32, num_workers=0, cache=True,
+                   load_start=0.1, load_end=0.2)
+    text = mod.render({"machine": machine, "steps": {"cpu": r(0.060, 0.050), "paper": dict(r(1.7, 1.65),
+                       backbone="resnet50")}, "sweep": {"compact, 128 px": r(0.141, 0.135),
+                       "compact, 64 px, hidden 128": r(0.055, 0.050)},
+                       "latency": {"latency_fp32_ms": 1.5}})
+    assert "| cpu | compact, 64, 32 | 2 | 0.0600 | 0.0500 | 10.0 | 1.200 |" in text
+    assert "ratio 1.030, within 1.10" in text and "adds 10.0-10.0 ms" in text
+    assert "| compact, 128 px | 135.0 | 6.0 | 1.044 |" in text
+    assert "from 10.0 to 5.0 ms (ratio 1.100)" in text and "(compact, 128 px, 135 ms) has ratio 1.044" in text
 
 
 def test_profile_overhead_lists_what_only_the_siamese_step_runs(capsys):
