@@ -209,15 +209,15 @@ def run_suite(preset: str = "cpu", seeds: int = 3, scenes: Sequence[str] = ("ind
     if only is not None:
         jobs = [j for j in jobs if run_id(*j) in only or j[1].key in only]
     jobs = jobs[i::n]
+    configs = [job_config(preset, kind, run, seed, root, overrides) for kind, run, seed in jobs]  # bad overrides fail here
     bar = None
     if progress:
         from tqdm.auto import tqdm
 
         bar = tqdm(total=len(jobs), desc=f"ablate {preset}", unit="run", position=0)
     try:
-        for kind, run, seed in jobs:
+        for (kind, run, seed), cfg in zip(jobs, configs):
             rid = run_id(kind, run, seed)
-            cfg = job_config(preset, kind, run, seed, root, overrides)
             rec = results["runs"].get(rid)
             if rec is None or not _same_config(rec["config"], cfg.to_dict()):
                 if bar is not None:

@@ -51,6 +51,8 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
+import numbers
 import os
 import tempfile
 from dataclasses import asdict, dataclass, fields
@@ -161,9 +163,52 @@ class Config:
     def __post_init__(self):
         if not isinstance(self.preset, str):  # the classmethod Config.preset shadows the field's default
             self.preset = "custom"
-        self.betas = tuple(float(b) for b in self.betas)
+        self._check_types()
         self.scene_params = dict(self.scene_params or {})
         self.validate()
+
+    _INTS = ("image_size", "resize", "num_workers", "hidden", "batch_size", "epochs", "max_steps", "eval_every",
+             "log_every", "seed")
+    _FLOATS = ("dropout", "alpha", "margin", "s_x", "s_q", "lr", "weight_decay")
+    _STRS = ("data", "scene", "scene_size", "pairs", "backbone", "terms", "metric", "device", "amp")
+
+    def _check_types(self) -> None:
+        """``ValueError`` for a value of the wrong kind (e.g. ``lr="abc"`` or ``epochs=2.5`` from a JSON file or
+        ``--set``); whole floats become ints, ints become floats, ``betas`` a tuple of two floats."""
+        def bad(name, want):
+            v = getattr(self, name)
+            return ValueError(f"{name} must be {want}; got {v!r} ({type(v).__name__})")
+
+        for name in self._INTS:
+            v = getattr(self, name)
+            if v is None and name == "max_steps":
+                continue
+            if isinstance(v, bool) or not isinstance(v, numbers.Real) or not math.isfinite(v) or v != int(v):
+                raise bad(name, "a whole number" + (" or None" if name == "max_steps" else ""))
+            setattr(self, name, int(v))
+        for name in self._FLOATS:
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, numbers.Real) or not math.isfinite(v):
+                raise bad(name, "a finite number")
+            setattr(self, name, float(v))
+        for name in self._STRS:
+            if not isinstance(getattr(self, name), str):
+                raise bad(name, "a string")
+        for name in ("root", "weights_path"):
+            if getattr(self, name) is not None and not isinstance(getattr(self, name), str):
+                raise bad(name, "a path string or None")
+        for name in ("cache", "pretrained"):
+            if not isinstance(getattr(self, name), bool):
+                raise bad(name, "true or false")
+        if self.channels_last is not None and not isinstance(self.channels_last, bool):
+            raise bad("channels_last", "true, false or None")
+        if not isinstance(self.scene_params, (dict, type(None))):
+            raise bad("scene_params", "a dict")
+        b = self.betas
+        if (not isinstance(b, (tuple, list)) or len(b) != 2
+                or not all(isinstance(x, numbers.Real) and not isinstance(x, bool) for x in b)):
+            raise bad("betas", "two numbers, e.g. [0.9, 0.999]")
+        self.betas = tuple(float(x) for x in b)
 
     # -- construction -------------------------------------------------------------------------------------
     @classmethod

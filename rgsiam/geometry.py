@@ -209,14 +209,15 @@ def position_error(x_pred: Tensor, x: Tensor) -> Tensor:
     _check_last(x_pred, 3, "x_pred")
     _check_last(x, 3, "x")
     _check_broadcast(x_pred, x, "x_pred", "x")
-    return torch.linalg.vector_norm(x_pred - x, dim=-1)
+    return torch.linalg.vector_norm((x_pred - x).to(_float_dtype(x_pred, x)), dim=-1)
 
 
 def rotation_error_deg(q_pred: Tensor, q: Tensor) -> Tensor:
     """Angle ``(...)`` in degrees of the rotation between ``q_pred`` and ``q`` ``(..., 4)``.
 
     ``2 * acos(clamp(|<q1, q2>|, 0, 1)) * 180 / pi`` after normalising both; ``q`` and ``-q`` give 0. Computed in
-    float64 (acos is ill-conditioned near 1) and returned in the input dtype. A zero quaternion has no
+    float64 (acos is ill-conditioned near 1) and returned in the inputs' floating dtype (the default one for
+    integer inputs). A zero quaternion has no
     orientation: its error is NaN, so that it cannot silently look accurate. Leading dimensions broadcast.
     """
     _check_last(q_pred, 4, "q_pred")
@@ -227,7 +228,14 @@ def rotation_error_deg(q_pred: Tensor, q: Tensor) -> Tensor:
     dot = (a * b).sum(-1).abs() / (na * nb)
     err = torch.rad2deg(2 * torch.acos(dot.clamp(0.0, 1.0)))
     err = torch.where((na > 0) & (nb > 0), err, torch.full_like(err, float("nan")))
-    return err.to(q_pred.dtype)
+    return err.to(_float_dtype(q_pred, q))
+
+
+def _float_dtype(a: Tensor, b: Tensor) -> torch.dtype:
+    """The floating dtype of an error between ``a`` and ``b``: their promoted dtype, or the default float dtype when
+    both are integer tensors (an error in degrees or metres is not a whole number)."""
+    dt = torch.promote_types(a.dtype, b.dtype)
+    return dt if dt.is_floating_point else torch.get_default_dtype()
 
 
 def quat_distance(q1: Tensor, q2: Tensor) -> Tensor:

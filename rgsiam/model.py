@@ -172,17 +172,17 @@ class SiameseNet(nn.Module):
     Args:
         backbone: ``"resnet50"`` (the paper's), ``"resnet34"``, ``"resnet18"`` or ``"compact"``.
         pretrained: ImageNet initialisation through torchvision's weights API (needs the weights file).
-        weights_path: a local backbone state dict, instead of downloading.
         hidden: width of the first fully connected layer of both units (1024 in the paper).
         dropout: dropout probability after that layer (0.2 in the paper).
+        weights_path: (keyword only) a local backbone state dict, instead of downloading.
 
     ``forward(img)`` -> ``PoseOut`` (one stream: the Testing phase). ``forward(img, img_ref)`` ->
     ``PairOut`` (training). ``forward(img, img_ref, img_neg)`` also returns the third stream ``neg`` (for the
     triplet loss). Images are (B, 3, H, W), ImageNet-normalised, any H, W >= 32.
     """
 
-    def __init__(self, backbone: str = "resnet50", pretrained: bool = False,
-                 weights_path: str | os.PathLike | None = None, hidden: int = 1024, dropout: float = 0.2):
+    def __init__(self, backbone: str = "resnet50", pretrained: bool = False, hidden: int = 1024,
+                 dropout: float = 0.2, *, weights_path: str | os.PathLike | None = None):
         super().__init__()
         self.backbone_name = backbone
         self.backbone, self.feat_dim = build_backbone(backbone, pretrained, weights_path)
@@ -198,8 +198,15 @@ class SiameseNet(nn.Module):
 
     def forward(self, img: Tensor, img_ref: Tensor | None = None, img_neg: Tensor | None = None):
         for t, n in ((img, "img"), (img_ref, "img_ref"), (img_neg, "img_neg")):
-            if t is not None and (t.dim() != 4 or t.shape[1] != 3):
+            if t is None:
+                continue
+            if not isinstance(t, Tensor):
+                raise TypeError(f"{n} must be a torch.Tensor of shape (B, 3, H, W), got {type(t).__name__}")
+            if t.dim() != 4 or t.shape[1] != 3:
                 raise ValueError(f"{n} must have shape (B, 3, H, W), got {tuple(t.shape)}")
+            if not t.is_floating_point():
+                raise TypeError(f"{n} has dtype {t.dtype}: the network takes float images, ImageNet-normalised "
+                                "(apply the dataset transforms, e.g. rgsiam.data.small_transforms, first)")
         if img_ref is None:
             if img_neg is not None:
                 raise ValueError("img_neg needs img_ref")

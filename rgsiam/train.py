@@ -118,8 +118,8 @@ def resolve_amp(amp: str, device: torch.device) -> bool:
         return False
     if amp == "bf16":
         return True
-    if device.type == "cuda":
-        return torch.cuda.is_bf16_supported()
+    if device.type == "cuda":  # native bf16 only (Ampere and later): older GPUs emulate it, slower than float32
+        return torch.cuda.is_bf16_supported(including_emulation=False)
     if device.type == "cpu":
         return cpu_has_native_bf16()
     return False
@@ -194,6 +194,12 @@ def _to_float(out):
     if isinstance(out, (PoseOut, PairOut)):
         return type(out)(*(_to_float(v) for v in out))
     return out
+
+
+def has_unused_parameters(terms: tuple[str, ...]) -> bool:
+    """Whether some parameters get no gradient with these loss ``terms`` (DDP must then look for them): the RPRU
+    without R; the GPRU with R alone (neither G nor C uses the global poses; M acts on backbone features)."""
+    return "R" not in terms or not {"G", "C"} & set(terms)
 
 
 class TrainStep(nn.Module):
@@ -471,9 +477,8 @@ def fit(cfg: Config, out_dir=None, resume: bool = False, progress: bool = True) 
         if world > 1:
             from torch.nn.parallel import DistributedDataParallel as DDP
 
-            # Without R the RPRU gets no gradient; DDP must then look for unused parameters.
             step_fn = DDP(step_fn, device_ids=[device.index] if device.type == "cuda" else None,
-                          find_unused_parameters="R" not in loss_fn.terms)
+                          find_unused_parameters=has_unused_parameters(loss_fn.terms))
 
         if main and out is not None:
             out.mkdir(parents=True, exist_ok=True)

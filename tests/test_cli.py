@@ -39,6 +39,8 @@ def test_every_subcommand_has_help(cmd, capsys):
     (["ablate", "--preset", "tiny", "--shard", "half"], "--shard must look like 0/2"),
     (["ablate", "--preset", "tiny", "--set", "alpha"], "--set takes KEY=VALUE"),
     (["ablate", "--preset", "tiny", "--set", "alfa=3"], "--set alfa: not a Config field"),
+    (["ablate", "--preset", "tiny", "--set", "lr=abc"], "lr must be a finite number; got 'abc'"),
+    (["ablate", "--preset", "tiny", "--set", "epochs=2.5"], "epochs must be a whole number"),
 ])
 def test_bad_arguments_give_one_line_and_exit_2(argv, message, capsys):
     with pytest.raises(SystemExit) as e:

@@ -28,6 +28,9 @@ def _pose_text(R, t):
     return "".join("\t".join(_fmt(v) for v in row) + "\t\n" for row in M)
 
 
+pytestmark = pytest.mark.filterwarnings("ignore:7-Scenes .* the official split has")
+
+
 @pytest.fixture
 def seven(tmp_path):
     """<tmp>/chess with seq-01 (3 frames), seq-02 (2 frames), seq-03 (2 frames); train 1,3 / test 2."""
@@ -63,6 +66,18 @@ def test_sevenscenes_reads_real_format(seven):
     assert item["seq"] == 1 and item["frame"] == 1 and item["path"] == tr.paths[1] and item["index"] == 1
 
 
+def test_sevenscenes_warns_when_a_known_scene_is_incomplete(seven):
+    root, _ = seven
+    with pytest.warns(UserWarning, match=r"chess/train: 5 frames, the official split has 4000"):
+        SevenScenes(root, "chess", "train")
+    (root / "chess").rename(root / "mychess")  # not one of the paper's scenes: no count to compare with
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert len(SevenScenes(root, "mychess", "train")) == 5
+
+
 def test_sevenscenes_cache(seven):
     root, _ = seven
     ds = SevenScenes(root, "chess", "train", cache=True).preload()
@@ -92,8 +107,11 @@ def test_sevenscenes_bad_splits(seven):
     (root / "chess/TestSplit.txt").write_text("sequence7\n")
     with pytest.raises(FileNotFoundError, match=r"line 1: sequence7"):
         SevenScenes(root, "chess", "test")
+    (root / "chess/seq-07.zip").write_bytes(b"PK")
+    with pytest.raises(FileNotFoundError, match=r"seq-07.zip is still zipped"):
+        SevenScenes(root, "chess", "test")
     (root / "chess/seq-07").mkdir()
-    with pytest.raises(ValueError, match="matches no frames"):
+    with pytest.raises(ValueError, match="seq-07 holds no frame"):
         SevenScenes(root, "chess", "test")
     with pytest.raises(ValueError, match="split"):
         SevenScenes(root, "chess", "val")

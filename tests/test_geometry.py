@@ -155,6 +155,13 @@ def test_position_error():
     assert torch.allclose(g.position_error(a, b), torch.tensor([5.0, 0.0]))
 
 
+def test_errors_of_integer_inputs_are_not_truncated():
+    assert torch.allclose(g.position_error(torch.tensor([3, 4, 0]), torch.tensor([0, 0, 1])), torch.tensor(26.0).sqrt())
+    err = g.rotation_error_deg(torch.tensor([2, 1, 0, 0]), torch.tensor([1, 0, 0, 0]))
+    assert err.dtype == torch.get_default_dtype() and abs(err.item() - 2 * math.degrees(math.atan(0.5))) < 1e-4
+    assert g.rotation_error_deg(torch.ones(4, dtype=torch.float64), torch.ones(4)).dtype == torch.float64
+
+
 def test_euler_matches_scipy_intrinsic_zyx():
     r, q = scipy_quats(seed=5)
     e = torch.tensor(r.as_euler("ZYX"))  # (yaw, pitch, roll)

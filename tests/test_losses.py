@@ -265,3 +265,9 @@ def test_bad_metric_and_shapes():
     with pytest.raises(ValueError, match="batch"):
         L.metric_distance_loss(torch.zeros(2, 4), torch.zeros(2, 4), torch.zeros(3, 3), torch.zeros(3, 4),
                                torch.zeros(3, 3), torch.zeros(3, 4))
+    with pytest.raises(ValueError, match="x and x_ref must have the same shape"):  # no silent broadcasting
+        L.metric_distance_loss(torch.zeros(2, 4), torch.zeros(2, 4), torch.zeros(2, 3), torch.zeros(2, 4),
+                               torch.zeros(1, 3), torch.zeros(1, 4))
+    with pytest.raises(ValueError, match="q_ref"):
+        L.metric_distance_loss(torch.zeros(2, 4), torch.zeros(2, 4), torch.zeros(2, 3), torch.zeros(2, 4),
+                               torch.zeros(2, 3), torch.zeros(1, 4))

@@ -138,3 +138,15 @@ def test_bad_inputs():
         m(torch.randn(2, 3, 32, 32), torch.randn(3, 3, 32, 32))
     with pytest.raises(ValueError, match="img_ref"):
         m(torch.randn(2, 3, 32, 32), None, torch.randn(2, 3, 32, 32))
+    with pytest.raises(TypeError, match="img must be a torch.Tensor"):
+        m(torch.randn(2, 3, 32, 32).numpy())
+    with pytest.raises(TypeError, match=r"img_ref has dtype torch.uint8: .*transforms"):
+        m(torch.randn(2, 3, 32, 32), torch.zeros(2, 3, 32, 32, dtype=torch.uint8))
+
+
+def test_signature_is_the_design_contract():
+    """DESIGN.md: SiameseNet(backbone, pretrained, hidden, dropout); weights_path only by keyword."""
+    m = SiameseNet("compact", False, 64, 0.5)
+    assert m.gpru.fc.out_features == 64 and m.rpru.drop.p == 0.5
+    with pytest.raises(TypeError):
+        SiameseNet("compact", False, 64, 0.5, "weights.pth")

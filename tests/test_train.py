@@ -143,6 +143,32 @@ def test_devices_and_precision():
     assert train.resolve_channels_last(False, cpu, True) is False
 
 
+def test_auto_bf16_on_cuda_needs_native_support(monkeypatch):
+    calls = []
+    monkeypatch.setattr(torch.cuda, "is_bf16_supported", lambda **kw: calls.append(kw) or False)
+    assert train.resolve_amp("auto", torch.device("cuda")) is False
+    assert calls == [{"including_emulation": False}]  # an emulating pre-Ampere GPU must not count
+
+
+@pytest.mark.parametrize("terms, unused", [("G+C+R+M", False), ("G+R", False), ("C+R", False), ("G", True),
+                                           ("G+C+M", True), ("R", True), ("R+M", True)])
+def test_ddp_knows_which_terms_leave_parameters_without_gradient(terms, unused):
+    from rgsiam.losses import parse_terms
+
+    assert train.has_unused_parameters(parse_terms(terms)) is unused
+    # check against autograd: which parameters get no gradient from a real loss with these terms
+    cfg = tiny(terms=terms)
+    model, loss_fn = train.build_model(cfg).train(), train.build_loss(cfg)
+    g = torch.Generator().manual_seed(0)
+    img, ref = torch.randn(4, 3, 32, 32, generator=g), torch.randn(4, 3, 32, 32, generator=g)
+    q = torch.nn.functional.normalize(torch.randn(4, 4, generator=g), dim=-1).abs()
+    batch = dict(x=torch.randn(4, 3, generator=g), q=q, x_ref=torch.randn(4, 3, generator=g), q_ref=q.flip(0),
+                 x_rel=torch.randn(4, 3, generator=g), q_rel=q)
+    total, _ = loss_fn(model(img, ref), batch)
+    total.backward()
+    assert any(p.grad is None for p in model.parameters()) is unused
+
+
 def test_epoch_sampler_splits_ranks_and_skips():
     full = list(train.EpochSampler(10, seed=1, epoch=2))
     assert sorted(full) == list(range(10)) and full != list(train.EpochSampler(10, seed=1, epoch=3))

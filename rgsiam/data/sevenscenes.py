@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 import re
+import warnings
 from pathlib import Path
 
 import torch
@@ -100,8 +101,12 @@ class SevenScenes(PoseDataset):
         for n, ln in read_split(split_file):
             d = self.scene_dir / f"seq-{n:02d}"
             if not d.is_dir():
-                raise FileNotFoundError(f"{split_file}, line {ln}: sequence{n} has no folder {d}")
+                zipped = d.with_name(d.name + ".zip")
+                hint = f" ({zipped.name} is still zipped: unzip it in {self.scene_dir})" if zipped.is_file() else ""
+                raise FileNotFoundError(f"{split_file}, line {ln}: sequence{n} has no folder {d}{hint}")
             files = sorted((int(m.group(1)), p) for p in d.iterdir() if (m := _FRAME.match(p.name)))
+            if not files:
+                raise ValueError(f"{d} holds no frame-*.pose.txt files (an empty or half-extracted sequence?)")
             for f, p in files:
                 mats.append(read_pose(p))
                 self.paths.append(f"{d.name}/frame-{f:06d}.color.png")
@@ -109,6 +114,11 @@ class SevenScenes(PoseDataset):
                 self.frame.append(f)
         if not self.paths:
             raise ValueError(f"{split_file}: the split matches no frames (no frame-*.pose.txt in its sequences)")
+        expected = SCENES.get(scene, (None, None))[split == "test"]
+        if expected is not None and len(self.paths) != expected:
+            warnings.warn(f"7-Scenes {scene}/{split}: {len(self.paths)} frames, the official split has {expected} "
+                          "(a sequence incomplete or missing?); results will not compare with published ones",
+                          stacklevel=2)
         M = torch.stack(mats)
         self.x = M[:, :3, 3].float()
         self.q = matrix_to_quat(M[:, :3, :3]).float()
