@@ -37,6 +37,8 @@ import json
 import math
 import os
 import random
+import signal
+import threading
 import time
 from pathlib import Path
 from typing import Any
@@ -196,6 +198,32 @@ def _to_float(out):
     return out
 
 
+class _DeferInterrupt:
+    """Hold a first Ctrl-C (SIGINT) until the block ends, so that a training step (forward with its BatchNorm
+    updates, backward, optimiser step, step counter, log entry) is never cut in half; it is raised as
+    ``KeyboardInterrupt`` once the block completes. A second Ctrl-C interrupts at once (a hung collective must
+    still be stoppable). A no-op outside the main thread, where Python cannot handle signals."""
+
+    def __enter__(self):
+        self.pending, self.old = False, None
+        if threading.current_thread() is threading.main_thread():
+            self.old = signal.getsignal(signal.SIGINT)
+            signal.signal(signal.SIGINT, self._handler)
+        return self
+
+    def _handler(self, signum, frame):
+        if self.pending:
+            raise KeyboardInterrupt
+        self.pending = True
+
+    def __exit__(self, exc_type, exc, tb):
+        if self.old is not None:
+            signal.signal(signal.SIGINT, self.old)
+        if self.pending and exc_type is None:
+            raise KeyboardInterrupt
+        return False
+
+
 def has_unused_parameters(terms: tuple[str, ...]) -> bool:
     """Whether some parameters get no gradient with these loss ``terms`` (DDP must then look for them): the RPRU
     without R; the GPRU with R alone (neither G nor C uses the global poses; M acts on backbone features)."""
@@ -294,7 +322,7 @@ def save_checkpoint(path, model: nn.Module, optimizer, loss_fn: nn.Module, cfg: 
         "optimizer": optimizer.state_dict() if optimizer is not None else None,
         "loss_fn": loss_fn.state_dict(),
         "rng": _rng_state(),
-        **state,
+        **state,  # may replace "rng" with a state captured earlier (fit's Ctrl-C path)
     }
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     try:
@@ -523,6 +551,7 @@ def fit(cfg: Config, out_dir=None, resume: bool = False, progress: bool = True) 
             return cfg.max_steps is not None and step >= cfg.max_steps
 
         metrics = None
+        rng_after_step = _rng_state() if out is not None else None  # the state at `step`, for Ctrl-C (below)
         model.train()
         t_start = time.perf_counter() - train_seconds
         try:
@@ -534,24 +563,26 @@ def fit(cfg: Config, out_dir=None, resume: bool = False, progress: bool = True) 
                     pin_memory=device.type == "cuda", persistent_workers=False,
                     generator=torch.Generator().manual_seed(1_000_003 * cfg.seed + epoch))
                 for batch in loader:
-                    batch = _to_device(batch, device, cl)
-                    total, parts = step_fn(batch)
-                    if not _all_finite(total, world):
-                        bad = {k: v for k, v in parts.items() if not math.isfinite(v)}
-                        where = f" ({last_path} holds the last good state)" if last_path else ""
-                        raise NonFiniteLossError(
-                            f"loss is {parts.get('total')} at epoch {epoch}, step {step + 1} (non-finite parts: "
-                            f"{', '.join(bad) or 'total'}); training stopped before this step changed any weight"
-                            f"{where}. Try a lower lr (now {cfg.lr:g}) or --amp off.")
-                    optimizer.zero_grad(set_to_none=True)
-                    total.backward()
-                    optimizer.step()
-                    step += 1
-                    epoch_step += 1
-                    train_seconds = time.perf_counter() - t_start
-                    if step % cfg.log_every == 0 and main:
-                        history["steps"].append({"step": step, "epoch": epoch, "lr": cfg.lr, **parts,
-                                                 "seconds": round(train_seconds, 3)})
+                    with _DeferInterrupt():  # a Ctrl-C during the step takes effect when the step is complete
+                        batch = _to_device(batch, device, cl)
+                        total, parts = step_fn(batch)
+                        if not _all_finite(total, world):
+                            bad = {k: v for k, v in parts.items() if not math.isfinite(v)}
+                            where = f" ({last_path} holds the last good state)" if last_path else ""
+                            raise NonFiniteLossError(
+                                f"loss is {parts.get('total')} at epoch {epoch}, step {step + 1} (non-finite parts: "
+                                f"{', '.join(bad) or 'total'}); training stopped before this step changed any weight"
+                                f"{where}. Try a lower lr (now {cfg.lr:g}) or --amp off.")
+                        optimizer.zero_grad(set_to_none=True)
+                        total.backward()
+                        optimizer.step()
+                        step += 1
+                        epoch_step += 1
+                        rng_after_step = _rng_state() if out is not None else None  # Ctrl-C saves this
+                        train_seconds = time.perf_counter() - t_start
+                        if step % cfg.log_every == 0 and main:
+                            history["steps"].append({"step": step, "epoch": epoch, "lr": cfg.lr, **parts,
+                                                     "seconds": round(train_seconds, 3)})
                     if bar is not None:
                         bar.update(1)
                         bar.set_postfix({k: f"{parts[k]:.3g}" for k in ("total", "L_x", "L_q", "L_metric",
@@ -568,8 +599,10 @@ def fit(cfg: Config, out_dir=None, resume: bool = False, progress: bool = True) 
                         write_history()
         except KeyboardInterrupt:
             # The last completed optimiser step is a consistent state: keep it, so --resume continues from here.
+            # The interrupted step had already drawn random numbers (its batch's crops, dropout): save the RNG
+            # state as it was right after the last completed step, so the resumed run draws them again.
             if main and out is not None:
-                save(last_path)
+                save(last_path, rng=rng_after_step)
                 write_history()
             raise
         finally:

@@ -71,7 +71,12 @@ def test_train_then_evaluate_tiny(tmp_path, capsys):
     assert main(["evaluate", "--checkpoint", str(out / "last.pt"), "--no-progress",
                  "--json", str(tmp_path / "m.json")]) == 0
     text = capsys.readouterr().out
-    assert "median_pos" in text and "| synthetic indoor |" in text and (tmp_path / "m.json").is_file()
+    assert "median_pos" in text and "| synthetic indoor |" in text
+    evaluated, trained = json.loads((tmp_path / "m.json").read_text()), json.loads((out / "metrics.json").read_text())
+    assert evaluated["median_pos"] == pytest.approx(trained["median_pos"], rel=1e-6)  # the same model, same split
+    from rgsiam.train import load_checkpoint
+
+    assert load_checkpoint(out / "last.pt")[2]["step"] == 5  # resumed from 3 up to --max-steps 5
     # resuming with another preset names the mismatch
     assert main(["train", "--preset", "cpu", "--out", str(out), "--resume", "--no-progress"]) == 2
     assert "preset: checkpoint 'tiny', this run 'cpu'" in capsys.readouterr().err
@@ -101,7 +106,7 @@ def test_bench_quick_writes_markdown(tmp_path, capsys):
     assert "Siamese step" in text and "torch" in text and "latency" in text
     assert "did not time" in text and "extra (ms)" in text
     # one row per thread count asked for
-    assert main(["bench", "--preset", "tiny", "--quick", "--threads", "1", "2", "--out", str(out)]) in (0, 1)
+    assert main(["bench", "--preset", "tiny", "--quick", "--threads", "1", "2", "--out", str(out)]) == 0
     rows = [line for line in out.read_text().splitlines() if line.startswith("| tiny |")]
     assert [r.split("|")[3].strip() for r in rows] == ["1", "2"]
 
@@ -198,3 +203,15 @@ def test_profile_overhead_lists_what_only_the_siamese_step_runs(capsys):
     # the dropout mask and the heads' matrix products exist only in the Siamese step
     rows = {line.split()[1]: line.split() for line in out.splitlines()[3:] if len(line.split()) >= 4}
     assert rows["aten::bernoulli_"][-1] == "0" and rows["aten::addmm"][-1] == "0"
+
+
+def test_ctrl_c_exits_130_and_says_how_to_resume(tmp_path, monkeypatch, capsys):
+    from rgsiam import train
+
+    def interrupted(*a, **k):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(train, "fit", interrupted)
+    code = main(["train", "--preset", "tiny", "--out", str(tmp_path / "run"), "--no-progress", "--device", "cpu"])
+    err = capsys.readouterr().err
+    assert code == 130 and "interrupted" in err and "--resume" in err and "Traceback" not in err

@@ -136,7 +136,6 @@ def test_aliasing_levels_repeat_objects():
 
 
 def test_textures_are_bundled_photographs():
-    pytest.importorskip("skimage")
     from rgsiam.data.textures import PHOTOS, photo, texture_sources
 
     src = texture_sources()

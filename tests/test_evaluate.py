@@ -4,6 +4,7 @@ import math
 import re
 from collections import namedtuple
 
+import numpy as np
 import pytest
 import torch
 from torch import nn
@@ -251,7 +252,7 @@ def test_paper_table_rows():
 
 @pytest.fixture(scope="module")
 def tiny_test_split():
-    data = pytest.importorskip("rgsiam.data")
+    from rgsiam import data
     return data.SyntheticScene("indoor", "tiny").dataset("test", transform=data.small_transforms(32, train=False))
 
 
@@ -264,6 +265,11 @@ def test_evaluate_real_siamese_net_on_synthetic_scene(tiny_test_split):
     res = ev.evaluate(net, tiny_test_split, batch_size=16)
     assert net.training and res["n"] == len(tiny_test_split) and res["n_nan"] == 0
     assert math.isfinite(res["median_pos"]) and 0 <= res["median_rot"] <= 180
+    from rgsiam.geometry import position_error, rotation_error_deg
+
+    P = res["pred"]
+    assert res["median_pos"] == pytest.approx(float(np.median(position_error(P["x_pred"], P["x"]).numpy())))
+    assert res["median_rot"] == pytest.approx(float(np.median(rotation_error_deg(P["q_pred"], P["q"]).numpy())))
     assert all(0.0 <= v <= 1.0 for v in res["within"].values())
     # a PairDataset gives the same single-stream predictions (its reference images are ignored)
     pred = ev.predict(net, PairDataset(tiny_test_split, "next"), batch_size=64)

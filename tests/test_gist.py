@@ -11,7 +11,7 @@ from rgsiam import gist as G
 
 def camera_crops():
     """Two crops of one photograph 3 pixels apart, and a crop of another photograph: (3, 1, 96, 96) in [0, 1]."""
-    skd = pytest.importorskip("skimage.data")
+    import skimage.data as skd  # a declared test dependency (requirements.txt)
     cam = torch.tensor(skd.camera(), dtype=torch.float32) / 255
     other = torch.tensor(skd.astronaut(), dtype=torch.float32).mean(-1) / 255
     a, b, c = cam[100:292, 150:342], cam[103:295, 150:342], other[50:242, 150:342]
@@ -164,7 +164,7 @@ def test_pair_similarity_next_pairs_are_more_alike_than_far_pairs():
 
 def test_next_pairs_are_more_similar_than_random_on_a_synthetic_scene():
     """The direction of tab:dataset_details (Next < Random) on the tiny synthetic indoor scene."""
-    data = pytest.importorskip("rgsiam.data")
+    from rgsiam import data
     base = data.SyntheticScene("indoor", "tiny").dataset("test")
     kw = dict(size=32, boundary=16)
     s_next = G.pair_similarity(base, "next", **kw)

@@ -123,11 +123,12 @@ def test_triplet_loss_by_hand_and_against_torch_where_they_agree():
     fn = torch.tensor([[0.0, 2], [0.0, 1]])
     # [1 - 4 + 0.5]_+ = 0 ; [4 - 1 + 0.5]_+ = 3.5 ; sum
     assert L.triplet_loss(fa, fp, fn, margin=0.5).item() == pytest.approx(3.5)
-    # torch's TripletMarginLoss uses unsquared distances and a mean: equal for one triplet with
-    # squared-distance margins when distances are 1-d... check the structural relation instead:
+    # a second case by hand, 3-d: pos = 1 + 1 = 2, neg = 4 + 0 + 1 = 5 -> [2 - 5 + 0.1]_+ = 0; swapped: [5 - 2 + 0.1] = 3.1
+    a, p, n = torch.tensor([[1.0, 0, 0]]), torch.tensor([[0.0, 1, 0]]), torch.tensor([[-1.0, 0, 1]])
+    assert L.triplet_loss(a, p, n, margin=0.1).item() == pytest.approx(0.0)
+    assert L.triplet_loss(a, n, p, margin=0.1).item() == pytest.approx(3.1)
+    # torch's TripletMarginLoss: unsquared distances (same sum over the batch here)
     d_pos, d_neg = (fa - fp).norm(dim=1), (fa - fn).norm(dim=1)
-    ours = torch.clamp(d_pos**2 - d_neg**2 + 0.5, min=0).sum()
-    assert L.triplet_loss(fa, fp, fn, 0.5).item() == pytest.approx(ours.item())
     tm = torch.nn.TripletMarginLoss(margin=0.5, p=2, eps=0.0, reduction="sum")
     assert tm(fa, fp, fn).item() == pytest.approx(torch.clamp(d_pos - d_neg + 0.5, min=0).sum().item())
 

@@ -175,7 +175,7 @@ def test_margin_figure():
 
 
 def test_pair_grid_on_a_real_pair_dataset():
-    data = pytest.importorskip("rgsiam.data")
+    from rgsiam import data
     base = data.SyntheticScene("indoor", "tiny").dataset("test", transform=data.small_transforms(32, train=False))
     pairs = data.PairDataset(base, "next")
     fig = plots.pair_grid(pairs, n=3)

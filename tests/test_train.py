@@ -41,6 +41,10 @@ def test_fit_returns_model_history_metrics(short_run):
     assert not r["model"].training
     files = {p.name for p in r["out_dir"].iterdir()}
     assert files == {"config.json", "history.json", "metrics.json", "last.pt", "best.pt"}
+    # best.pt is the evaluation with the lowest median position error (its state and its recorded value)
+    best_eval = min(evals, key=lambda e: e["median_pos"])
+    state = torch.load(r["out_dir"] / "best.pt", weights_only=True)
+    assert state["step"] == best_eval["step"] and state["best"] == best_eval["median_pos"]
 
 
 def test_optimizer_covers_loss_weights_without_decay():
@@ -103,6 +107,48 @@ def test_resume_reproduces_uninterrupted_losses(tmp_path):
         assert torch.equal(v, w), k
 
 
+@pytest.mark.parametrize("where, saved_step", [("forward", 4), ("loading", 3)])
+def test_ctrl_c_then_resume_reproduces_uninterrupted_run(tmp_path, monkeypatch, where, saved_step):
+    """A real SIGINT during step 4. In its forward pass (BatchNorm statistics already updated) the step is finished
+    first and last.pt holds step 4; while its batch is loading (crops already drawn) last.pt holds step 3 with the
+    RNG state of right after step 3. Either way --resume gives exactly the uninterrupted run: every logged step,
+    every evaluation, every weight and buffer."""
+    import signal
+
+    from rgsiam.data import PairDataset
+
+    cfg = tiny(epochs=2, pairs="random", eval_every=1)
+    full = train.fit(cfg, out_dir=tmp_path / "full", progress=False)
+    calls = {"n": 0}
+    if where == "forward":
+        orig, target = train.RGSiamLoss.forward, (train.RGSiamLoss, "forward")
+        at = 4  # the 4th loss call is step 4
+    else:
+        orig, target = PairDataset.__getitem__, (PairDataset, "__getitem__")
+        at = 3 * cfg.batch_size + 2  # the 3rd item of step 4's batch
+
+    def interrupting(self, *args):
+        calls["n"] += 1
+        if calls["n"] == at:
+            if where == "loading":
+                torch.rand(100)  # as the rest of the batch would: the resumed run must not see these draws
+            os.kill(os.getpid(), signal.SIGINT)
+        return orig(self, *args)
+
+    monkeypatch.setattr(*target, interrupting)
+    with pytest.raises(KeyboardInterrupt):
+        train.fit(cfg, out_dir=tmp_path / "cut", progress=False)
+    monkeypatch.setattr(*target, orig)
+    assert train.load_checkpoint(tmp_path / "cut" / "last.pt")[2]["step"] == saved_step
+    resumed = train.fit(cfg, out_dir=tmp_path / "cut", resume=True, progress=False)
+    untimed = lambda rows: [{k: v for k, v in r.items() if k != "seconds"} for r in rows]  # noqa: E731
+    assert untimed(resumed["history"]["steps"]) == untimed(full["history"]["steps"])
+    assert resumed["history"]["evals"] == full["history"]["evals"]
+    for (k, v), w in zip(full["model"].state_dict().items(), resumed["model"].state_dict().values()):
+        assert torch.equal(v, w), k
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # fit put the usual handler back
+
+
 def test_nan_loss_stops_with_message_and_keeps_last_good(tmp_path, monkeypatch):
     cfg = tiny(epochs=3)
     orig = train.RGSiamLoss.forward
@@ -126,19 +172,34 @@ def test_nan_loss_stops_with_message_and_keeps_last_good(tmp_path, monkeypatch):
     assert not list(tmp_path.glob(".*tmp"))
 
 
-def test_triplet_metric_feeds_a_negative_image():
-    r = train.fit(tiny(max_steps=2, metric="triplet", eval_every=0), progress=False)
-    assert "L_metric" in r["history"]["steps"][-1] and r["out_dir"] is None
+def test_triplet_metric_feeds_a_negative_image(monkeypatch):
+    sizes = []
+    orig = train.SiameseNet.forward
+
+    def spy(self, img, img_ref=None, img_neg=None):
+        sizes.append((img.shape[0], None if img_neg is None else img_neg.shape[0]))
+        return orig(self, img, img_ref, img_neg)
+
+    monkeypatch.setattr(train.SiameseNet, "forward", spy)
+    cfg = tiny(max_steps=2, metric="triplet", eval_every=0)
+    r = train.fit(cfg, progress=False)
+    assert sizes[:2] == [(cfg.batch_size, cfg.batch_size)] * 2  # three streams in both training steps
+    assert r["history"]["steps"][-1]["L_metric"] > 0 and r["out_dir"] is None
 
 
-def test_devices_and_precision():
+def test_devices_and_precision(monkeypatch):
     assert train.resolve_device("cpu").type == "cpu"
-    assert train.resolve_device("auto").type in ("cuda", "mps", "cpu")
+    want = "cuda" if torch.cuda.is_available() else "mps" if torch.backends.mps.is_available() else "cpu"
+    assert train.resolve_device("auto").type == want  # CUDA, then MPS, then CPU
     with pytest.raises(ValueError):
         train.resolve_device("tpu")
     cpu = torch.device("cpu")
     assert train.resolve_amp("off", cpu) is False and train.resolve_amp("bf16", cpu) is True
-    assert train.resolve_amp("auto", cpu) == train.cpu_has_native_bf16()
+    onednn = bool(torch.ops.mkldnn._is_mkldnn_bf16_supported())  # the build's oneDNN must have bf16 kernels too
+    for flags, native in (({"avx512_bf16"}, True), ({"amx_bf16", "amx_tile"}, True), ({"avx2", "avx512f"}, False)):
+        monkeypatch.setattr(train, "_cpu_flags", lambda f=flags: f)
+        want = native and onednn
+        assert train.cpu_has_native_bf16() is want and train.resolve_amp("auto", cpu) is want
     assert train.resolve_channels_last(None, cpu, False) is False
     assert train.resolve_channels_last(False, cpu, True) is False
 
@@ -175,6 +236,9 @@ def test_epoch_sampler_splits_ranks_and_skips():
     r0, r1 = list(train.EpochSampler(10, 1, 2, 0, 2)), list(train.EpochSampler(10, 1, 2, 1, 2))
     assert len(r0) == len(r1) == 5 and sorted(r0 + r1) == list(range(10))
     assert list(train.EpochSampler(10, 1, 2, skip=4)) == full[4:]
+    # n not a multiple of world: padded like DistributedSampler, every index seen, equal shares
+    a, b = list(train.EpochSampler(11, 1, 2, 0, 2)), list(train.EpochSampler(11, 1, 2, 1, 2))
+    assert len(a) == len(b) == 6 and set(a + b) == set(range(11))
 
 
 def _ddp_worker(rank, port, out):

@@ -7,10 +7,9 @@ matplotlib.use("Agg")
 import sys  # noqa: E402
 from pathlib import Path  # noqa: E402
 
+import ipywidgets  # noqa: E402,F401  (a declared dependency: fail, do not skip, without it)
 import matplotlib.pyplot as plt  # noqa: E402
 import pytest  # noqa: E402
-
-pytest.importorskip("ipywidgets")
 
 from rgsiam import widgets  # noqa: E402
 
