@@ -288,14 +288,21 @@ def _to_device(batch: dict, device: torch.device, channels_last: bool) -> dict:
 # ----------------------------------------------------------------------------------------------------------
 
 
-def _rng_state() -> dict:
-    np_state = np.random.get_state()
+def _rng_raw() -> tuple:
+    """The RNG states as the libraries return them (cheap enough to take after every training step)."""
+    cuda = torch.cuda.get_rng_state_all() if torch.cuda.is_available() else []
+    return torch.get_rng_state(), cuda, np.random.get_state(), random.getstate()
+
+
+def _rng_state(raw: tuple | None = None) -> dict:
+    """The RNG states (now, or ``raw`` from :func:`_rng_raw`) in plain types that ``weights_only`` loading accepts."""
+    t, cuda, np_state, py = raw if raw is not None else _rng_raw()
     return {
-        "torch": torch.get_rng_state(),
-        "cuda": [s for s in torch.cuda.get_rng_state_all()] if torch.cuda.is_available() else [],
+        "torch": t,
+        "cuda": list(cuda),
         "numpy": [np_state[0], torch.from_numpy(np_state[1].astype(np.int64)), int(np_state[2]), int(np_state[3]),
                   float(np_state[4])],
-        "python": [random.getstate()[0], list(random.getstate()[1]), random.getstate()[2]],
+        "python": [py[0], list(py[1]), py[2]],
     }
 
 
@@ -551,7 +558,7 @@ def fit(cfg: Config, out_dir=None, resume: bool = False, progress: bool = True) 
             return cfg.max_steps is not None and step >= cfg.max_steps
 
         metrics = None
-        rng_after_step = _rng_state() if out is not None else None  # the state at `step`, for Ctrl-C (below)
+        rng_after_step = _rng_raw() if out is not None else None  # the state at `step`, for Ctrl-C (below)
         model.train()
         t_start = time.perf_counter() - train_seconds
         try:
@@ -578,7 +585,7 @@ def fit(cfg: Config, out_dir=None, resume: bool = False, progress: bool = True) 
                         optimizer.step()
                         step += 1
                         epoch_step += 1
-                        rng_after_step = _rng_state() if out is not None else None  # Ctrl-C saves this
+                        rng_after_step = _rng_raw() if out is not None else None  # Ctrl-C saves this
                         train_seconds = time.perf_counter() - t_start
                         if step % cfg.log_every == 0 and main:
                             history["steps"].append({"step": step, "epoch": epoch, "lr": cfg.lr, **parts,
@@ -602,7 +609,7 @@ def fit(cfg: Config, out_dir=None, resume: bool = False, progress: bool = True) 
             # The interrupted step had already drawn random numbers (its batch's crops, dropout): save the RNG
             # state as it was right after the last completed step, so the resumed run draws them again.
             if main and out is not None:
-                save(last_path, rng=rng_after_step)
+                save(last_path, rng=_rng_state(rng_after_step))
                 write_history()
             raise
         finally:
