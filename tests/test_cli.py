@@ -90,12 +90,39 @@ def test_demo_tiny_prints_table_and_writes_figures(tmp_path, capsys):
         assert (tmp_path / name).is_file(), name
 
 
-def test_generate_tiny_is_idempotent(capsys):
-    # the default root (data/synthetic in a checkout), which the other tests already populated: no re-rendering
+def test_generate_tiny_is_idempotent(tmp_path, capsys):
     for _ in range(2):
-        assert main(["generate", "--scene", "all", "--size", "tiny"]) == 0
+        assert main(["generate", "--scene", "all", "--size", "tiny", "--root", str(tmp_path)]) == 0
+        if _ == 0:
+            first = {p: p.stat().st_mtime_ns for p in tmp_path.rglob("*") if p.is_file()}
     lines = capsys.readouterr().out.splitlines()
     assert len(lines) == 4 and lines[0].split()[2] == lines[2].split()[2]  # same folder both times
+    assert {p: p.stat().st_mtime_ns for p in tmp_path.rglob("*") if p.is_file()} == first  # nothing re-rendered
+
+
+def test_similarity_prints_the_papers_table(capsys):
+    assert main(["similarity", "--size", "tiny", "--scenes", "indoor", "--no-progress"]) == 0
+    out = capsys.readouterr().out
+    rows = [line for line in out.splitlines() if line.startswith("|") and "indoor" in line.lower()]
+    assert len(rows) == 1, out
+    nums = [float(t) for t in rows[0].replace("|", " ").split() if t.replace(".", "", 1).isdigit() and "." in t]
+    assert nums, rows  # GIST distances are printed
+
+
+def test_diverged_run_is_one_line_and_debug_shows_the_traceback(tmp_path, monkeypatch, capsys):
+    from rgsiam import train
+
+    def diverged(*a, **k):
+        raise train.NonFiniteLossError("loss is nan at epoch 0, step 1")
+
+    monkeypatch.setattr(train, "fit", diverged)
+    argv = ["train", "--preset", "tiny", "--out", str(tmp_path / "run"), "--no-progress"]
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "loss is nan" in err
+    monkeypatch.setenv("RGSIAM_DEBUG", "1")
+    with pytest.raises(train.NonFiniteLossError):
+        main(argv)
 
 
 def test_bench_quick_writes_markdown(tmp_path, capsys):

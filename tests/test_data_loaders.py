@@ -88,6 +88,15 @@ def test_sevenscenes_cache(seven):
     assert small[1]["image"].shape == (3, 3, 4)
 
 
+def test_bad_cache_settings(seven):
+    root, _ = seven
+    for bad in (0, -3, "yes", 2.5):
+        with pytest.raises(ValueError, match="cache must be True, False or a positive"):
+            SevenScenes(root, "chess", "train", cache=bad)
+    with pytest.raises(ValueError, match=r"preload\(\) needs the dataset built with cache=True"):
+        SevenScenes(root, "chess", "train").preload()
+
+
 @pytest.mark.parametrize("case", ["root", "scene"])
 def test_sevenscenes_missing_folders(seven, case):
     root, _ = seven
@@ -124,6 +133,7 @@ def test_sevenscenes_bad_splits(seven):
     ("1\t0\t0\t0\n0\t1\t0\t0\n0\t0\tx1\t0\n0\t0\t0\t1\n", "line 3: cannot read"),
     ("1\t0\t0\t0\n0\t1.01\t0\t0\n0\t0\t1\t0\n0\t0\t0\t1\n", "not orthonormal"),
     ("-1\t0\t0\t0\n0\t1\t0\t0\n0\t0\t1\t0\n0\t0\t0\t1\n", "reflection"),
+    ("1\t0\t0\t0\n0\t1\t0\t0\n0\t0\t1\t0\n0\t0\t1\t1\n", "line 4: last row of a rigid pose must be 0 0 0 1"),
 ])
 def test_bad_pose_files(tmp_path, text, match):
     p = tmp_path / "frame-000000.pose.txt"
@@ -181,6 +191,9 @@ def test_cambridge_reads_real_format(cambridge):
     assert np.allclose(tr.q[0].numpy(), -q[0], atol=1e-5)
     assert np.allclose(tr.q[1].numpy(), q[1] * np.sign(q[1][0]), atol=1e-5)
     assert tr[2]["image"].shape == (3, 6, 10)
+    # max_position drops rows whose |XYZ| is larger (absurd SfM positions); here |(20, -3.5, 1.7)| = 20.4
+    near = Cambridge(root, "ShopFacade", "train", max_position=15)
+    assert near.paths == tr.paths[:2] and torch.equal(near.x, tr.x[:2])
 
 
 @pytest.mark.parametrize("body,match", [

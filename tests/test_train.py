@@ -149,6 +149,29 @@ def test_ctrl_c_then_resume_reproduces_uninterrupted_run(tmp_path, monkeypatch, 
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # fit put the usual handler back
 
 
+def test_resume_edge_cases(tmp_path, monkeypatch):
+    cfg = tiny(max_steps=4, eval_every=0)
+    with pytest.raises(ValueError, match="needs out_dir"):
+        train.fit(cfg, resume=True, progress=False)
+    first = train.fit(cfg, out_dir=tmp_path / "run", resume=True, progress=False)  # no last.pt yet: a fresh start
+    assert first["metrics"]["steps"] == 4
+    # resuming a finished run trains nothing and reports the same metrics
+    calls = {"n": 0}
+    orig = train.RGSiamLoss.forward
+
+    def counting(self, *a):
+        calls["n"] += 1
+        return orig(self, *a)
+
+    monkeypatch.setattr(train.RGSiamLoss, "forward", counting)
+    again = train.fit(cfg, out_dir=tmp_path / "run", resume=True, progress=False)
+    assert calls["n"] == 0 and again["metrics"]["median_pos"] == first["metrics"]["median_pos"]
+    # a longer budget continues from the saved step
+    longer = train.fit(cfg.replace(max_steps=6), out_dir=tmp_path / "run", resume=True, progress=False)
+    assert calls["n"] == 2 and longer["metrics"]["steps"] == 6
+    assert [s["step"] for s in longer["history"]["steps"]] == list(range(1, 7))
+
+
 def test_nan_loss_stops_with_message_and_keeps_last_good(tmp_path, monkeypatch):
     cfg = tiny(epochs=3)
     orig = train.RGSiamLoss.forward
@@ -241,24 +264,25 @@ def test_epoch_sampler_splits_ranks_and_skips():
     assert len(a) == len(b) == 6 and set(a + b) == set(range(11))
 
 
-def _ddp_worker(rank, port, out):
+def _ddp_worker(rank, port, out, terms):
     torch.set_num_threads(1)
     os.environ.update(MASTER_ADDR="127.0.0.1", MASTER_PORT=str(port), RANK=str(rank), WORLD_SIZE="2",
                       LOCAL_RANK=str(rank))
-    r = train.fit(tiny(max_steps=3, eval_every=0, terms="G+C"), out_dir=out, progress=False)
+    r = train.fit(tiny(max_steps=3, eval_every=0, terms=terms), out_dir=out, progress=False)
     params = {k: v.detach() for k, v in r["model"].named_parameters()}
     params.update({f"loss.{k}": v.detach() for k, v in r["loss_fn"].named_parameters()})
     torch.save(params, os.path.join(out, f"rank{rank}.pt"))
 
 
-def test_ddp_two_cpu_ranks_end_with_identical_weights(tmp_path):
+@pytest.mark.parametrize("terms", ["G+C+R+M", "G+C"])  # every head used; the RPRU unused (find_unused_parameters)
+def test_ddp_two_cpu_ranks_end_with_identical_weights(tmp_path, terms):
     import torch.multiprocessing as mp
 
     train.build_datasets(tiny())  # generate the scene once, before two processes race for it
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
-    mp.spawn(_ddp_worker, args=(port, str(tmp_path)), nprocs=2)
+    mp.spawn(_ddp_worker, args=(port, str(tmp_path), terms), nprocs=2)
     a, b = (torch.load(tmp_path / f"rank{r}.pt", weights_only=True) for r in (0, 1))
     assert a.keys() == b.keys() and "loss.weighting.s_x" in a
     for k in a:
