@@ -258,8 +258,9 @@ def render(results: dict) -> str:
                   f"model: its whole backbone step takes {min(r['plain_s'] for r in compact) * 1000:.0f}-"
                   f"{max(r['plain_s'] for r in compact) * 1000:.0f} ms, and the Siamese step adds {lo:.1f}-{hi:.1f} ms "
                   "to it (the GPRU and RPRU forward and backward, dropout's random masks, the losses' autograd graph, "
-                  "Adam over the heads; `python benchmarks/profile_overhead.py` lists them by operator), so its "
-                  "ratios are above the bound.", ""]
+                  "Adam over the heads; `python benchmarks/profile_overhead.py` lists them by operator): ratios "
+                  f"{min(r['ratio'] for r in compact):.2f}-{max(r['ratio'] for r in compact):.2f}"
+                  f"{', above the bound' if all(r['ratio'] > BOUND for r in compact) else ''}.", ""]
     if results.get("sweep"):
         lines += ["What sets the ratio (`--sweep`: variants of the cpu preset, same thread count):", "",
                   "| variant | plain backbone step (ms) | extra (ms) | ratio |", "|:---|---:|---:|---:|"]

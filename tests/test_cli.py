@@ -211,7 +211,7 @@ def test_bench_render_reports_extra_time_and_the_sweep():
                        "compact, 64 px, hidden 128": r(0.055, 0.050)},
                        "latency": {"latency_fp32_ms": 1.5}})
     assert "| cpu | compact, 64, 32 | 2 | 0.0600 | 0.0500 | 10.0 | 1.200 |" in text
-    assert "ratio 1.030, within 1.10" in text and "adds 10.0-10.0 ms" in text
+    assert "ratio 1.030, within 1.10" in text and "adds 10.0-10.0 ms" in text and "ratios 1.20-1.20, above" in text
     assert "| compact, 128 px | 135.0 | 6.0 | 1.044 |" in text
     assert "from 10.0 to 5.0 ms (ratio 1.100)" in text and "(compact, 128 px, 135 ms) has ratio 1.044" in text
 
