@@ -207,7 +207,8 @@ class _DeferInterrupt:
     def __enter__(self):
         self.pending, self.old = False, None
         if threading.current_thread() is threading.main_thread():
-            self.old = signal.getsignal(signal.SIGINT)
+            # getsignal gives None for a handler not set from Python: put Python's default back then
+            self.old = signal.getsignal(signal.SIGINT) or signal.default_int_handler
             signal.signal(signal.SIGINT, self._handler)
         return self
 
