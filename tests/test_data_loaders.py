@@ -211,6 +211,15 @@ def test_cambridge_bad_rows(cambridge, body, match):
     assert "dataset_train.txt" in str(e.value)
 
 
+def test_cambridge_names_without_numbers(cambridge):
+    """Folders without digits are numbered in order of appearance; a file name without digits takes its line."""
+    root, _ = cambridge
+    rows = ["east/photo.png 1 2 3 1 0 0 0", "west/a.png 1 2 3 1 0 0 0", "east/b7.png 1 2 3 1 0 0 0", "top.png 1 2 3 1 0 0 0"]
+    (root / "ShopFacade/dataset_train.txt").write_text(HEADER + "\n".join(rows) + "\n")
+    ds = Cambridge(root, "ShopFacade", "train")
+    assert ds.seq == [1, 2, 1, 3] and ds.frame == [4, 5, 7, 7]  # HEADER is 3 lines: rows start on line 4
+
+
 def test_windows_line_endings_bom_and_stray_bytes(cambridge, seven):
     root, _ = cambridge
     f = root / "ShopFacade/dataset_train.txt"
