@@ -217,8 +217,8 @@ def rotation_error_deg(q_pred: Tensor, q: Tensor) -> Tensor:
 
     ``2 * acos(clamp(|<q1, q2>|, 0, 1)) * 180 / pi`` after normalising both; ``q`` and ``-q`` give 0. Computed in
     float64 (acos is ill-conditioned near 1) and returned in the inputs' floating dtype (the default one for
-    integer inputs). A zero quaternion has no
-    orientation: its error is NaN, so that it cannot silently look accurate. Leading dimensions broadcast.
+    integer inputs). A zero quaternion has no orientation: its error is NaN, so that it cannot silently look
+    accurate. Leading dimensions broadcast.
     """
     _check_last(q_pred, 4, "q_pred")
     _check_last(q, 4, "q")

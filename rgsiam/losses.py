@@ -148,8 +148,7 @@ def metric_distance_loss(f: Tensor, f_ref: Tensor, x: Tensor, q: Tensor, x_ref: 
     _check_pose(x_ref, q_ref, "x_ref", "q_ref")
     if x.shape[0] != f.shape[0]:
         raise ValueError(f"features {tuple(f.shape)} and poses {tuple(x.shape)} have different batch sizes")
-    _check_same(x, x_ref, "x", "x_ref")
-    _check_same(q, q_ref, "q", "q_ref")
+    _check_same(x, x_ref, "x", "x_ref")  # with the two _check_pose calls, q and q_ref then match too
     d_q = quat_distance(q, q_ref)  # sign-invariant: q and -q are one rotation
     margin = _l2(x, x_ref) + alpha * d_q
     hinge = torch.clamp(margin - _l2(f, f_ref), min=0)
