@@ -4,11 +4,20 @@ Each function returns an ``ipywidgets.VBox`` (controls, a text panel, an output 
 when it is the last expression of a cell. The box also carries plain Python attributes so code and tests can
 drive it without a browser: ``box.controls`` (name -> widget), ``box.figure`` (the latest Figure), ``box.info``
 (the latest text), ``box.n_updates`` and ``box.update()``. Changing a control's ``value`` redraws at once.
+
+Saved notebooks open clean: an explorer displays as one output whose bundle holds the widget view and a static
+PNG of its initial figure (``box.static_png``), and no ``text/plain``. JupyterLab renders the live widget when
+the kernel (or trusted saved widget state) has the model; an untrusted notebook, GitHub or nbviewer picks the
+PNG, the richest safe type, instead of the widget's raw ``VBox(children=...)`` text. Strict nbval skips both
+the widget-view and image/png types, so the cell's stored output and a fresh run compare equal.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping
+
+import base64
+import io
 
 import ipywidgets as W
 import matplotlib.pyplot as plt
@@ -18,19 +27,40 @@ from IPython.display import display
 from rgsiam import plots
 from rgsiam.geometry import euler_to_quat, gimbal_lock_demo, quat_to_euler, quat_to_matrix
 
-__all__ = ["orientation_explorer", "margin_explorer", "pair_browser", "trajectory_viewer"]
+__all__ = ["Explorer", "orientation_explorer", "margin_explorer", "pair_browser", "trajectory_viewer"]
 
 
-def _explorer(controls: Mapping[str, W.Widget], render: Callable[..., tuple], title: str = "") -> W.VBox:
-    """A VBox that calls ``render(**values) -> (figure, text)`` now and whenever a control's value changes."""
+class Explorer(W.VBox):
+    """A VBox displayed as the widget view plus a static PNG of its first figure (no text/plain)."""
+
+    static_png: bytes = b""
+
+    def _repr_mimebundle_(self, **kwargs):
+        data = super()._repr_mimebundle_(**kwargs) or {}
+        data.pop("text/plain", None)
+        if self.static_png:
+            data["image/png"] = base64.b64encode(self.static_png).decode("ascii")
+        return data
+
+
+def _png(fig) -> bytes:
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=72)
+    return buf.getvalue()
+
+
+def _explorer(controls: Mapping[str, W.Widget], render: Callable[..., tuple], title: str = "") -> Explorer:
+    """An Explorer that calls ``render(**values) -> (figure, text)`` now and whenever a control's value changes."""
     out, text = W.Output(), W.HTML()
     children = ([W.HTML(f"<b>{title}</b>")] if title else []) + [*controls.values(), text, out]
-    box = W.VBox(children)
+    box = Explorer(children)
     box.controls, box.figure, box.info, box.n_updates = dict(controls), None, "", 0
 
     def update(_change=None):
         fig, info = render(**{k: c.value for k, c in controls.items()})
         box.figure, box.info = fig, info
+        if not box.static_png:
+            box.static_png = _png(fig)
         text.value = f"<pre>{info}</pre>"
         with out:
             out.clear_output(wait=True)
@@ -54,7 +84,7 @@ def _fmt_matrix(R: torch.Tensor) -> str:
     return "\n".join("  [" + "  ".join(f"{v:+.3f}" for v in row) + "]" for row in R.tolist())
 
 
-def orientation_explorer(yaw: float = 30.0, pitch: float = 20.0, roll: float = 10.0) -> W.VBox:
+def orientation_explorer(yaw: float = 30.0, pitch: float = 20.0, roll: float = 10.0) -> Explorer:
     """Euler sliders (degrees; intrinsic Z-Y'-X'' as :func:`rgsiam.geometry.euler_to_quat`) driving a camera
     frustum, with the quaternion (w, x, y, z), the rotation matrix, and the Euler angles read back. At
     pitch = +-90 the read-back differs from the sliders (gimbal lock: yaw and roll turn about one axis) and the
@@ -80,7 +110,7 @@ def orientation_explorer(yaw: float = 30.0, pitch: float = 20.0, roll: float = 1
     return _explorer(controls, render, "Orientation explorer")
 
 
-def margin_explorer(alpha: float = 10.0, d_x: float = 0.1, d_q: float = 0.05, d_max: float = 3.0) -> W.VBox:
+def margin_explorer(alpha: float = 10.0, d_x: float = 0.1, d_q: float = 0.05, d_max: float = 3.0) -> Explorer:
     """Sliders for ``alpha`` and the pair's pose distances ``d_x`` (m), ``d_q`` (quaternion distance) against the
     MDLoss hinge ``max(d_x + alpha d_q - d, 0)^2`` as a function of the feature distance ``d``
     (eq. e:metric_distance_loss)."""
@@ -106,7 +136,7 @@ def _index_slider(n: int, value: int, name: str, label: str, empty_message: str)
                        layout=W.Layout(width="420px"))
 
 
-def pair_browser(pair_dataset, index: int = 0) -> W.VBox:
+def pair_browser(pair_dataset, index: int = 0) -> Explorer:
     """A slider over a PairDataset's indices showing the current and reference images (:func:`plots.pair_grid`)
     and their relative pose (eq. e:rel_pos, e:rel_ort)."""
     controls = {"index": _index_slider(len(pair_dataset), index, "index", "pair", "pair_browser: the dataset is empty")}
@@ -125,7 +155,7 @@ def pair_browser(pair_dataset, index: int = 0) -> W.VBox:
     return _explorer(controls, render, "Pair browser")
 
 
-def trajectory_viewer(pred: Mapping, frame: int = 0, dims=None) -> W.VBox:
+def trajectory_viewer(pred: Mapping, frame: int = 0, dims=None) -> Explorer:
     """A slider over the frames of a prediction dict (:func:`rgsiam.evaluate.predict`) showing the top-down
     trajectory (:func:`plots.trajectory_topdown`) with the selected frame and its errors."""
     if not isinstance(pred, Mapping) or "x_pred" not in pred or "x" not in pred:

@@ -67,3 +67,17 @@ def test_trajectory_viewer():
         widgets.trajectory_viewer({"x": [1]})
     with pytest.raises(ValueError):
         widgets.trajectory_viewer(pred, frame=20)
+
+
+def test_explorer_displays_a_static_png_and_no_text_repr():
+    """A saved notebook shows the explorer's first figure (a safe PNG), never the widget's VBox(...) text."""
+    import base64
+
+    box = widgets.orientation_explorer()
+    first = box.static_png
+    assert first.startswith(b"\x89PNG")
+    data = box._repr_mimebundle_()
+    assert set(data) == {"application/vnd.jupyter.widget-view+json", "image/png"}
+    assert base64.b64decode(data["image/png"]) == first
+    box.controls["yaw"].value = 0.0  # a redraw keeps the initial static figure
+    assert box.static_png == first
