@@ -46,12 +46,20 @@ def register(exercise_id: str, notebook: str, kind: str, statement: str) -> Call
     return wrap
 
 
+def _stub_code(fn: Callable) -> bool:
+    """Without source: True if ``fn``'s bytecode is that of a body that only returns None (``...``)."""
+    def stub(*args, **kwargs):
+        ...
+    code = getattr(fn, "__code__", None)
+    return code is not None and code.co_code == stub.__code__.co_code and not code.co_names
+
+
 def _stub_body(fn: Callable) -> bool:
     """True if ``fn``'s body is only a docstring, ``...``, ``pass`` or ``raise NotImplementedError``."""
     try:
         tree = ast.parse(textwrap.dedent(inspect.getsource(fn)))
     except (OSError, TypeError, SyntaxError, IndentationError):
-        return False
+        return _stub_code(fn)
     node = tree.body[0] if tree.body else None
     if not isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
         return False
@@ -109,6 +117,576 @@ def check(exercise_id: str, answer: Any) -> bool:
 
 
 # ---- notebooks 01-05 ----
+# Shared helpers (also for 06-10): fixed inputs, tolerant number parsing, comparing a student's function.
+
+
+def _number(answer: Any) -> float:
+    """``answer`` as a float (a number, a 0-d tensor or array); ValueError with a one-line message otherwise."""
+    if isinstance(answer, bool):
+        raise ValueError("expected a number, got True/False")
+    try:
+        return float(answer)
+    except (TypeError, ValueError):
+        raise ValueError(f"expected a number, got {type(answer).__name__} {answer!r:.40}") from None
+
+
+def _numbers(answer: Any, n: int) -> list[float]:
+    """``answer`` as ``n`` floats (a tuple, list, tensor or array of length ``n``)."""
+    try:
+        values = [float(v) for v in (answer.tolist() if hasattr(answer, "tolist") else answer)]
+    except (TypeError, ValueError):
+        raise ValueError(f"expected {n} numbers, got {type(answer).__name__} {answer!r:.40}") from None
+    if len(values) != n:
+        raise ValueError(f"expected {n} numbers, got {len(values)}")
+    return values
+
+
+def _close(a: float, b: float, tol: float) -> bool:
+    return abs(a - b) <= tol
+
+
+def _rand_quats(n: int, seed: int):
+    """``n`` random unit quaternions (float64) with w >= 0, plus edge cases: identity, an antipodal pair, a 180°
+    rotation (w = 0) and a near-identical pair."""
+    import torch
+
+    from rgsiam import geometry as G
+
+    g = torch.Generator().manual_seed(seed)
+    q = G.qhemisphere(G.qnormalize(torch.randn(n, 4, generator=g, dtype=torch.float64)))
+    edge = torch.tensor([[1.0, 0, 0, 0], [0.5, 0.5, -0.5, 0.5], [-0.5, -0.5, 0.5, -0.5], [0.0, 0.0, 0.6, 0.8],
+                         [0.7071067811865476, 0.7071067811865475, 0, 0]], dtype=torch.float64)
+    return torch.cat((q, edge))
+
+
+def _as_tuple(out: Any, n: int, what: str) -> tuple:
+    if not isinstance(out, (tuple, list)) or len(out) != n:
+        raise ValueError(f"{what} must return a tuple of {n} tensors, got {type(out).__name__}")
+    return tuple(out)
+
+
+def _tensor_like(out: Any, shape: tuple, what: str):
+    import torch
+
+    if not isinstance(out, torch.Tensor):
+        raise ValueError(f"{what} must return a torch.Tensor, got {type(out).__name__}")
+    if tuple(out.shape) != tuple(shape):
+        raise ValueError(f"{what} returned shape {tuple(out.shape)}, expected {tuple(shape)}")
+    return out
+
+
+def _gradcheck(fn: Callable, inputs: tuple) -> Optional[str]:
+    """None if ``fn``'s float64 gradients match finite differences, else a one-line hint."""
+    import torch
+
+    inputs = tuple(t.detach().clone().requires_grad_(True) for t in inputs)
+    try:
+        ok = torch.autograd.gradcheck(fn, inputs, eps=1e-6, atol=1e-5, raise_exception=False)
+    except RuntimeError as e:  # e.g. an output that does not depend on the inputs, or a detached tensor
+        return f"gradcheck failed ({_one_line(e)[:80]}): keep every step a differentiable torch operation"
+    return None if ok else ("the values match but the gradients do not (gradcheck): avoid .detach(), .item(), "
+                            "numpy and in-place edits")
+
+
+# -- 01 pose representation --
+
+
+@register("01.1", "01_pose_representation", "value",
+          "Angle (degrees) of the rotation qmul(qz90, qx90): 90° about x, then 90° about z.")
+def _check_01_1(answer: Any) -> Optional[str]:
+    import math
+
+    import torch
+
+    from rgsiam import geometry as G
+
+    qx = G.axis_angle_to_quat(torch.tensor([math.pi / 2, 0.0, 0.0], dtype=torch.float64))
+    qz = G.axis_angle_to_quat(torch.tensor([0.0, 0.0, math.pi / 2], dtype=torch.float64))
+    ref = math.degrees(G.quat_to_axis_angle(G.qmul(qz, qx)).norm().item())
+    a = _number(answer)
+    if _close(a, ref, 0.1):
+        return None
+    if _close(a, 180.0, 0.1):
+        return "two 90° turns do not add up to 180° unless they share an axis: compute qmul(qz90, qx90) and read its angle"
+    if _close(a, math.degrees(2 * math.pi) - ref, 0.1):
+        return "that is 360° minus the angle: take the angle in [0°, 180°], 2 acos(|w|)"
+    return "not this angle: the angle of a unit quaternion is 2 acos(|w|); here w = 0.5"
+
+
+@register("01.2", "01_pose_representation", "value",
+          "A paper reports a median orientation error of 4.3° computed with PoseNet's script (no factor 2): the true median?")
+def _check_01_2(answer: Any) -> Optional[str]:
+    ref = 2 * 4.3  # the script computes acos(|<q1, q2>|): half the rotation angle, so every error is halved
+    a = _number(answer)
+    if _close(a, ref, 0.05):
+        return None
+    if _close(a, 4.3 / 2, 0.05):
+        return "the script already halves the angle (it omits the 2 of 2 acos|<q1, q2>|): undo it the other way"
+    if _close(a, 4.3, 0.05):
+        return "the script misses the factor 2 of 2 acos(|<q1, q2>|), so its number is not the true angle"
+    return "the script computes acos(|<q1, q2>|) instead of 2 acos(|<q1, q2>|); the median scales with it"
+
+
+@register("01.3", "01_pose_representation", "value",
+          "At pitch 90°, the roll (degrees) that with yaw 0 gives the same camera as (yaw, pitch, roll) = (30°, 90°, 10°).")
+def _check_01_3(answer: Any) -> Optional[str]:
+    import torch
+
+    from rgsiam import geometry as G
+
+    a = _number(answer)
+    e = torch.deg2rad(torch.tensor([[0.0, 90.0, a], [30.0, 90.0, 10.0]], dtype=torch.float64))
+    R = G.euler_to_matrix(e)
+    if torch.allclose(R[0], R[1], atol=1e-6):
+        return None
+    if _close(a, 40.0, 0.1):
+        return "at pitch +90° yaw and roll cancel rather than add (roll - yaw stays fixed): check the sign"
+    return "at pitch ±90° only one combination of yaw and roll matters (see the shift column of the table)"
+
+
+@register("01.4", "01_pose_representation", "implement",
+          "Write hamilton(a, b): the Hamilton product a * b of (..., 4) quaternions (w, x, y, z).")
+def _check_01_4(fn: Any) -> Optional[str]:
+    import torch
+
+    from rgsiam import geometry as G
+
+    if not callable(fn):
+        return "the answer is a function: def hamilton(a, b): ... returning a (..., 4) tensor"
+    g = torch.Generator().manual_seed(14)
+    a = torch.cat((torch.randn(6, 4, generator=g, dtype=torch.float64), _rand_quats(3, 1)[:5]))
+    b = torch.cat((torch.randn(6, 4, generator=g, dtype=torch.float64), _rand_quats(3, 2)[:5]))
+    b[-1] = -a[-1]                     # an antipodal pair
+    a[0] = 0.0                         # a zero quaternion: the product is zero
+    ref = G.qmul(a, b)
+    out = _tensor_like(fn(a, b), ref.shape, "hamilton(a, b)")
+    if torch.allclose(out, ref, atol=1e-9):
+        if not torch.allclose(fn(a[0], b[0]), ref[0], atol=1e-9):
+            return "batches work but a single (4,) quaternion does not: index the last dimension, q[..., 0]"
+        return _gradcheck(fn, (a[:4], b[:4]))
+    if torch.allclose(out, G.qmul(b, a), atol=1e-9):
+        return "that is b * a: the Hamilton product does not commute, the vector part's cross product changes sign"
+    if torch.allclose(out[..., 0], ref[..., 0], atol=1e-9):
+        return "w is right but (x, y, z) is not: w_a v_b + w_b v_a + v_a × v_b"
+    if torch.allclose(out[..., 1:], ref[..., 1:], atol=1e-9):
+        return "(x, y, z) is right but w is not: w = w_a w_b - <v_a, v_b>"
+    return "not the Hamilton product: check each of the 16 terms and their signs (i² = j² = k² = ijk = -1)"
+
+
+@register("01.5", "01_pose_representation", "implement",
+          "Write orientation_error_deg(q1, q2): the angle (degrees) between (N, 4) quaternions, sign- and length-invariant.")
+def _check_01_5(fn: Any) -> Optional[str]:
+    import torch
+
+    from rgsiam import geometry as G
+
+    if not callable(fn):
+        return "the answer is a function: def orientation_error_deg(q1, q2): ... returning an (N,) tensor"
+    q1 = _rand_quats(8, 3)
+    q2 = _rand_quats(8, 4)
+    q2[5], q2[6], q2[7] = -q1[5], q1[6], q1[7] + 1e-12  # antipodal (0°), identical (0°) and near-identical
+    q2[8] = -q1[8]
+    scale = torch.linspace(0.5, 3.0, len(q1), dtype=torch.float64)[:, None]
+    ref = G.rotation_error_deg(q1, q2)
+    out = _tensor_like(fn(q1, q2), ref.shape, "orientation_error_deg(q1, q2)")
+    if torch.isnan(out).any():
+        return "NaN: rounding can put <q1, q2> just above 1; clamp it to [0, 1] before acos"
+    if not torch.allclose(out, ref, atol=1e-4):
+        if torch.allclose(out, ref / 2, atol=1e-4):
+            return "every angle is halved: the factor 2 of 2 acos(|<q1, q2>|) is missing (PoseNet's script)"
+        if torch.allclose(out, torch.deg2rad(ref), atol=1e-6):
+            return "that is in radians: convert to degrees"
+        no_abs = torch.rad2deg(2 * torch.acos(((q1 * q2).sum(-1)).clamp(-1, 1)))
+        if torch.allclose(out, no_abs, atol=1e-4):
+            return "q and -q (the antipodal pair) give 360°: take |<q1, q2>| so both hemispheres count as one rotation"
+        return "not the rotation angle: 2 acos(|<q1, q2>|) for unit q1, q2, in degrees"
+    out_scaled = _tensor_like(fn(q1 * scale, q2), ref.shape, "orientation_error_deg(c q1, q2)")
+    if not torch.allclose(out_scaled, ref, atol=1e-4):
+        return "a quaternion of length 2 gives a different angle: normalise q1 and q2 first (c q is the same rotation)"
+    return None
+
+
+# -- 02 datasets and pairs --
+
+
+@register("02.1", "02_datasets_and_pairs", "value",
+          "A training split of 4 sequences of 1000 frames: how many Next pairs point backwards?")
+def _check_02_1(answer: Any) -> Optional[str]:
+    import torch
+
+    from rgsiam.data.pairs import next_references
+
+    seq = torch.arange(4).repeat_interleave(1000)
+    frame = torch.arange(1000).repeat(4)
+    ref = int((next_references(seq, frame) < torch.arange(4000)).sum())
+    a = _number(answer)
+    if a == ref:
+        return None
+    if a == 1:
+        return "the last frame of *each* sequence has no next frame, not only the last frame of the split"
+    if a == 0:
+        return "a frame without a following frame still needs a reference: look at the last frame of a sequence"
+    return "count the frames that have no following frame in their own sequence"
+
+
+@register("02.2", "02_datasets_and_pairs", "value",
+          "A Cambridge row stores W P Q R = 0.5 0.5 0.5 0.5: the camera-to-world quaternion (w, x, y, z)?")
+def _check_02_2(answer: Any) -> Optional[str]:
+    import torch
+
+    from rgsiam import geometry as G
+
+    stored = torch.tensor([0.5, 0.5, 0.5, 0.5], dtype=torch.float64)
+    ref = G.qconj(stored)
+    a = torch.tensor(_numbers(answer, 4), dtype=torch.float64)
+    if torch.allclose(a, ref, atol=1e-6):
+        return None
+    if torch.allclose(a, stored, atol=1e-6):
+        return "Cambridge stores the world-to-camera rotation: invert it (for a unit quaternion, the conjugate)"
+    if torch.allclose(a, -ref, atol=1e-6):
+        return "the same rotation, but on the wrong hemisphere (w < 0): the datasets keep w >= 0"
+    if torch.allclose(a, -stored, atol=1e-6):
+        return "negating all four components gives the same rotation again: only the vector part changes sign"
+    return "invert the stored world-to-camera rotation; keep (w, x, y, z) order"
+
+
+@register("02.3", "02_datasets_and_pairs", "value",
+          "Under paper_transforms (shorter side 256, crop 224), the share of a 640 x 480 image's width kept (two decimals).")
+def _check_02_3(answer: Any) -> Optional[str]:
+    ref = 224 / round(640 * 256 / 480)
+    a = _number(answer)
+    if _close(a, ref, 0.005):
+        return None
+    if _close(a, 224 / 640, 0.005):
+        return "the image is resized first (shorter side 256) and cropped after"
+    if _close(a, 224 / 256, 0.005):
+        return "256 is the *shorter* side (the height); the width becomes larger"
+    return "resize so that the height is 256 (the width scales too), then take the 224 crop"
+
+
+@register("02.4", "02_datasets_and_pairs", "choice",
+          "Are [1, 0, 3, 4, 2] and [1, 0, 2, 4, 3] valid Random pairings? Answer (True/False, True/False).")
+def _check_02_4(answer: Any) -> Optional[str]:
+    def valid(p):
+        return sorted(p) == list(range(len(p))) and all(i != j for i, j in enumerate(p))
+
+    ref = (valid([1, 0, 3, 4, 2]), valid([1, 0, 2, 4, 3]))
+    if not isinstance(answer, (tuple, list)) or len(answer) != 2 or not all(isinstance(v, bool) for v in answer):
+        return "answer with a pair of booleans, e.g. (True, False)"
+    if tuple(answer) == ref:
+        return None
+    if answer[1]:
+        return "in the second permutation, look at what index 2 is paired with"
+    return "the first one is a permutation with no fixed point: every image gets another image"
+
+
+# -- 03 global loss --
+
+
+@register("03.1", "03_global_loss", "value",
+          "L_Gq for a unit prediction rotated by 10° from the truth (with <q, q_hat> >= 0).")
+def _check_03_1(answer: Any) -> Optional[str]:
+    import math
+
+    import torch
+
+    from rgsiam import geometry as G
+    from rgsiam import losses as L
+
+    q = _rand_quats(1, 31)[:1]
+    q_hat = G.qmul(q, G.axis_angle_to_quat(torch.tensor([[0.0, 0.0, math.radians(10)]], dtype=torch.float64)))
+    ref = L.global_loss(torch.zeros(1, 3), q_hat, torch.zeros(1, 3), q)[1].item()
+    a = _number(answer)
+    if _close(a, ref, 1e-4):
+        return None
+    if _close(a, 2 * math.sin(math.radians(10) / 2), 1e-4):
+        return "that is the chord for the half angle theta/2; a quaternion turns by half the rotation: 2 sin(theta/4)"
+    if _close(a, math.radians(10), 1e-4) or _close(a, math.radians(5), 1e-4):
+        return "L_Gq is a Euclidean distance between quaternions, not an angle: ||q - q'|| = 2 sin(theta/4)"
+    return "L_Gq = ||q - q_hat||, with q_hat = q * (rotation by 10°): 2 sin(theta / 4)"
+
+
+@register("03.2", "03_global_loss", "value",
+          "The minimum of L exp(-s) + s for L = 0.2, and where it is: answer (minimum value, argmin s).")
+def _check_03_2(answer: Any) -> Optional[str]:
+    import math
+
+    import torch
+
+    value, where = _numbers(answer, 2)
+    s = torch.tensor(where, dtype=torch.float64, requires_grad=True)
+    f = 0.2 * torch.exp(-s) + s
+    (grad,) = torch.autograd.grad(f, s)
+    if abs(grad.item()) < 1e-3 and _close(value, f.item(), 1e-4):
+        return None
+    if _close(where, 0.2, 1e-3) or _close(value, 0.2, 1e-3):
+        return "the minimum sits at s = log L, not at s = L: set the derivative 1 - L exp(-s) to zero"
+    if abs(grad.item()) < 1e-3:
+        return "the argmin is right; the minimum value is f(log L) = L / L + log L"
+    return "set the derivative 1 - L exp(-s) to zero and put that s back into f"
+
+
+@register("03.3", "03_global_loss", "value",
+          "The beta of eq. loss:beta that balances the two terms of the mean-pose predictor on the tiny outdoor scene.")
+def _check_03_3(answer: Any) -> Optional[str]:
+    from rgsiam import geometry as G
+    from rgsiam import losses as L
+    from rgsiam.data import SyntheticScene
+
+    sc = SyntheticScene("outdoor", "tiny")
+    sc.ensure()
+    train, test = sc.dataset("train"), sc.dataset("test")
+    xm = train.x.mean(0).expand_as(test.x)
+    qm = G.qnormalize(train.q.mean(0)).expand_as(test.q)
+    lx, lq = L.global_loss(xm, qm, test.x, test.q)
+    ref = (lx / lq).item()
+    a = _number(answer)
+    if _close(a, ref, 0.05 * ref):
+        return None
+    if _close(a, 1 / ref, 0.05 / ref):
+        return "beta multiplies L_Gq: it must make beta * L_Gq as large as L_Gx (you have the inverse)"
+    return "beta balances when beta * L_Gq = L_Gx for the outdoor mean-pose predictor (section 3)"
+
+
+@register("03.4", "03_global_loss", "implement",
+          "Write global_loss(x_pred, q_pred, x, q) -> (L_Gx, L_Gq): eqs. global_pos_loss, global_ort_loss, batch mean.")
+def _check_03_4(fn: Any) -> Optional[str]:
+    import torch
+
+    from rgsiam import losses as L
+
+    if not callable(fn):
+        return "the answer is a function: def global_loss(x_pred, q_pred, x, q): ... returning (L_Gx, L_Gq)"
+    g = torch.Generator().manual_seed(34)
+    q = _rand_quats(7, 5)
+    n = len(q)
+    x = 3 * torch.randn(n, 3, generator=g, dtype=torch.float64)
+    x_pred = x + torch.randn(n, 3, generator=g, dtype=torch.float64)
+    q_pred = 2.5 * (q + 0.2 * torch.randn(n, 4, generator=g, dtype=torch.float64))  # raw: not unit
+    q_pred[-1] = -q[-1]
+    ref = L.global_loss(x_pred, q_pred, x, q)
+    out = _as_tuple(fn(x_pred, q_pred, x, q), 2, "global_loss")
+    lx, lq = (_tensor_like(t, (), "each loss") for t in out)
+    if not torch.allclose(lx, ref[0], atol=1e-8):
+        if torch.allclose(lx, ((x - x_pred) ** 2).sum(-1).mean(), atol=1e-8):
+            return "L_Gx is squared: the paper's loss is the Euclidean distance, not its square"
+        if torch.allclose(lx, (x - x_pred).norm(dim=-1).sum(), atol=1e-8):
+            return "L_Gx is summed over the batch: take the mean"
+        return "L_Gx is wrong: the mean over the batch of ||x - x_pred||"
+    if not torch.allclose(lq, ref[1], atol=1e-8):
+        if torch.allclose(lq, (q - q_pred).norm(dim=-1).mean(), atol=1e-8):
+            return "q_pred is compared without normalising: divide it by its length first"
+        if torch.allclose(lq, (q - q_pred / q_pred.norm(dim=-1, keepdim=True)).norm(dim=-1).sum(), atol=1e-8):
+            return "L_Gq is summed over the batch: take the mean"
+        return "L_Gq is wrong: the mean of ||q - q_pred / ||q_pred|| ||"
+    return _gradcheck(lambda a, b: torch.stack(fn(a, b, x, q)), (x_pred[:4], q_pred[:4]))
+
+
+# -- 04 Siamese network --
+
+
+@register("04.1", "04_siamese_network", "value",
+          "The number of parameters of a ResNet18 model's RPRU (D = 512, hidden 1024), counted by hand.")
+def _check_04_1(answer: Any) -> Optional[str]:
+    from rgsiam.model import PoseRegressionUnit, count_parameters
+
+    ref = count_parameters(PoseRegressionUnit(2 * 512))
+    a = _number(answer)
+    if a == ref:
+        return None
+    if a == count_parameters(PoseRegressionUnit(512)):
+        return "the RPRU sees the concatenation [f, f_ref]: 2D = 1024 inputs, not D"
+    if a == 2 * 512 * 1024 + 1024 * 3 + 1024 * 4:
+        return "the biases are missing (each FC layer has one per output)"
+    return "FC(2D, 1024) + FC(1024, 3) + FC(1024, 4), each with its biases"
+
+
+@register("04.2", "04_siamese_network", "value",
+          "Parameters of the ResNet50 model if the twins did not share weights (two backbones, two GPRUs, one RPRU).")
+def _check_04_2(answer: Any) -> Optional[str]:
+    from rgsiam.model import SiameseNet, count_parameters
+
+    m = SiameseNet("resnet50")
+    shared = count_parameters(m)
+    ref = shared + count_parameters(m.backbone) + count_parameters(m.gpru)
+    a = _number(answer)
+    if a == ref:
+        return None
+    if a == shared:
+        return "that is the shared model: without sharing, the backbone and the GPRU exist twice"
+    if a == 2 * shared:
+        return "the RPRU would still exist once: only the backbone and the GPRU are duplicated"
+    if a == shared + count_parameters(m.backbone):
+        return "the GPRU runs on each stream too: it would be duplicated as well"
+    return "shared model + one more backbone + one more GPRU (use the table's counts)"
+
+
+@register("04.3", "04_siamese_network", "value",
+          "With a triplet model(img, img_ref, img_neg) and B = 2, the batch size the backbone sees.")
+def _check_04_3(answer: Any) -> Optional[str]:
+    import torch
+
+    from rgsiam.model import SiameseNet
+
+    m = SiameseNet("compact").eval()
+    seen = []
+    h = m.backbone.register_forward_hook(lambda mod, inp, out: seen.append(inp[0].shape[0]))
+    img = torch.zeros(2, 3, 32, 32)
+    with torch.no_grad():
+        m(img, img, img)
+    h.remove()
+    ref = sum(seen)
+    a = _number(answer)
+    if a == ref:
+        return None
+    if a == 2:
+        return "B = 2 is each stream's batch; the streams go through the backbone together"
+    if a == 4:
+        return "a triplet has three streams, not two"
+    return "one backbone call on the three streams' images concatenated"
+
+
+# -- 05 relative pose loss --
+
+
+@register("05.1", "05_relative_pose_loss", "value",
+          "L_Cx for predictions x_hat = x + d, x_ref_hat = x_ref + d (constant d, exact orientations).")
+def _check_05_1(answer: Any) -> Optional[str]:
+    import torch
+
+    from rgsiam import geometry as G
+    from rgsiam import losses as L
+
+    q, q_ref = _rand_quats(3, 51), _rand_quats(3, 52)
+    g = torch.Generator().manual_seed(51)
+    x, x_ref = torch.randn(len(q), 3, generator=g, dtype=torch.float64), torch.randn(len(q), 3, generator=g, dtype=torch.float64)
+    d = torch.tensor([1.0, 2.0, -0.5], dtype=torch.float64)
+    x_rel, q_rel = G.relative_pose(x, q, x_ref, q_ref)
+    ref = L.relative_pose_loss(x + d, q, x_ref + d, q_ref, x_rel, q_rel)[0].item()
+    a = _number(answer)
+    if _close(a, ref, 1e-6):
+        return None
+    if _close(a, d.norm().item(), 1e-3) or _close(a, 2 * d.norm().item(), 1e-3):
+        return "the offset is common to both predictions: (x + d) - (x_ref + d) = x - x_ref"
+    return "write x_rel_hat = x_hat - x_ref_hat with the offsets and compare it with x_rel"
+
+
+@register("05.2", "05_relative_pose_loss", "value",
+          "With q_ref_hat exact and q_hat off by 7°, by how many degrees is q_rel_hat off?")
+def _check_05_2(answer: Any) -> Optional[str]:
+    import math
+
+    import torch
+
+    from rgsiam import geometry as G
+
+    q, q_ref = _rand_quats(4, 53), _rand_quats(4, 54)
+    err = G.axis_angle_to_quat(torch.tensor([0.3, -0.5, 0.2], dtype=torch.float64) / math.sqrt(0.38) * math.radians(7))
+    _, q_rel = G.relative_pose(torch.zeros(len(q), 3), q, torch.zeros(len(q), 3), q_ref)
+    _, q_rel_hat = G.relative_pose(torch.zeros(len(q), 3), G.qmul(q, err), torch.zeros(len(q), 3), q_ref)
+    ref = G.rotation_error_deg(q_rel_hat, q_rel)
+    a = _number(answer)
+    if torch.allclose(ref, torch.full_like(ref, a), atol=1e-2):
+        return None
+    if _close(a, 14.0, 0.05) or _close(a, 3.5, 0.05):
+        return "conj(q_ref) multiplies both q and q_hat the same way: the error is neither doubled nor halved"
+    return "q_rel_hat and q_rel differ by the same rotation as q_hat and q"
+
+
+@register("05.3", "05_relative_pose_loss", "choice",
+          "True or False: rotating both predictions in the camera frame (q -> q r) leaves L_Cq unchanged in general.")
+def _check_05_3(answer: Any) -> Optional[str]:
+    import torch
+
+    from rgsiam import geometry as G
+    from rgsiam import losses as L
+
+    if not isinstance(answer, bool):
+        return "answer True or False"
+    q, q_ref = _rand_quats(6, 55), _rand_quats(6, 56)
+    g = torch.Generator().manual_seed(55)
+    qp = q + 0.1 * torch.randn(q.shape, generator=g, dtype=torch.float64)
+    qrp = q_ref + 0.1 * torch.randn(q.shape, generator=g, dtype=torch.float64)
+    r = G.qnormalize(torch.tensor([0.9, 0.2, -0.3, 0.1], dtype=torch.float64))
+    z = torch.zeros(len(q), 3, dtype=torch.float64)
+    _, q_rel = G.relative_pose(z, q, z, q_ref)
+    cq0 = L.relative_pose_loss(z, qp, z, qrp, z, q_rel)[1]
+    cq1 = L.relative_pose_loss(z, G.qmul(G.qnormalize(qp), r), z, G.qmul(G.qnormalize(qrp), r), z, q_rel)[1]
+    ref = bool(abs(cq1 - cq0) < 1e-9)
+    if answer == ref:
+        return None
+    return ("conj(q_ref r) (q r) = conj(r) q_rel r: same angle, rotated axis; L_Cq compares components, not angles"
+            if answer else "try it: a common world rotation r q cancels in conj(r q_ref) (r q); a camera-frame one does not")
+
+
+@register("05.4", "05_relative_pose_loss", "implement",
+          "Write relative_pose(x, q, x_ref, q_ref) -> (x_rel, q_rel): eqs. e:rel_pos and e:rel_ort.")
+def _check_05_4(fn: Any) -> Optional[str]:
+    import torch
+
+    from rgsiam import geometry as G
+
+    if not callable(fn):
+        return "the answer is a function: def relative_pose(x, q, x_ref, q_ref): ... returning (x_rel, q_rel)"
+    q, q_ref = _rand_quats(7, 57), _rand_quats(7, 58)
+    q_ref[-1] = -q[-1]  # antipodal pair: q_rel is -identity, not moved to the hemisphere
+    g = torch.Generator().manual_seed(57)
+    x, x_ref = torch.randn(len(q), 3, generator=g, dtype=torch.float64), torch.randn(len(q), 3, generator=g, dtype=torch.float64)
+    rx, rq = G.relative_pose(x, q, x_ref, q_ref)
+    out = _as_tuple(fn(x, q, x_ref, q_ref), 2, "relative_pose")
+    ox, oq = _tensor_like(out[0], rx.shape, "x_rel"), _tensor_like(out[1], rq.shape, "q_rel")
+    if not torch.allclose(ox, rx, atol=1e-9):
+        if torch.allclose(ox, -rx, atol=1e-9):
+            return "x_rel has the wrong sign: eq. e:rel_pos is x - x_ref"
+        return "x_rel is wrong: eq. e:rel_pos is x - x_ref, in world coordinates"
+    if not torch.allclose(oq, rq, atol=1e-9):
+        if torch.allclose(oq, G.qmul(q, G.qconj(q_ref)), atol=1e-9):
+            return "that is q * conj(q_ref): the order is wrong, eq. e:rel_ort is conj(q_ref) * q"
+        if torch.allclose(oq, G.qmul(G.qconj(q), q_ref), atol=1e-9):
+            return "that is conj(q) * q_ref, the inverse: eq. e:rel_ort conjugates the reference"
+        if torch.allclose(oq, G.qmul(q_ref, q), atol=1e-9):
+            return "the conjugate of q_ref is missing: eq. e:rel_ort is conj(q_ref) * q"
+        if torch.allclose(oq, G.qhemisphere(rq), atol=1e-9):
+            return "q_rel was moved to the hemisphere w >= 0: keep the product exactly as eq. e:rel_ort gives it"
+        return "q_rel is wrong: eq. e:rel_ort is the Hamilton product conj(q_ref) * q"
+    return _gradcheck(lambda a, b, c, d: torch.cat(fn(a, b, c, d), -1), (x[:3], q[:3], x_ref[:3], q_ref[:3]))
+
+
+@register("05.5", "05_relative_pose_loss", "implement",
+          "Write rel_loss(x_pred, q_pred, x_ref_pred, q_ref_pred, x_rel, q_rel) -> (L_Cx, L_Cq) (RelLoss).")
+def _check_05_5(fn: Any) -> Optional[str]:
+    import torch
+
+    from rgsiam import geometry as G
+    from rgsiam import losses as L
+
+    if not callable(fn):
+        return "the answer is a function: def rel_loss(x_pred, q_pred, x_ref_pred, q_ref_pred, x_rel, q_rel): ..."
+    q, q_ref = _rand_quats(7, 59), _rand_quats(7, 60)
+    n = len(q)
+    g = torch.Generator().manual_seed(59)
+    x, x_ref = torch.randn(n, 3, generator=g, dtype=torch.float64), torch.randn(n, 3, generator=g, dtype=torch.float64)
+    x_rel, q_rel = G.relative_pose(x, q, x_ref, q_ref)
+    xp, xrp = x + 0.3 * torch.randn(n, 3, generator=g, dtype=torch.float64), x_ref + 0.3 * torch.randn(n, 3, generator=g, dtype=torch.float64)
+    qp = 1.8 * (q + 0.2 * torch.randn(n, 4, generator=g, dtype=torch.float64))
+    qrp = 0.6 * (q_ref + 0.2 * torch.randn(n, 4, generator=g, dtype=torch.float64))
+    ref = L.relative_pose_loss(xp, qp, xrp, qrp, x_rel, q_rel)
+    out = _as_tuple(fn(xp, qp, xrp, qrp, x_rel, q_rel), 2, "rel_loss")
+    lx, lq = (_tensor_like(t, (), "each loss") for t in out)
+    if not torch.allclose(lx, ref[0], atol=1e-8):
+        if torch.allclose(lx, (xp - xrp - x_rel).norm(dim=-1).sum(), atol=1e-8):
+            return "L_Cx is summed over the batch: take the mean"
+        return "L_Cx is wrong: the mean of ||(x_pred - x_ref_pred) - x_rel||"
+    if not torch.allclose(lq, ref[1], atol=1e-8):
+        raw = G.qmul(G.qconj(qrp), qp)
+        if torch.allclose(lq, (raw - q_rel).norm(dim=-1).mean(), atol=1e-8):
+            return "the predicted quaternions are used raw: normalise q_pred and q_ref_pred before eq. e:rel_ort"
+        un = G.qnormalize
+        if torch.allclose(lq, (G.qmul(un(qp), G.qconj(un(qrp))) - q_rel).norm(dim=-1).mean(), atol=1e-8):
+            return "q_pred * conj(q_ref_pred) is the wrong order: eq. e:rel_ort is conj(q_ref) * q"
+        return "L_Cq is wrong: the mean of ||conj(q_ref_hat) q_hat - q_rel|| with normalised predictions"
+    return _gradcheck(lambda a, b, c, d: torch.stack(fn(a, b, c, d, x_rel[:3], q_rel[:3])),
+                      (xp[:3], qp[:3], xrp[:3], qrp[:3]))
 
 
 # ---- notebooks 06-10 ----
