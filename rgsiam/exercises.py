@@ -690,3 +690,662 @@ def _check_05_5(fn: Any) -> Optional[str]:
 
 
 # ---- notebooks 06-10 ----
+# Names of this section start with ``_late_`` so that they never shadow a helper of the section above.
+# Imports are local to each helper: ``import rgsiam.exercises`` stays cheap and loads torch only when checking.
+
+
+def _late_number(answer: Any) -> Optional[float]:
+    """``answer`` as a float (int, float, numpy scalar, one-element tensor), or None if it is not a number."""
+    if isinstance(answer, bool):
+        return None
+    try:
+        import torch
+
+        if isinstance(answer, torch.Tensor):
+            return float(answer.item()) if answer.numel() == 1 else None
+        return float(answer)
+    except (TypeError, ValueError):
+        return None
+
+
+def _late_close(a: Optional[float], b: float, rtol: float = 1e-3, atol: float = 1e-6) -> bool:
+    return a is not None and abs(a - b) <= atol + rtol * abs(b)
+
+
+def _late_text(answer: Any) -> Optional[str]:
+    """A choice answer as lower-case text without spaces, or None if it is not a string."""
+    return "".join(answer.lower().split()) if isinstance(answer, str) else None
+
+
+def _late_scalar(out: Any, name: str) -> Any:
+    """``out`` as a 0-dim float64 tensor; raise ValueError with a one-line reason otherwise."""
+    import torch
+
+    if not isinstance(out, torch.Tensor):
+        raise ValueError(f"{name} must return a torch tensor (keep the computation in torch), got {type(out).__name__}")
+    if out.numel() != 1:
+        raise ValueError(f"{name} must return a scalar (sum over the batch), got shape {tuple(out.shape)}")
+    return out.reshape(()).double()
+
+
+def _late_gen(seed: int) -> Any:
+    import torch
+
+    return torch.Generator().manual_seed(seed)
+
+
+def _late_unit_quats(n: int, g: Any) -> Any:
+    import torch
+
+    from .geometry import qhemisphere, qnormalize
+
+    return qhemisphere(qnormalize(torch.randn(n, 4, generator=g, dtype=torch.float64)))
+
+
+def _late_grad_is_finite(fn: Callable, *inputs: Any) -> bool:
+    """True if the gradient of ``fn(*inputs)`` with respect to every float input is finite."""
+    import torch
+
+    leaves = [t.detach().clone().requires_grad_(True) if torch.is_tensor(t) else t for t in inputs]
+    out = fn(*leaves)
+    grads = torch.autograd.grad(out, [t for t in leaves if torch.is_tensor(t)], allow_unused=True)
+    return all(gr is None or bool(torch.isfinite(gr).all()) for gr in grads)
+
+
+def _late_gradcheck(fn: Callable, *inputs: Any) -> bool:
+    import torch
+
+    leaves = [t.detach().clone().requires_grad_(True) for t in inputs]
+    try:
+        return bool(torch.autograd.gradcheck(fn, leaves, eps=1e-6, atol=1e-5, raise_exception=False))
+    except RuntimeError:  # e.g. a result that does not depend on the inputs through autograd
+        return False
+
+
+def _late_first_match(value: float, candidates: list) -> Optional[str]:
+    """The hint of the first (reference value, hint) candidate that ``value`` matches, else None."""
+    for ref, hint in candidates:
+        if abs(value - ref) <= 1e-9 + 1e-7 * abs(ref):
+            return hint
+    return None
+
+
+# 06: RelRLoss ---------------------------------------------------------------------------------------------
+
+
+@register("06.1", "06_relative_regression_loss", "value",
+          "How many inputs does the RPRU's first layer have with the paper's ResNet50 backbone?")
+def _check_06_1(answer: Any) -> Optional[str]:
+    import torch
+
+    from .model import SiameseNet
+
+    with torch.device("meta"):  # the reference network, built without allocating its weights
+        net = SiameseNet("resnet50")
+    d, want = net.feat_dim, net.rpru.fc.in_features
+    v = _late_number(answer)
+    if v is None:
+        return "give a whole number (the length of the RPRU's input vector)"
+    if v == want:
+        return None
+    if v == d:
+        return f"{d} is one image's feature; the RPRU reads the two features of the pair, concatenated"
+    if v == 1024:
+        return "1024 is the width of the RPRU's hidden layer, its output; the question asks for its input"
+    return "the RPRU's input is [f, f_ref]: count the numbers in both ResNet50 features"
+
+
+@register("06.2", "06_relative_regression_loss", "choice",
+          "Which parameter groups does RelRLoss (L_R) send a gradient to? 'backbone', 'backbone+gpru', "
+          "'backbone+rpru' or 'gpru+rpru'")
+def _check_06_2(answer: Any) -> Optional[str]:
+    import torch
+
+    from .losses import relative_regression_loss
+    from .model import SiameseNet
+
+    options = ("backbone", "backbone+gpru", "backbone+rpru", "gpru+rpru")
+    a = _late_text(answer)
+    if a not in options:
+        return f"answer with one of {', '.join(repr(o) for o in options)}"
+    torch.manual_seed(0)
+    model = SiameseNet("compact").eval()  # the reference: which groups get a gradient on a random pair batch
+    img, img_ref = torch.rand(2, 3, 32, 32, generator=_late_gen(6)), torch.rand(2, 3, 32, 32, generator=_late_gen(7))
+    out = model(img, img_ref)
+    lx, lq = relative_regression_loss(out.x_rel, out.q_rel, torch.zeros(2, 3), torch.tensor([[1.0, 0, 0, 0]] * 2))
+    (lx + lq).backward()
+    got = [p for p in ("backbone", "gpru", "rpru")
+           if any(w.grad is not None and bool(w.grad.abs().sum() > 0) for w in getattr(model, p).parameters())]
+    if a == "+".join(got):
+        return None
+    if "gpru" in a:
+        return "L_R is computed from the RPRU's output only: follow the graph back, does it pass through the GPRU?"
+    return "the RPRU reads the backbone's features, so its gradient goes on into the backbone"
+
+
+@register("06.3", "06_relative_regression_loss", "implement",
+          "Write relative_regression_loss(x_rel_pred, q_rel_pred, x_rel, q_rel) -> (L_Rx, L_Rq), "
+          "eqs. direc_rel_pos_loss and direc_rel_ort_loss")
+def _check_06_3(fn: Any) -> Optional[str]:
+    import torch
+
+    from .geometry import qnormalize
+    from .losses import relative_regression_loss as ref_fn
+
+    if not callable(fn):
+        return "pass your function itself (its name, no parentheses)"
+    for seed, scale in ((0, 3.0), (1, 0.2)):
+        g = _late_gen(seed)
+        x_rel = 0.3 * torch.randn(5, 3, generator=g, dtype=torch.float64)
+        q_rel = _late_unit_quats(5, g)
+        x_pred = x_rel + 0.2 * torch.randn(5, 3, generator=g, dtype=torch.float64)
+        q_pred = scale * (q_rel + 0.3 * torch.randn(5, 4, generator=g, dtype=torch.float64))  # raw, not unit
+        x_pred[0], q_pred[0] = x_rel[0], scale * q_rel[0]  # an exact prediction: zero distances
+        out = fn(x_pred, q_pred, x_rel, q_rel)
+        if not isinstance(out, (tuple, list)) or len(out) != 2:
+            return "return a pair (L_Rx, L_Rq)"
+        lx, lq = _late_scalar(out[0], "L_Rx"), _late_scalar(out[1], "L_Rq")
+        rx, rq = ref_fn(x_pred, q_pred, x_rel, q_rel)
+        dx, dq = (x_rel - x_pred).norm(dim=1), (q_rel - qnormalize(q_pred)).norm(dim=1)
+        if abs(lx - rq) < 1e-9 and abs(lq - rx) < 1e-9:
+            return "the two losses are swapped: return (L_Rx, L_Rq), position first"
+        if not torch.allclose(lx, rx, rtol=1e-6, atol=1e-9):
+            return _late_first_match(float(lx), [
+                (0.0, "L_Rx is 0: compute the distance ||x_rel - x_rel_pred|| for each pair"),
+                (float(dx.sum()), "L_Rx is summed over the batch; the module averages it (mean over pairs)"),
+                (float(dx.pow(2).mean()), "L_Rx uses the L2 norm itself, not its square"),
+                (float((x_rel - x_pred).norm()), "take the norm per pair (dim=1), then the mean over the batch"),
+            ]) or "L_Rx differs from mean_n ||x_rel - x_rel_pred||_2 on a random batch"
+        if not torch.allclose(lq, rq, rtol=1e-6, atol=1e-9):
+            return _late_first_match(float(lq), [
+                (0.0, "L_Rq is 0: compute ||q_rel - q_rel_pred / ||q_rel_pred|| || for each pair"),
+                (float((q_rel - q_pred).norm(dim=1).mean()),
+                 "normalise the predicted quaternion first: the RPRU outputs a raw 4-vector, not a unit quaternion"),
+                (float(dq.sum()), "L_Rq is summed over the batch; the module averages it (mean over pairs)"),
+                (float(dq.pow(2).mean()), "L_Rq uses the L2 norm itself, not its square"),
+            ]) or "L_Rq differs from mean_n ||q_rel - q_rel_pred/||q_rel_pred|| ||_2 on a random batch"
+    g = _late_gen(2)
+    x_rel, q_rel = torch.randn(4, 3, generator=g, dtype=torch.float64), _late_unit_quats(4, g)
+    x_pred = x_rel + torch.randn(4, 3, generator=g, dtype=torch.float64)
+    q_pred = 2.0 * (q_rel + 0.5 * torch.randn(4, 4, generator=g, dtype=torch.float64))
+    x_same = x_rel.clone()  # zero distances: the gradient must stay finite
+    if not _late_grad_is_finite(lambda a, b: sum(fn(a, b, x_rel, q_rel)), x_same, q_rel.clone()):
+        return ("the gradient is not finite where the prediction is exact: the derivative of sqrt at 0 is "
+                "infinite; torch.linalg.vector_norm has gradient 0 there")
+    if not _late_gradcheck(lambda a, b: sum(fn(a, b, x_rel, q_rel)), x_pred, q_pred):
+        return "the values are right but the gradient is not (float64 gradcheck): keep everything in torch"
+    return None
+
+
+@register("06.4", "06_relative_regression_loss", "choice",
+          "The pair (cur, ref) has relative pose (x_rel, q_rel). What is the relative pose of the swapped pair "
+          "(ref, cur)? 'a': (-x_rel, conj(q_rel)), 'b': (x_rel, conj(q_rel)), 'c': (-x_rel, q_rel), 'd': (x_rel, q_rel)")
+def _check_06_4(answer: Any) -> Optional[str]:
+    import torch
+
+    from .geometry import qconj, quat_distance, relative_pose
+
+    a = _late_text(answer)
+    if a not in ("a", "b", "c", "d"):
+        return "answer with one letter: 'a', 'b', 'c' or 'd'"
+    g = _late_gen(4)
+    x, x_ref = torch.randn(6, 3, generator=g, dtype=torch.float64), torch.randn(6, 3, generator=g, dtype=torch.float64)
+    q, q_ref = _late_unit_quats(6, g), _late_unit_quats(6, g)
+    x_rel, q_rel = relative_pose(x, q, x_ref, q_ref)
+    x_sw, q_sw = relative_pose(x_ref, q_ref, x, q)  # the reference: eqs. e:rel_pos, e:rel_ort on the swapped pair
+    options = {"a": (-x_rel, qconj(q_rel)), "b": (x_rel, qconj(q_rel)), "c": (-x_rel, q_rel), "d": (x_rel, q_rel)}
+    xo, qo = options[a]
+    same_q = bool((quat_distance(qo, q_sw) < 1e-9).all())  # q and -q are one rotation
+    if torch.allclose(xo, x_sw) and same_q:
+        return None
+    if not torch.allclose(xo, x_sw):
+        return "x_rel = x - x_ref: swapping the two images swaps the terms of the difference"
+    return "q_rel = conj(q_ref) q: swapping gives conj(q) q_ref, which is conj(q_rel) (the inverse rotation)"
+
+
+# 07: MDLoss and the metric baselines -----------------------------------------------------------------------
+
+
+def _late_md_batch(seed: int) -> tuple:
+    """A float64 batch for MDLoss: some pairs inside their margin, some outside, an antipodal reference
+    quaternion (d_q = 0), a nearly antipodal one (d_q small, literal ||q - q_ref|| near 2), identical features."""
+    import torch
+
+    from .geometry import qnormalize
+
+    g = _late_gen(seed)
+    B, D = 8, 5
+    f = torch.randn(B, D, generator=g, dtype=torch.float64)
+    step = torch.randn(B, D, generator=g, dtype=torch.float64)
+    step[:4] *= 0.05  # close features: inside the margin
+    step[4:] *= 5.0   # far features: outside the margin, the hinge is 0
+    f_ref = f + step
+    f_ref[1] = f[1]   # identical features: d = 0
+    x = torch.randn(B, 3, generator=g, dtype=torch.float64)
+    x_ref = x + 0.3 * torch.randn(B, 3, generator=g, dtype=torch.float64)
+    q = _late_unit_quats(B, g)
+    q_ref = qnormalize(q + 0.2 * torch.randn(B, 4, generator=g, dtype=torch.float64))
+    q_ref[0] = -q[0]                                                              # antipodal: the same rotation
+    q_ref[2] = -qnormalize(q[2] + 0.02 * torch.randn(4, generator=g, dtype=torch.float64))  # nearly antipodal
+    return f, f_ref, x, q, x_ref, q_ref
+
+
+@register("07.1", "07_metric_distance_loss", "implement",
+          "Write metric_distance_loss(f, f_ref, x, q, x_ref, q_ref, alpha=10.0), eq. e:metric_distance_loss, "
+          "with the sign-invariant d_q")
+def _check_07_1(fn: Any) -> Optional[str]:
+    import torch
+
+    from .losses import metric_distance_loss as ref_fn
+
+    if not callable(fn):
+        return "pass your function itself (its name, no parentheses)"
+    for seed, alpha in ((0, 10.0), (1, 3.0)):
+        f, f_ref, x, q, x_ref, q_ref = _late_md_batch(seed)
+        got = _late_scalar(fn(f, f_ref, x, q, x_ref, q_ref, alpha), "metric_distance_loss")
+        want = ref_fn(f, f_ref, x, q, x_ref, q_ref, alpha=alpha)
+        if torch.allclose(got, want, rtol=1e-6, atol=1e-12):
+            continue
+        n = f.shape[0]
+        d = (f - f_ref).norm(dim=1)
+        d_x = (x - x_ref).norm(dim=1)
+        d_q = torch.minimum((q - q_ref).norm(dim=1), (q + q_ref).norm(dim=1))
+        lit = (q - q_ref).norm(dim=1)
+        m = d_x + alpha * d_q
+        h = torch.clamp(m - d, min=0)
+        return _late_first_match(float(got), [
+            (0.0, "your loss is 0, but some pairs have features closer than their margin d_x + alpha d_q"),
+            (float(h.pow(2).mean()), "the paper divides the sum by 2N: the mean is twice too large"),
+            (float(h.pow(2).sum()), "divide the sum of squared hinges by 2N"),
+            (float(h.pow(2).sum() / n), "divide by 2N, not by N"),
+            (float(h.sum() / (2 * n)), "square the hinge: max(d_x + alpha d_q - d, 0)^2"),
+            (float((m - d).pow(2).sum() / (2 * n)),
+             "pairs whose features are already further apart than the margin must add 0: clamp at 0 first"),
+            (float(torch.clamp(d - m, min=0).pow(2).sum() / (2 * n)),
+             "wrong sign: the hinge is max(margin - d, 0), it acts on pairs whose features are too close"),
+            (float(torch.clamp(d_x + alpha * lit - d, min=0).pow(2).sum() / (2 * n)),
+             "q and -q are one rotation: d_q = min(||q - q_ref||, ||q + q_ref||) (see geometry.quat_distance)"),
+            (float(torch.clamp(d_x + 10.0 * d_q - d, min=0).pow(2).sum() / (2 * n)),
+             "use the alpha argument; you kept alpha = 10"),
+        ]) or "your value differs from 1/(2N) sum max(d_x + alpha d_q - d, 0)^2 on a random batch"
+    f, f_ref, x, q, x_ref, q_ref = _late_md_batch(0)
+    try:
+        default = _late_scalar(fn(f, f_ref, x, q, x_ref, q_ref), "metric_distance_loss")
+    except TypeError:
+        return "give alpha a default value of 10.0 (the paper's)"
+    if not torch.allclose(default, ref_fn(f, f_ref, x, q, x_ref, q_ref), rtol=1e-6, atol=1e-12):
+        return "the default alpha must be 10.0 (the paper's)"
+    if not _late_grad_is_finite(lambda a, b: fn(a, b, x, q, x_ref, q_ref), f, f_ref):  # row 1 has d = 0
+        return ("the gradient is not finite for a pair with identical features: the derivative of sqrt at 0 is "
+                "infinite; torch.linalg.vector_norm has gradient 0 there")
+    f_ref = f_ref.clone()
+    f_ref[1] = f[1] + 0.03  # gradcheck away from d = 0
+    if not _late_gradcheck(lambda a, b: fn(a, b, x, q, x_ref, q_ref), f, f_ref):
+        return "the values are right but the gradient is not (float64 gradcheck): keep everything in torch"
+    return None
+
+
+@register("07.2", "07_metric_distance_loss", "implement",
+          "Write triplet_loss(f_a, f_p, f_n, margin=1e-3), eq. triplet: squared distances, summed over the batch")
+def _check_07_2(fn: Any) -> Optional[str]:
+    import torch
+
+    from .losses import triplet_loss as ref_fn
+
+    if not callable(fn):
+        return "pass your function itself (its name, no parentheses)"
+    for seed, margin in ((0, 0.5), (1, 2.0)):
+        g = _late_gen(10 + seed)
+        f_a = torch.randn(8, 4, generator=g, dtype=torch.float64)
+        f_p = f_a + 0.7 * torch.randn(8, 4, generator=g, dtype=torch.float64)
+        f_n = f_a + 0.7 * torch.randn(8, 4, generator=g, dtype=torch.float64)
+        got = _late_scalar(fn(f_a, f_p, f_n, margin), "triplet_loss")
+        want = ref_fn(f_a, f_p, f_n, margin=margin)
+        if torch.allclose(got, want, rtol=1e-6, atol=1e-12):
+            continue
+        pos2, neg2 = (f_a - f_p).pow(2).sum(1), (f_a - f_n).pow(2).sum(1)
+        pos, neg = pos2.sqrt(), neg2.sqrt()
+        return _late_first_match(float(got), [
+            (0.0, "your loss is 0, but some triplets have the negative closer than the positive plus the margin"),
+            (float(torch.clamp(pos2 - neg2 + margin, min=0).mean()), "eq. triplet sums over the batch; you averaged"),
+            (float(torch.clamp(pos - neg + margin, min=0).sum()),
+             "eq. triplet uses squared distances ||f_a - f_p||^2, not the distances"),
+            (float((pos2 - neg2 + margin).sum()), "keep the hinge [.]_+: satisfied triplets add 0"),
+            (float(torch.clamp(neg2 - pos2 + margin, min=0).sum()),
+             "wrong sign: the positive (the reference) should be the closer one, [d_p^2 - d_n^2 + m]_+"),
+            (float(torch.clamp(pos2 - neg2 + 1e-3, min=0).sum()), "use the margin argument"),
+        ]) or "your value differs from sum_n [||f_a - f_p||^2 - ||f_a - f_n||^2 + m]_+ on a random batch"
+    g = _late_gen(12)
+    f_a = torch.randn(6, 4, generator=g, dtype=torch.float64)
+    f_p, f_n = f_a + torch.randn(6, 4, generator=g, dtype=torch.float64), f_a + torch.randn(6, 4, generator=g, dtype=torch.float64)
+    if not _late_gradcheck(lambda a, p, n_: fn(a, p, n_, 0.1), f_a, f_p, f_n):
+        return "the values are right but the gradient is not (float64 gradcheck): keep everything in torch"
+    return None
+
+
+@register("07.3", "07_metric_distance_loss", "value",
+          "Duplicate every sample of a batch (the batch doubles, the per-sample values stay): by what factor do "
+          "the triplet loss and MDLoss change? Answer (triplet, MDLoss)")
+def _check_07_3(answer: Any) -> Optional[str]:
+    import torch
+
+    from .losses import metric_distance_loss, triplet_loss
+
+    if not isinstance(answer, (tuple, list)) or len(answer) != 2:
+        return "answer with a pair of numbers: (factor for the triplet loss, factor for MDLoss)"
+    t, m = _late_number(answer[0]), _late_number(answer[1])
+    if t is None or m is None:
+        return "both factors must be numbers"
+    f, f_ref, x, q, x_ref, q_ref = _late_md_batch(3)
+    def dbl(*ts):
+        return [torch.cat([a, a]) for a in ts]
+    r_t = float(triplet_loss(*dbl(f, f_ref, x.new_zeros(f.shape)), margin=1.0) / triplet_loss(f, f_ref, x.new_zeros(f.shape), margin=1.0))
+    r_m = float(metric_distance_loss(*dbl(f, f_ref, x, q, x_ref, q_ref)) / metric_distance_loss(f, f_ref, x, q, x_ref, q_ref))
+    ok_t, ok_m = _late_close(t, r_t), _late_close(m, r_m)
+    if ok_t and ok_m:
+        return None
+    if not ok_t:
+        return "the triplet loss is a plain sum over the batch: twice as many equal terms"
+    return "MDLoss divides its sum by 2N: the sum and N both double"
+
+
+@register("07.4", "07_metric_distance_loss", "value",
+          "The MDLoss margin d_x + alpha d_q (alpha = 10) of a pair taken 0.1 m apart whose orientations differ "
+          "by a 10 degree rotation")
+def _check_07_4(answer: Any) -> Optional[str]:
+    import math
+
+    import torch
+
+    from .geometry import axis_angle_to_quat, qmul, quat_distance
+
+    v = _late_number(answer)
+    if v is None:
+        return "give one number (the margin, in the loss's units)"
+    theta = math.radians(10.0)
+    axis = torch.tensor([0.48, -0.6, 0.64], dtype=torch.float64)  # a unit axis
+    q = axis_angle_to_quat(torch.tensor([0.2, 0.1, -0.3], dtype=torch.float64))
+    q_ref = qmul(q, axis_angle_to_quat(theta * axis))  # q rotated by a further 10 degrees
+    want = 0.1 + 10.0 * float(quat_distance(q, q_ref))  # the reference: 2 sin(theta / 4), from the module
+    if _late_close(v, want):
+        return None
+    return _late_first_match(round(v, 3), [
+        (round(0.1 + 10 * theta, 3), "d_q is the distance between the two unit quaternions, not the angle"),
+        (round(0.1 + 10 * 10.0, 3), "d_q is the distance between the two unit quaternions, not the angle"),
+        (round(0.1 + 10 * 2 * math.sin(theta / 2), 3),
+         "the quaternion of a rotation by theta holds cos(theta/2), sin(theta/2): the distance is 2 sin(theta/4)"),
+        (round(10 * 2 * math.sin(theta / 4), 3), "add the position part d_x = 0.1 m"),
+    ]) or "margin = d_x + alpha ||q - q_ref||; for unit quaternions theta apart ||q - q_ref|| = 2 sin(theta/4)"
+
+
+# 08: the comprehensive loss ---------------------------------------------------------------------------------
+
+
+@register("08.1", "08_full_training", "value",
+          "At initialisation (s_x = 0, s_q = -3), by what factor does eq. final_loss weight L_q relative to L_x?")
+def _check_08_1(answer: Any) -> Optional[str]:
+    import torch
+
+    from .losses import LearnedWeighting
+
+    w = LearnedWeighting()  # the paper's initial values
+    with torch.no_grad():
+        want = float(torch.exp(-w.s_q) / torch.exp(-w.s_x))
+    v = _late_number(answer)
+    if v is None:
+        return "give one number"
+    if _late_close(v, want):
+        return None
+    if _late_close(v, 1 / want):
+        return "the inverse: the weight of L_q is exp(-s_q), with s_q = -3"
+    if _late_close(v, 3.0):
+        return "the weights are exponentials: exp(-s_q) / exp(-s_x)"
+    return "L_x is multiplied by exp(-s_x), L_q by exp(-s_q): take the ratio"
+
+
+@register("08.2", "08_full_training", "value",
+          "A loss part has the value L = 0.3 on the training data. Which s minimises L exp(-s) + s?")
+def _check_08_2(answer: Any) -> Optional[str]:
+    import math
+
+    v = _late_number(answer)
+    if v is None:
+        return "give one number"
+    L = 0.3
+    s = [i / 10000 for i in range(-50000, 50001)]  # the reference, found numerically on a grid
+    want = min(s, key=lambda t: L * math.exp(-t) + t)
+    if abs(v - want) < 2e-3:
+        return None
+    if abs(v + want) < 2e-3:
+        return "the sign: set the derivative -L exp(-s) + 1 to 0"
+    if abs(v - L) < 1e-6:
+        return "that is L itself; at the optimum exp(s) = L"
+    return "set the derivative of L exp(-s) + s to zero and solve for s"
+
+
+@register("08.3", "08_full_training", "implement",
+          "Write comprehensive_loss(L_x, L_q, L_md, s_x, s_q), eq. final_loss")
+def _check_08_3(fn: Any) -> Optional[str]:
+    import torch
+
+    from .losses import LearnedWeighting
+
+    if not callable(fn):
+        return "pass your function itself (its name, no parentheses)"
+    for L_x, L_q, L_md, s_x, s_q in ((1.7, 0.3, 0.02, 0.4, -2.5), (0.6, 0.9, 0.5, -1.0, 0.7)):
+        t = [torch.tensor(v, dtype=torch.float64) for v in (L_x, L_q, L_md, s_x, s_q)]
+        got = _late_scalar(fn(*t), "comprehensive_loss")
+        with torch.no_grad():
+            want = float(LearnedWeighting(s_x, s_q).double()(t[0], t[1]) + t[2])
+        if abs(float(got) - want) < 1e-6:
+            continue
+        ex, eq = torch.exp(torch.tensor(-s_x)).item(), torch.exp(torch.tensor(-s_q)).item()
+        return _late_first_match(round(float(got), 6), [(round(v, 6), h) for v, h in [
+            (L_x * ex + L_q * eq + L_md, "add the regularisers + s_x + s_q: without them s runs to +infinity"),
+            (L_x / ex + s_x + L_q / eq + s_q + L_md, "the weights are exp(-s), not exp(s)"),
+            (L_x * ex + s_x + L_q * eq + s_q, "add MDLoss, unweighted"),
+            ((L_x * ex + s_x + L_q * eq + s_q) + L_md * eq, "MDLoss is added unweighted"),
+        ]]) or "L = L_x exp(-s_x) + s_x + L_q exp(-s_q) + s_q + L_MD"
+    args = [torch.tensor(v, dtype=torch.float64) for v in (1.2, 0.4, 0.1, 0.2, -2.0)]
+    if not _late_gradcheck(fn, *args):
+        return "the values are right but the gradient is not (float64 gradcheck): keep everything in torch"
+    return None
+
+
+@register("08.4", "08_full_training", "choice",
+          "Which image transform does testing apply: 'random crop' or 'centre crop'?")
+def _check_08_4(answer: Any) -> Optional[str]:
+    import torch
+
+    from .data import small_transforms
+
+    a = _late_text(answer)
+    if a not in ("randomcrop", "centrecrop", "centercrop"):
+        return "answer 'random crop' or 'centre crop'"
+    img = torch.rand(3, 48, 64, generator=_late_gen(8))
+    tf = small_transforms(32, train=False)
+    deterministic = torch.equal(tf(img), tf(img))  # the reference: the test transform gives one answer per image
+    if (a != "randomcrop") == deterministic:
+        return None
+    return "a test image must always give the same prediction: random crops are data augmentation for training"
+
+
+# 09: ablations ------------------------------------------------------------------------------------------------
+
+
+@register("09.1", "09_ablations", "value",
+          "How many training runs does the suite need for the loss-analysis and reference tables only, on both "
+          "scenes with 3 seeds?")
+def _check_09_1(answer: Any) -> Optional[str]:
+    from .ablate import TABLES, suite_runs
+
+    want = len(suite_runs(["loss", "reference"], ["indoor", "outdoor"], 3))
+    v = _late_number(answer)
+    if v is None:
+        return "give a whole number"
+    if v == want:
+        return None
+    columns = len(TABLES["loss"][2]) + len(TABLES["reference"][2])
+    if v == 2 * 3 * columns:
+        return "a configuration that appears in both tables is trained once per scene and seed: count unique ones"
+    if v * 6 == want or v * 3 == want or v * 2 == want:
+        return "multiply the unique configurations by scenes and seeds"
+    return "count the unique configurations of the two tables, times 2 scenes, times 3 seeds"
+
+
+@register("09.2", "09_ablations", "value",
+          "In the paper's tab:loss analysis:7Scene, the ratio full model (Ours) / G of the Average median position "
+          "errors")
+def _check_09_2(answer: Any) -> Optional[str]:
+    from .evaluate import PAPER_RESULTS
+
+    t = PAPER_RESULTS["tab:loss analysis:7Scene"]
+    want = t["Ours"]["Average"][0] / t["G"]["Average"][0]
+    v = _late_number(answer)
+    if v is None:
+        return "give one number"
+    if _late_close(v, want, rtol=2e-3):
+        return None
+    if _late_close(v, 1 / want, rtol=2e-3):
+        return "the other way round: Ours divided by G (below 1 means the full model is better)"
+    if _late_close(v, t["Ours"]["Average"][1] / t["G"]["Average"][1], rtol=2e-3):
+        return "that is the orientation ratio; the question asks for position (metres)"
+    return "read the Average row: Ours' position error divided by G's"
+
+
+@register("09.3", "09_ablations", "choice",
+          "In the paper's tab:dataset_details, which scene has the largest Random GIST distance?")
+def _check_09_3(answer: Any) -> Optional[str]:
+    from .evaluate import PAPER_RESULTS
+
+    d = PAPER_RESULTS["tab:dataset_details"]
+    key = {_late_text(k): k for k in d["Random"]}
+    a = _late_text(answer)
+    if a not in key:
+        return f"answer with a scene name of the table: {', '.join(d['Random'])}"
+    best = max(d["Random"], key=d["Random"].get)
+    if key[a] == best:
+        return None
+    if key[a] == max(d["Next"], key=d["Next"].get):
+        return "that scene has the largest Next distance; the question asks for the Random column"
+    return "compare the Random column of every scene, Cambridge's included"
+
+
+@register("09.4", "09_ablations", "choice",
+          "Which columns of the reference table can reuse the runs of a finished loss-analysis suite in the same "
+          "folder? Answer a set of column names")
+def _check_09_4(answer: Any) -> Optional[str]:
+    from .ablate import TABLES
+
+    names = {c: r.key for c, r, *_ in TABLES["reference"][2]}
+    loss_keys = {r.key for _, r, *_ in TABLES["loss"][2]}
+    want = {c for c, k in names.items() if k in loss_keys}  # the reference: the same training configuration
+    if not isinstance(answer, (set, frozenset, list, tuple)) or not all(isinstance(a, str) for a in answer):
+        return f"answer with a set of column names, e.g. {{'{next(iter(names))}'}}"
+    got = {a.strip() for a in answer}
+    unknown = got - set(names)
+    if unknown:
+        return f"{', '.join(sorted(unknown))}: not a column of the reference table ({', '.join(names)})"
+    if got == want:
+        return None
+    if want - got:
+        return ("a column is reused when its configuration (terms, metric, pairs) is one of the loss table's: "
+                "compare Run keys, not names (the full model appears under two names)")
+    return "Random pairs are not in the loss-analysis table: that column must be trained"
+
+
+# 10: GIST ------------------------------------------------------------------------------------------------------
+
+
+@register("10.1", "10_image_similarity", "value",
+          "How long is a GIST descriptor with 3 scales of 6 orientations each on a 2 x 2 grid?")
+def _check_10_1(answer: Any) -> Optional[str]:
+    import torch
+
+    from .gist import gist
+
+    want = gist(torch.rand(1, 3, 32, 32, generator=_late_gen(10)), size=32, orientations=(6, 6, 6), blocks=2,
+                boundary=8).shape[1]
+    v = _late_number(answer)
+    if v is None:
+        return "give a whole number"
+    if v == want:
+        return None
+    if v == 3 * 6:
+        return "that is the number of filters; each contributes one number per block of the grid"
+    if v == 3 * 6 * 2:
+        return "a 2 x 2 grid has 4 blocks"
+    return "filters (scales x orientations) times blocks (2 x 2)"
+
+
+@register("10.2", "10_image_similarity", "choice",
+          "In the paper's tab:dataset_details, which dataset has its average Next / Random ratio closer to 1: "
+          "'7-Scenes' or 'Cambridge'?")
+def _check_10_2(answer: Any) -> Optional[str]:
+    from .ablate import _PAPER_SCENES
+    from .evaluate import PAPER_RESULTS
+
+    a = _late_text(answer)
+    if a not in ("7-scenes", "7scenes", "cambridge"):
+        return "answer '7-Scenes' or 'Cambridge'"
+    d = PAPER_RESULTS["tab:dataset_details"]
+
+    def ratio(kind):
+        names = _PAPER_SCENES[kind]
+        return sum(d["Next"][s] for s in names) / sum(d["Random"][s] for s in names)
+
+    closer = "cambridge" if abs(1 - ratio("outdoor")) < abs(1 - ratio("indoor")) else "7scenes"
+    if a.replace("-", "") == closer:
+        return None
+    return "compute Next / Random for each: the ratio closer to 1 means Next pairs are hardly more similar than Random"
+
+
+@register("10.3", "10_image_similarity", "choice",
+          "The GIST distance between an image at 70% exposure and the same image 1.3 times brighter (nothing "
+          "saturates): about 0, 0.1 or 1?")
+def _check_10_3(answer: Any) -> Optional[str]:
+    import torch
+
+    from .gist import gist_distance
+
+    v = _late_number(answer)
+    if v not in (0.0, 0.1, 1.0):
+        return "answer 0, 0.1 or 1"
+    img = torch.rand(1, 3, 40, 40, generator=_late_gen(11))
+    img = torch.nn.functional.avg_pool2d(img, 3, stride=1, padding=1)  # some structure at several scales
+    dim = 0.7 * img
+    d = float(gist_distance(dim, 1.3 * dim, size=32, boundary=8))  # the reference, from the module
+    if v == min((0.0, 0.1, 1.0), key=lambda c: abs(c - d)):
+        return None
+    return "step 1 stretches the intensities to [0, 255]: what happens to a gain that multiplies every pixel?"
+
+
+@register("10.4", "10_image_similarity", "implement",
+          "Write block_energy(resp, blocks=4): (F, S, S) response magnitudes -> (F * blocks^2,) block means in "
+          "LMgist's order")
+def _check_10_4(fn: Any) -> Optional[str]:
+    import torch
+
+    from .gist import _block_weights
+
+    if not callable(fn):
+        return "pass your function itself (its name, no parentheses)"
+    for S, blocks in ((16, 4), (10, 3)):
+        resp = torch.rand(3, S, S, generator=_late_gen(S), dtype=torch.float64)
+        P = _block_weights(S, blocks).double()  # (blocks, S): LMgist's downN averaging weights
+        grid = P @ resp @ P.T  # (F, row block, column block)
+        want = grid.transpose(-1, -2).reshape(-1)  # per filter, column by column (MATLAB's order)
+        got = fn(resp, blocks)
+        if not isinstance(got, torch.Tensor) or got.shape != want.shape:
+            return f"return a 1-d tensor of F * blocks^2 = {want.numel()} numbers"
+        got = got.double()
+        if torch.allclose(got, want, atol=1e-9):
+            continue
+        if torch.allclose(got, grid.reshape(-1), atol=1e-9):
+            return "row by row: LMgist (MATLAB) lists the blocks column by column within each filter"
+        if torch.allclose(got.sort().values, want.sort().values, atol=1e-9):
+            return "the right numbers in the wrong order: filter by filter, and within a filter column by column"
+        if S == 10:
+            return "with S not divisible by blocks, block k spans floor(linspace(0, S, blocks + 1)) [k : k + 1]"
+        return "each number is the mean of one response map over one block of the grid"
+    return None
