@@ -261,7 +261,11 @@ def _check_01_4(fn: Any) -> Optional[str]:
     ref = G.qmul(a, b)
     out = _tensor_like(fn(a, b), ref.shape, "hamilton(a, b)")
     if torch.allclose(out, ref, atol=1e-9):
-        if not torch.allclose(fn(a[0], b[0]), ref[0], atol=1e-9):
+        try:
+            single = fn(a[1], b[1])
+        except (IndexError, RuntimeError, ValueError):
+            single = None
+        if not isinstance(single, torch.Tensor) or not torch.allclose(single, ref[1], atol=1e-9):
             return "batches work but a single (4,) quaternion does not: index the last dimension, q[..., 0]"
         return _gradcheck(fn, (a[:4], b[:4]))
     if torch.allclose(out, G.qmul(b, a), atol=1e-9):
@@ -316,8 +320,8 @@ def _check_02_1(answer: Any) -> Optional[str]:
 
     from rgsiam.data.pairs import next_references
 
-    seq = torch.arange(4).repeat_interleave(1000)
-    frame = torch.arange(1000).repeat(4)
+    seq = torch.arange(4).repeat_interleave(1000).tolist()
+    frame = torch.arange(1000).repeat(4).tolist()
     ref = int((next_references(seq, frame) < torch.arange(4000)).sum())
     a = _number(answer)
     if a == ref:
@@ -479,7 +483,7 @@ def _check_03_4(fn: Any) -> Optional[str]:
         if torch.allclose(lq, (q - q_pred / q_pred.norm(dim=-1, keepdim=True)).norm(dim=-1).sum(), atol=1e-8):
             return "L_Gq is summed over the batch: take the mean"
         return "L_Gq is wrong: the mean of ||q - q_pred / ||q_pred|| ||"
-    return _gradcheck(lambda a, b: torch.stack(fn(a, b, x, q)), (x_pred[:4], q_pred[:4]))
+    return _gradcheck(lambda a, b: torch.stack(fn(a, b, x[:4], q[:4])), (x_pred[:4], q_pred[:4]))
 
 
 # -- 04 Siamese network --

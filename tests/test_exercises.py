@@ -1,0 +1,259 @@
+"""Tests of rgsiam.exercises: the framework (blank answers, one printed line, no exception on malformed answers)
+and the checks of notebooks 01-05, which accept the right answer and reject the plausible wrong ones with a hint
+aimed at the mistake."""
+
+import math
+
+import pytest
+import torch
+
+from rgsiam import exercises as X
+from rgsiam import geometry as G
+from rgsiam import losses as L
+
+# ----------------------------------------------------------------------------------------------------------
+# Framework
+# ----------------------------------------------------------------------------------------------------------
+
+
+def _line(capsys, exercise_id, answer):
+    ok = X.check(exercise_id, answer)
+    out = capsys.readouterr().out
+    assert out.count("\n") == 1 and out.endswith("\n"), f"check must print exactly one line, printed {out!r}"
+    return ok, out.strip()
+
+
+def _stub(a, b):
+    ...
+
+
+def _stub_raise(a, b):
+    """Write me."""
+    raise NotImplementedError
+
+
+def _raises(*args):
+    raise ZeroDivisionError("boom")
+
+
+def test_registry_entries_are_well_formed():
+    assert len([k for k in X.EXERCISES if k[:2] in {"01", "02", "03", "04", "05"}]) >= 15
+    for eid, ex in X.EXERCISES.items():
+        assert ex.kind in ("value", "choice", "implement"), eid
+        assert ex.notebook[:2] == eid[:2] and "\n" not in ex.statement and ex.statement
+    kinds = {X.EXERCISES[k].kind for k in X.EXERCISES if k[:2] <= "05"}
+    assert kinds == {"value", "choice", "implement"}
+
+
+def test_register_rejects_bad_kind_and_duplicates():
+    with pytest.raises(ValueError, match="kind"):
+        X.register("99.1", "99_x", "essay", "s")
+    with pytest.raises(ValueError, match="already registered"):
+        X.register("01.1", "01_x", "value", "s")(lambda a: None)
+
+
+@pytest.mark.parametrize("eid", sorted(X.EXERCISES))
+@pytest.mark.parametrize("blank", [None, ..., _stub, _stub_raise])
+def test_blank_answers_print_not_answered_yet(capsys, eid, blank):
+    assert _line(capsys, eid, blank) == (False, "not answered yet")
+
+
+@pytest.mark.parametrize("eid", sorted(k for k in X.EXERCISES if k[:2] <= "05"))
+@pytest.mark.parametrize("bad", ["forty-two", _raises, torch.zeros(7, 5), (1, 2, 3, 4, 5, 6), object(), True])
+def test_malformed_answers_never_raise(capsys, eid, bad):
+    ok, line = _line(capsys, eid, bad)
+    assert not ok and line not in ("correct", "not answered yet")
+
+
+def test_a_raising_function_is_named_in_the_hint(capsys):
+    assert _line(capsys, "01.4", _raises) == (False, "your answer raised ZeroDivisionError: boom")
+
+
+def test_unknown_exercise(capsys):
+    ok, line = _line(capsys, "00.0", 1)
+    assert not ok and "unknown exercise" in line
+
+
+# ----------------------------------------------------------------------------------------------------------
+# Value and choice exercises: the right answer, and the likely mistakes get their own hint
+# ----------------------------------------------------------------------------------------------------------
+
+RIGHT = {
+    "01.1": 120.0, "01.2": 8.6, "01.3": -20.0,
+    "02.1": 4, "02.2": (0.5, -0.5, -0.5, -0.5), "02.3": 0.66, "02.4": (True, False),
+    "03.1": 2 * math.sin(math.radians(10) / 4), "03.2": (1 + math.log(0.2), math.log(0.2)),
+    "04.1": 2 * 512 * 1024 + 1024 + 1024 * 3 + 3 + 1024 * 4 + 4, "04.3": 6,
+    "05.1": 0.0, "05.2": 7.0, "05.3": False,
+}
+
+WRONG = [  # (id, answer, a word the hint must contain)
+    ("01.1", 180.0, "share an axis"), ("01.2", 2.15, "other way"), ("01.2", 4.3, "factor 2"),
+    ("01.3", 40.0, "sign"), ("02.1", 1, "each"), ("02.2", (0.5, 0.5, 0.5, 0.5), "world-to-camera"),
+    ("02.2", (-0.5, 0.5, 0.5, 0.5), "hemisphere"), ("02.3", 0.35, "resized first"), ("02.4", (True, True), "index 2"),
+    ("03.1", 2 * math.sin(math.radians(5)), "theta/4"), ("03.2", (0.2, 0.2), "log L"),
+    ("04.1", 512 * 1024 + 1024 + 1024 * 3 + 3 + 1024 * 4 + 4, "2D"), ("04.1", 2 * 512 * 1024 + 7 * 1024, "biases"),
+    ("04.3", 4, "three streams"), ("05.1", math.sqrt(5.25), "common"), ("05.2", 14.0, "neither doubled"),
+    ("05.3", True, "rotated axis"),
+]
+
+
+@pytest.mark.parametrize("eid", sorted(RIGHT))
+def test_right_answers_are_correct(capsys, eid):
+    assert _line(capsys, eid, RIGHT[eid]) == (True, "correct")
+
+
+@pytest.mark.parametrize("eid, answer, word", WRONG)
+def test_wrong_answers_get_a_specific_hint(capsys, eid, answer, word):
+    ok, line = _line(capsys, eid, answer)
+    assert not ok and word in line, line
+    assert str(RIGHT[eid]) not in line  # a hint never prints the answer
+
+
+def test_beta_and_parameter_counts_against_the_module(capsys):
+    """03.3 and 04.2 need data or a ResNet50: their references come from rgsiam, the wrong answers from the
+    likely slips (the inverse ratio, the shared model, two whole models)."""
+    from rgsiam.data import SyntheticScene
+    from rgsiam.model import SiameseNet, count_parameters
+
+    sc = SyntheticScene("outdoor", "tiny")
+    sc.ensure()
+    tr, te = sc.dataset("train"), sc.dataset("test")
+    lx, lq = L.global_loss(tr.x.mean(0).expand_as(te.x), G.qnormalize(tr.q.mean(0)).expand_as(te.q), te.x, te.q)
+    beta = (lx / lq).item()
+    assert beta > 2
+    assert _line(capsys, "03.3", beta) == (True, "correct")
+    assert "inverse" in _line(capsys, "03.3", 1 / beta)[1]
+    m = SiameseNet("resnet50")
+    n = count_parameters(m)
+    assert _line(capsys, "04.2", n + count_parameters(m.backbone) + count_parameters(m.gpru)) == (True, "correct")
+    assert "shared model" in _line(capsys, "04.2", n)[1]
+    assert "once" in _line(capsys, "04.2", 2 * n)[1]
+    assert "GPRU" in _line(capsys, "04.2", n + count_parameters(m.backbone))[1]
+
+
+# ----------------------------------------------------------------------------------------------------------
+# Implement-it-yourself exercises: the module's own function passes, plausible wrong ones are rejected
+# ----------------------------------------------------------------------------------------------------------
+
+
+def hamilton_right(a, b):
+    aw, ax, ay, az = a.unbind(-1)
+    bw, bx, by, bz = b.unbind(-1)
+    return torch.stack((aw * bw - ax * bx - ay * by - az * bz, aw * bx + ax * bw + ay * bz - az * by,
+                        aw * by - ax * bz + ay * bw + az * bx, aw * bz + ax * by - ay * bx + az * bw), -1)
+
+
+def hamilton_batch_only(a, b):
+    aw, ax, ay, az = a[:, 0], a[:, 1], a[:, 2], a[:, 3]
+    bw, bx, by, bz = b[:, 0], b[:, 1], b[:, 2], b[:, 3]
+    return hamilton_right(torch.stack((aw, ax, ay, az), -1), torch.stack((bw, bx, by, bz), -1))
+
+
+def hamilton_detached(a, b):
+    return torch.tensor(G.qmul(a, b).tolist(), dtype=a.dtype)
+
+
+@pytest.mark.parametrize("fn, word", [
+    (lambda a, b: torch.zeros_like(a), "16 terms"),
+    (lambda a, b: G.qmul(b, a), "does not commute"),
+    (lambda a, b: torch.cat((G.qmul(a, b)[..., :1], -G.qmul(a, b)[..., 1:]), -1), "(x, y, z) is not"),
+    (lambda a, b: a * b, "not the Hamilton product"),
+    (hamilton_batch_only, "single (4,)"),
+    (hamilton_detached, "gradients"),
+    (lambda a, b: G.qmul(a, b)[..., :3], "shape"),
+])
+def test_hamilton_rejects(capsys, fn, word):
+    ok, line = _line(capsys, "01.4", fn)
+    assert not ok and word in line, line
+
+
+def test_hamilton_accepts(capsys):
+    assert _line(capsys, "01.4", G.qmul) == (True, "correct")
+    assert _line(capsys, "01.4", hamilton_right) == (True, "correct")
+
+
+def err_right(q1, q2):
+    d = (G.qnormalize(q1) * G.qnormalize(q2)).sum(-1).abs().clamp(0, 1)
+    return torch.rad2deg(2 * torch.acos(d))
+
+
+@pytest.mark.parametrize("fn, word", [
+    (lambda q1, q2: err_right(q1, q2) / 2, "factor 2"),
+    (lambda q1, q2: torch.deg2rad(err_right(q1, q2)), "radians"),
+    (lambda q1, q2: torch.rad2deg(2 * torch.acos((G.qnormalize(q1) * G.qnormalize(q2)).sum(-1).clamp(-1, 1))),
+     "antipodal"),
+    (lambda q1, q2: torch.rad2deg(2 * torch.acos((q1 * q2).sum(-1).abs().clamp(0, 1))), "normalise"),
+    (lambda q1, q2: torch.rad2deg(2 * torch.acos((q1 * q2).sum(-1).abs() * (1 + 1e-15))), "NaN"),
+    (lambda q1, q2: torch.zeros(len(q1), dtype=q1.dtype), "not the rotation angle"),
+])
+def test_orientation_error_rejects(capsys, fn, word):
+    ok, line = _line(capsys, "01.5", fn)
+    assert not ok and word in line, line
+
+
+def test_orientation_error_accepts(capsys):
+    assert _line(capsys, "01.5", G.rotation_error_deg) == (True, "correct")
+    assert _line(capsys, "01.5", err_right) == (True, "correct")
+
+
+def _l2(a, b):
+    return (a - b).norm(dim=-1)
+
+
+@pytest.mark.parametrize("fn, word", [
+    (lambda xp, qp, x, q: (torch.zeros((), dtype=x.dtype), torch.zeros((), dtype=x.dtype)), "L_Gx is wrong"),
+    (lambda xp, qp, x, q: (_l2(x, xp).mean(), _l2(q, qp).mean()), "without normalising"),
+    (lambda xp, qp, x, q: (((x - xp) ** 2).sum(-1).mean(), _l2(q, G.qnormalize(qp)).mean()), "squared"),
+    (lambda xp, qp, x, q: (_l2(x, xp).sum(), _l2(q, G.qnormalize(qp)).sum()), "summed"),
+    (lambda xp, qp, x, q: (_l2(x, xp).mean(), _l2(q, G.qnormalize(qp)).sum()), "L_Gq is summed"),
+    (lambda xp, qp, x, q: (_l2(x, xp).mean().detach(), _l2(q, G.qnormalize(qp)).mean().detach()), "gradcheck"),
+    (lambda xp, qp, x, q: (_l2(x, xp), _l2(q, G.qnormalize(qp))), "shape"),
+    (lambda xp, qp, x, q: _l2(x, xp).mean(), "tuple"),
+])
+def test_global_loss_rejects(capsys, fn, word):
+    ok, line = _line(capsys, "03.4", fn)
+    assert not ok and word in line, line
+
+
+def test_global_loss_accepts(capsys):
+    assert _line(capsys, "03.4", L.global_loss) == (True, "correct")
+
+
+@pytest.mark.parametrize("fn, word", [
+    (lambda x, q, xr, qr: (x - xr, G.qmul(q, G.qconj(qr))), "order is wrong"),
+    (lambda x, q, xr, qr: (x - xr, G.qmul(qr, q)), "conjugate of q_ref is missing"),
+    (lambda x, q, xr, qr: (x - xr, G.qmul(G.qconj(q), qr)), "inverse"),
+    (lambda x, q, xr, qr: (xr - x, G.qmul(G.qconj(qr), q)), "wrong sign"),
+    (lambda x, q, xr, qr: (x - xr, G.qhemisphere(G.qmul(G.qconj(qr), q))), "hemisphere"),
+    (lambda x, q, xr, qr: (torch.zeros_like(x), torch.zeros_like(q)), "x_rel is wrong"),
+])
+def test_relative_pose_rejects(capsys, fn, word):
+    ok, line = _line(capsys, "05.4", fn)
+    assert not ok and word in line, line
+
+
+def test_relative_pose_accepts(capsys):
+    assert _line(capsys, "05.4", G.relative_pose) == (True, "correct")
+
+
+def _rel(xp, qp, xrp, qrp, norm=True, order=False):
+    n = G.qnormalize if norm else (lambda t: t)
+    qh = G.qmul(n(qp), G.qconj(n(qrp))) if order else G.qmul(G.qconj(n(qrp)), n(qp))
+    return qh
+
+
+@pytest.mark.parametrize("fn, word", [
+    (lambda xp, qp, xrp, qrp, xr, qr: (_l2(xp - xrp, xr).mean(), _l2(_rel(xp, qp, xrp, qrp, norm=False), qr).mean()),
+     "raw"),
+    (lambda xp, qp, xrp, qrp, xr, qr: (_l2(xp - xrp, xr).mean(), _l2(_rel(xp, qp, xrp, qrp, order=True), qr).mean()),
+     "wrong order"),
+    (lambda xp, qp, xrp, qrp, xr, qr: (_l2(xp - xrp, xr).sum(), _l2(_rel(xp, qp, xrp, qrp), qr).sum()), "summed"),
+    (lambda xp, qp, xrp, qrp, xr, qr: (torch.zeros((), dtype=xp.dtype),) * 2, "L_Cx is wrong"),
+])
+def test_rel_loss_rejects(capsys, fn, word):
+    ok, line = _line(capsys, "05.5", fn)
+    assert not ok and word in line, line
+
+
+def test_rel_loss_accepts(capsys):
+    assert _line(capsys, "05.5", L.relative_pose_loss) == (True, "correct")
