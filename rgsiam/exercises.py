@@ -746,14 +746,21 @@ def _late_unit_quats(n: int, g: Any) -> Any:
     return qhemisphere(qnormalize(torch.randn(n, 4, generator=g, dtype=torch.float64)))
 
 
-def _late_grad_is_finite(fn: Callable, *inputs: Any) -> bool:
-    """True if the gradient of ``fn(*inputs)`` with respect to every float input is finite."""
+_LATE_NO_GRAD = "your result has no gradient: keep the whole computation in torch (no .item(), numpy or detach)"
+_LATE_NAN_GRAD = ("the gradient is not finite at a zero distance: the derivative of sqrt at 0 is infinite; "
+                  "torch.linalg.vector_norm has gradient 0 there")
+
+
+def _late_grad_hint(fn: Callable, *inputs: Any) -> Optional[str]:
+    """None if ``fn(*inputs)`` has a finite gradient with respect to every input, else a one-line hint."""
     import torch
 
-    leaves = [t.detach().clone().requires_grad_(True) if torch.is_tensor(t) else t for t in inputs]
+    leaves = [t.detach().clone().requires_grad_(True) for t in inputs]
     out = fn(*leaves)
-    grads = torch.autograd.grad(out, [t for t in leaves if torch.is_tensor(t)], allow_unused=True)
-    return all(gr is None or bool(torch.isfinite(gr).all()) for gr in grads)
+    if not isinstance(out, torch.Tensor) or not out.requires_grad:
+        return _LATE_NO_GRAD
+    grads = torch.autograd.grad(out, leaves, allow_unused=True)
+    return None if all(gr is None or bool(torch.isfinite(gr).all()) for gr in grads) else _LATE_NAN_GRAD
 
 
 def _late_gradcheck(fn: Callable, *inputs: Any) -> bool:
@@ -766,10 +773,10 @@ def _late_gradcheck(fn: Callable, *inputs: Any) -> bool:
         return False
 
 
-def _late_first_match(value: float, candidates: list) -> Optional[str]:
+def _late_first_match(value: float, candidates: list, rtol: float = 1e-7) -> Optional[str]:
     """The hint of the first (reference value, hint) candidate that ``value`` matches, else None."""
     for ref, hint in candidates:
-        if abs(value - ref) <= 1e-9 + 1e-7 * abs(ref):
+        if abs(value - ref) <= 1e-9 + rtol * abs(ref):
             return hint
     return None
 
@@ -872,10 +879,9 @@ def _check_06_3(fn: Any) -> Optional[str]:
     x_rel, q_rel = torch.randn(4, 3, generator=g, dtype=torch.float64), _late_unit_quats(4, g)
     x_pred = x_rel + torch.randn(4, 3, generator=g, dtype=torch.float64)
     q_pred = 2.0 * (q_rel + 0.5 * torch.randn(4, 4, generator=g, dtype=torch.float64))
-    x_same = x_rel.clone()  # zero distances: the gradient must stay finite
-    if not _late_grad_is_finite(lambda a, b: sum(fn(a, b, x_rel, q_rel)), x_same, q_rel.clone()):
-        return ("the gradient is not finite where the prediction is exact: the derivative of sqrt at 0 is "
-                "infinite; torch.linalg.vector_norm has gradient 0 there")
+    hint = _late_grad_hint(lambda a, b: sum(fn(a, b, x_rel, q_rel)), x_rel, q_rel)  # exact: zero distances
+    if hint:
+        return hint
     if not _late_gradcheck(lambda a, b: sum(fn(a, b, x_rel, q_rel)), x_pred, q_pred):
         return "the values are right but the gradient is not (float64 gradcheck): keep everything in torch"
     return None
@@ -979,9 +985,9 @@ def _check_07_1(fn: Any) -> Optional[str]:
         return "give alpha a default value of 10.0 (the paper's)"
     if not torch.allclose(default, ref_fn(f, f_ref, x, q, x_ref, q_ref), rtol=1e-6, atol=1e-12):
         return "the default alpha must be 10.0 (the paper's)"
-    if not _late_grad_is_finite(lambda a, b: fn(a, b, x, q, x_ref, q_ref), f, f_ref):  # row 1 has d = 0
-        return ("the gradient is not finite for a pair with identical features: the derivative of sqrt at 0 is "
-                "infinite; torch.linalg.vector_norm has gradient 0 there")
+    hint = _late_grad_hint(lambda a, b: fn(a, b, x, q, x_ref, q_ref), f, f_ref)  # row 1 has d = 0
+    if hint:
+        return hint
     f_ref = f_ref.clone()
     f_ref[1] = f[1] + 0.03  # gradcheck away from d = 0
     if not _late_gradcheck(lambda a, b: fn(a, b, x, q, x_ref, q_ref), f, f_ref):
@@ -1130,6 +1136,8 @@ def _check_08_2(answer: Any) -> Optional[str]:
 @register("08.3", "08_full_training", "implement",
           "Write comprehensive_loss(L_x, L_q, L_md, s_x, s_q), eq. final_loss")
 def _check_08_3(fn: Any) -> Optional[str]:
+    import math
+
     import torch
 
     from .losses import LearnedWeighting
@@ -1143,13 +1151,13 @@ def _check_08_3(fn: Any) -> Optional[str]:
             want = float(LearnedWeighting(s_x, s_q).double()(t[0], t[1]) + t[2])
         if abs(float(got) - want) < 1e-6:
             continue
-        ex, eq = torch.exp(torch.tensor(-s_x)).item(), torch.exp(torch.tensor(-s_q)).item()
-        return _late_first_match(round(float(got), 6), [(round(v, 6), h) for v, h in [
+        ex, eq = math.exp(-s_x), math.exp(-s_q)
+        return _late_first_match(float(got), [
             (L_x * ex + L_q * eq + L_md, "add the regularisers + s_x + s_q: without them s runs to +infinity"),
             (L_x / ex + s_x + L_q / eq + s_q + L_md, "the weights are exp(-s), not exp(s)"),
             (L_x * ex + s_x + L_q * eq + s_q, "add MDLoss, unweighted"),
             ((L_x * ex + s_x + L_q * eq + s_q) + L_md * eq, "MDLoss is added unweighted"),
-        ]]) or "L = L_x exp(-s_x) + s_x + L_q exp(-s_q) + s_q + L_MD"
+        ], rtol=1e-6) or "L = L_x exp(-s_x) + s_x + L_q exp(-s_q) + s_q + L_MD"
     args = [torch.tensor(v, dtype=torch.float64) for v in (1.2, 0.4, 0.1, 0.2, -2.0)]
     if not _late_gradcheck(fn, *args):
         return "the values are right but the gradient is not (float64 gradcheck): keep everything in torch"

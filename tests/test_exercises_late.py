@@ -1,0 +1,349 @@
+"""Tests of the exercise checks of notebooks 06-10 (rgsiam.exercises): each accepts the right answer (the module's
+own function for implement tasks), rejects the plausible wrong ones with the hint aimed at that mistake, prints
+one line and never raises."""
+
+import math
+
+import pytest
+import torch
+
+from rgsiam import exercises as X
+from rgsiam import geometry as G
+from rgsiam import gist as GI
+from rgsiam import losses as L
+
+LATE = ("06", "07", "08", "09", "10")
+
+
+def _line(capsys, exercise_id, answer):
+    ok = X.check(exercise_id, answer)
+    out = capsys.readouterr().out
+    assert out.count("\n") == 1 and out.endswith("\n"), f"check must print exactly one line, printed {out!r}"
+    return ok, out.strip()
+
+
+def _wrong(capsys, exercise_id, answer, *words):
+    ok, line = _line(capsys, exercise_id, answer)
+    assert not ok and line not in ("correct", "not answered yet"), line
+    for w in words:
+        assert w in line, (w, line)
+    return line
+
+
+# ----------------------------------------------------------------------------------------------------------
+# Right answers (the module's own functions for the implement tasks)
+# ----------------------------------------------------------------------------------------------------------
+
+
+def block_energy(resp, blocks=4):
+    P = GI._block_weights(resp.shape[-1], blocks).to(resp.dtype)
+    return (P @ resp @ P.T).transpose(-1, -2).reshape(-1)
+
+
+def comprehensive_loss(L_x, L_q, L_md, s_x, s_q):
+    return L_x * torch.exp(-s_x) + s_x + L_q * torch.exp(-s_q) + s_q + L_md
+
+
+RIGHT = {
+    "06.1": 4096, "06.2": "backbone+rpru", "06.3": L.relative_regression_loss, "06.4": "a",
+    "07.1": L.metric_distance_loss, "07.2": L.triplet_loss, "07.3": (2.0, 1.0),
+    "07.4": 0.1 + 10 * 2 * math.sin(math.radians(10) / 4),
+    "08.1": math.exp(3), "08.2": math.log(0.3), "08.3": comprehensive_loss, "08.4": "centre crop",
+    "09.1": 30, "09.2": 0.177 / 0.230, "09.3": "StMarysChurch", "09.4": {"G+C+R", "Next"},
+    "10.1": 72, "10.2": "Cambridge", "10.3": 0, "10.4": block_energy,
+}
+
+
+def test_every_late_exercise_has_a_right_answer_here_and_the_kinds_mix():
+    late = {k for k in X.EXERCISES if k[:2] in LATE}
+    assert late == set(RIGHT)
+    for nb in LATE:
+        ids = [k for k in late if k.startswith(nb)]
+        assert 2 <= len(ids) <= 4, nb
+    assert {X.EXERCISES[k].kind for k in late} == {"value", "choice", "implement"}
+    assert sum(X.EXERCISES[k].kind == "implement" for k in late) >= 5
+
+
+@pytest.mark.parametrize("eid", sorted(RIGHT))
+def test_right_answer_is_correct(capsys, eid):
+    assert _line(capsys, eid, RIGHT[eid]) == (True, "correct")
+
+
+@pytest.mark.parametrize("eid", sorted(RIGHT))
+@pytest.mark.parametrize("bad", ["nonsense", 3.5, (1, 2, 3), lambda *a: "x", {"k": 1}])
+def test_malformed_answers_give_one_line_and_never_raise(capsys, eid, bad):
+    ok, line = _line(capsys, eid, bad)
+    assert not ok and line not in ("correct", "not answered yet")
+
+
+def test_choice_answers_ignore_case_and_spaces(capsys):
+    assert _line(capsys, "06.2", " Backbone + RPRU ")[0]
+    assert _line(capsys, "08.4", "center crop")[0]
+    assert _line(capsys, "10.2", "7-scenes")[0] is False
+    assert _line(capsys, "09.3", "stmaryschurch")[0]
+
+
+# ----------------------------------------------------------------------------------------------------------
+# 06: RelRLoss
+# ----------------------------------------------------------------------------------------------------------
+
+
+def test_06_value_and_choices_hint_the_likely_mistakes(capsys):
+    _wrong(capsys, "06.1", 2048, "one image's feature")
+    _wrong(capsys, "06.1", 1024, "hidden")
+    _wrong(capsys, "06.2", "backbone+gpru", "GPRU")
+    _wrong(capsys, "06.2", "backbone", "backbone")
+    _wrong(capsys, "06.4", "b", "x_rel = x - x_ref")
+    _wrong(capsys, "06.4", "c", "conj(q_rel)")
+    _wrong(capsys, "06.4", "d", "x_rel = x - x_ref")
+
+
+def _rr_unnormalised(xp, qp, x, q):
+    return (x - xp).norm(dim=1).mean(), (q - qp).norm(dim=1).mean()
+
+
+def _rr_sum(xp, qp, x, q):
+    return (x - xp).norm(dim=1).sum(), (q - G.qnormalize(qp)).norm(dim=1).sum()
+
+
+def _rr_squared(xp, qp, x, q):
+    return (x - xp).pow(2).sum(1).mean(), (q - G.qnormalize(qp)).pow(2).sum(1).mean()
+
+
+def _rr_swapped(xp, qp, x, q):
+    lx, lq = L.relative_regression_loss(xp, qp, x, q)
+    return lq, lx
+
+
+def _rr_zeros(xp, qp, x, q):
+    return xp.sum() * 0, qp.sum() * 0
+
+
+def _rr_sqrt(xp, qp, x, q):  # right values, but NaN gradient where the prediction is exact
+    return ((x - xp) ** 2).sum(1).sqrt().mean(), ((q - G.qnormalize(qp)) ** 2).sum(1).sqrt().mean()
+
+
+def _rr_numpy(xp, qp, x, q):  # right values through numpy: no gradient
+    lx, lq = L.relative_regression_loss(xp.detach(), qp.detach(), x, q)
+    return torch.tensor(lx.item(), dtype=torch.float64), torch.tensor(lq.item(), dtype=torch.float64)
+
+
+@pytest.mark.parametrize("fn, words", [
+    (_rr_unnormalised, ["normalise"]), (_rr_sum, ["summed"]), (_rr_squared, ["square"]),
+    (_rr_swapped, ["swapped"]), (_rr_zeros, ["0"]), (_rr_sqrt, ["sqrt"]), (_rr_numpy, ["gradient"]),
+])
+def test_06_3_rejects_wrong_relative_regression_losses(capsys, fn, words):
+    _wrong(capsys, "06.3", fn, *words)
+
+
+# ----------------------------------------------------------------------------------------------------------
+# 07: MDLoss, triplet, margins
+# ----------------------------------------------------------------------------------------------------------
+
+
+def _parts(f, f_ref, x, q, x_ref, q_ref, alpha):
+    d = torch.linalg.vector_norm(f - f_ref, dim=1)
+    return d, torch.linalg.vector_norm(x - x_ref, dim=1), G.quat_distance(q, q_ref), f.shape[0]
+
+
+def _md_mean(f, f_ref, x, q, x_ref, q_ref, alpha=10.0):
+    d, dx, dq, n = _parts(f, f_ref, x, q, x_ref, q_ref, alpha)
+    return torch.clamp(dx + alpha * dq - d, min=0).pow(2).mean()
+
+
+def _md_no_square(f, f_ref, x, q, x_ref, q_ref, alpha=10.0):
+    d, dx, dq, n = _parts(f, f_ref, x, q, x_ref, q_ref, alpha)
+    return torch.clamp(dx + alpha * dq - d, min=0).sum() / (2 * n)
+
+
+def _md_no_hinge(f, f_ref, x, q, x_ref, q_ref, alpha=10.0):
+    d, dx, dq, n = _parts(f, f_ref, x, q, x_ref, q_ref, alpha)
+    return (dx + alpha * dq - d).pow(2).sum() / (2 * n)
+
+
+def _md_wrong_sign(f, f_ref, x, q, x_ref, q_ref, alpha=10.0):
+    d, dx, dq, n = _parts(f, f_ref, x, q, x_ref, q_ref, alpha)
+    return torch.clamp(d - dx - alpha * dq, min=0).pow(2).sum() / (2 * n)
+
+
+def _md_literal_dq(f, f_ref, x, q, x_ref, q_ref, alpha=10.0):
+    d, dx, _, n = _parts(f, f_ref, x, q, x_ref, q_ref, alpha)
+    return torch.clamp(dx + alpha * (q - q_ref).norm(dim=1) - d, min=0).pow(2).sum() / (2 * n)
+
+
+def _md_zeros(f, f_ref, x, q, x_ref, q_ref, alpha=10.0):
+    return f.sum() * 0
+
+
+def _md_fixed_alpha(f, f_ref, x, q, x_ref, q_ref, alpha=10.0):
+    return L.metric_distance_loss(f, f_ref, x, q, x_ref, q_ref, alpha=10.0)
+
+
+def _md_sqrt(f, f_ref, x, q, x_ref, q_ref, alpha=10.0):  # right values, NaN gradient at identical features
+    d = ((f - f_ref) ** 2).sum(1).sqrt()
+    m = (x - x_ref).norm(dim=1) + alpha * G.quat_distance(q, q_ref)
+    return torch.clamp(m - d, min=0).pow(2).sum() / (2 * f.shape[0])
+
+
+def _md_no_default(f, f_ref, x, q, x_ref, q_ref, alpha):
+    return L.metric_distance_loss(f, f_ref, x, q, x_ref, q_ref, alpha)
+
+
+def _md_detached(f, f_ref, x, q, x_ref, q_ref, alpha=10.0):
+    return L.metric_distance_loss(f.detach(), f_ref.detach(), x, q, x_ref, q_ref, alpha).detach()
+
+
+@pytest.mark.parametrize("fn, words", [
+    (_md_mean, ["2N", "mean"]), (_md_no_square, ["square"]), (_md_no_hinge, ["clamp"]),
+    (_md_wrong_sign, ["wrong sign"]), (_md_literal_dq, ["-q", "quat_distance"]), (_md_zeros, ["0"]),
+    (_md_fixed_alpha, ["alpha"]), (_md_sqrt, ["sqrt"]), (_md_no_default, ["default"]), (_md_detached, ["gradient"]),
+])
+def test_07_1_rejects_wrong_metric_distance_losses(capsys, fn, words):
+    _wrong(capsys, "07.1", fn, *words)
+
+
+def test_07_1_inputs_hold_the_edge_cases():
+    from rgsiam.exercises import _late_md_batch
+
+    f, f_ref, x, q, x_ref, q_ref = _late_md_batch(0)
+    d = (f - f_ref).norm(dim=1)
+    m = (x - x_ref).norm(dim=1) + 10 * G.quat_distance(q, q_ref)
+    assert d[1] == 0 and G.quat_distance(q[0], q_ref[0]) < 1e-12           # identical features, antipodal q
+    assert (q[2] - q_ref[2]).norm() > 1.9 and G.quat_distance(q[2], q_ref[2]) < 0.1  # literal d_q near 2
+    assert (d < m).any() and (d > m).any()                                    # hinge on and off
+
+
+def _tr_unsquared(a, p, n, margin=1e-3):
+    return torch.clamp((a - p).norm(dim=1) - (a - n).norm(dim=1) + margin, min=0).sum()
+
+
+def _tr_mean(a, p, n, margin=1e-3):
+    return torch.clamp((a - p).pow(2).sum(1) - (a - n).pow(2).sum(1) + margin, min=0).mean()
+
+
+def _tr_no_hinge(a, p, n, margin=1e-3):
+    return ((a - p).pow(2).sum(1) - (a - n).pow(2).sum(1) + margin).sum()
+
+
+def _tr_wrong_sign(a, p, n, margin=1e-3):
+    return torch.clamp((a - n).pow(2).sum(1) - (a - p).pow(2).sum(1) + margin, min=0).sum()
+
+
+def _tr_fixed_margin(a, p, n, margin=1e-3):
+    return L.triplet_loss(a, p, n, margin=1e-3)
+
+
+def _tr_zeros(a, p, n, margin=1e-3):
+    return a.sum() * 0
+
+
+@pytest.mark.parametrize("fn, words", [
+    (_tr_unsquared, ["squared"]), (_tr_mean, ["sums"]), (_tr_no_hinge, ["hinge"]), (_tr_wrong_sign, ["wrong sign"]),
+    (_tr_fixed_margin, ["margin"]), (_tr_zeros, ["0"]),
+])
+def test_07_2_rejects_wrong_triplet_losses(capsys, fn, words):
+    _wrong(capsys, "07.2", fn, *words)
+
+
+def test_07_values_hint_the_likely_mistakes(capsys):
+    _wrong(capsys, "07.3", (2.0, 2.0), "2N")
+    _wrong(capsys, "07.3", (1.0, 1.0), "plain sum")
+    _wrong(capsys, "07.3", 2.0, "pair")
+    th = math.radians(10)
+    _wrong(capsys, "07.4", 0.1 + 10 * th, "not the angle")
+    _wrong(capsys, "07.4", 0.1 + 20 * math.sin(th / 2), "sin(theta/4)")
+    _wrong(capsys, "07.4", 20 * math.sin(th / 4), "d_x")
+
+
+# ----------------------------------------------------------------------------------------------------------
+# 08: the comprehensive loss
+# ----------------------------------------------------------------------------------------------------------
+
+
+def test_08_values_and_choice_hint_the_likely_mistakes(capsys):
+    _wrong(capsys, "08.1", math.exp(-3), "inverse")
+    _wrong(capsys, "08.1", 3, "exponential")
+    _wrong(capsys, "08.2", -math.log(0.3), "sign")
+    _wrong(capsys, "08.2", 0.3, "exp(s) = L")
+    _wrong(capsys, "08.4", "random crop", "augmentation")
+
+
+def _cl_no_reg(L_x, L_q, L_md, s_x, s_q):
+    return L_x * torch.exp(-s_x) + L_q * torch.exp(-s_q) + L_md
+
+
+def _cl_plus_exp(L_x, L_q, L_md, s_x, s_q):
+    return L_x * torch.exp(s_x) + s_x + L_q * torch.exp(s_q) + s_q + L_md
+
+
+def _cl_no_md(L_x, L_q, L_md, s_x, s_q):
+    return L_x * torch.exp(-s_x) + s_x + L_q * torch.exp(-s_q) + s_q + 0 * L_md
+
+
+def _cl_weighted_md(L_x, L_q, L_md, s_x, s_q):
+    return L_x * torch.exp(-s_x) + s_x + (L_q + L_md) * torch.exp(-s_q) + s_q
+
+
+def _cl_float(L_x, L_q, L_md, s_x, s_q):
+    return torch.tensor(comprehensive_loss(L_x, L_q, L_md, s_x, s_q).detach().item(), dtype=torch.float64)
+
+
+@pytest.mark.parametrize("fn, words", [
+    (_cl_no_reg, ["regularisers"]), (_cl_plus_exp, ["exp(-s)"]), (_cl_no_md, ["MDLoss"]),
+    (_cl_weighted_md, ["unweighted"]), (_cl_float, ["gradient"]),
+])
+def test_08_3_rejects_wrong_comprehensive_losses(capsys, fn, words):
+    _wrong(capsys, "08.3", fn, *words)
+
+
+# ----------------------------------------------------------------------------------------------------------
+# 09 and 10
+# ----------------------------------------------------------------------------------------------------------
+
+
+def test_09_hints(capsys):
+    _wrong(capsys, "09.1", 42, "trained once")
+    _wrong(capsys, "09.1", 5, "scenes and seeds")
+    _wrong(capsys, "09.2", 0.230 / 0.177, "other way round")
+    _wrong(capsys, "09.2", 9.39 / 10.34, "orientation")
+    _wrong(capsys, "09.3", "Heads", "Random")
+    _wrong(capsys, "09.3", "Atlantis", "scene name")
+    _wrong(capsys, "09.4", {"Next"}, "Run keys")
+    _wrong(capsys, "09.4", {"G+C+R", "Next", "Random"}, "Random pairs")
+    _wrong(capsys, "09.4", {"G+C+R+M"}, "not a column")
+
+
+def test_10_hints(capsys):
+    _wrong(capsys, "10.1", 18, "number of filters")
+    _wrong(capsys, "10.1", 36, "4 blocks")
+    _wrong(capsys, "10.2", "7-Scenes", "Next / Random")
+    _wrong(capsys, "10.3", 1, "stretches")
+    _wrong(capsys, "10.3", 0.5, "0, 0.1 or 1")
+
+
+def _be_row_major(resp, blocks=4):
+    P = GI._block_weights(resp.shape[-1], blocks).to(resp.dtype)
+    return (P @ resp @ P.T).reshape(-1)
+
+
+def _be_naive_edges(resp, blocks=4):  # equal blocks of S // blocks pixels: wrong when S is not divisible
+    S = resp.shape[-1]
+    k = S // blocks
+    out = [resp[:, a * k:(a + 1) * k, b * k:(b + 1) * k].mean(dim=(1, 2)) for b in range(blocks) for a in range(blocks)]
+    return torch.stack(out, dim=1).reshape(-1)
+
+
+def _be_filter_minor(resp, blocks=4):
+    return block_energy(resp, blocks).reshape(resp.shape[0], -1).T.reshape(-1)
+
+
+def _be_zeros(resp, blocks=4):
+    return torch.zeros(resp.shape[0] * blocks * blocks, dtype=resp.dtype)
+
+
+@pytest.mark.parametrize("fn, words", [
+    (_be_row_major, ["column by column"]), (_be_naive_edges, ["linspace"]), (_be_filter_minor, ["wrong order"]),
+    (_be_zeros, ["mean"]), (lambda resp, blocks=4: resp.mean(), ["1-d tensor"]),
+])
+def test_10_4_rejects_wrong_block_energies(capsys, fn, words):
+    _wrong(capsys, "10.4", fn, *words)
