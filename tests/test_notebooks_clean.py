@@ -1,0 +1,94 @@
+"""Every committed notebook (notebooks/ and solutions/) opens clean in JupyterLab: the installed kernelspec (no
+"unsaved" mark on opening), no widget or progress-bar text standing in for a figure, no split stream outputs (a
+plain save would duplicate them), every code cell executed, no errors, result tables as Markdown.
+
+Fix a failure with ``jupyter nbconvert --to notebook --execute --inplace NB`` then ``python notebooks/tidy.py NB``.
+"""
+
+import json
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+NOTEBOOKS = sorted((ROOT / "notebooks").glob("*.ipynb")) + sorted((ROOT / "solutions").glob("*.ipynb"))
+IDS = [f"{p.parent.name}/{p.name}" for p in NOTEBOOKS]
+
+
+def _load(path):
+    return json.loads(path.read_text(encoding="utf-8"))
+
+
+def _texts(out):
+    """The text an output shows when no widget renders: stream text and every text/* representation."""
+    if out.get("output_type") == "stream":
+        yield "".join(out.get("text", ""))
+    for mime, value in out.get("data", {}).items():
+        if mime.startswith("text/"):
+            yield "".join(value) if isinstance(value, list) else str(value)
+
+
+def _code_cells(nb):
+    return [(i, c) for i, c in enumerate(nb["cells"]) if c["cell_type"] == "code"]
+
+
+def test_there_are_notebooks_and_solutions():
+    assert any(p.parent.name == "notebooks" for p in NOTEBOOKS)
+    assert any(p.parent.name == "solutions" for p in NOTEBOOKS)
+
+
+@pytest.mark.parametrize("path", NOTEBOOKS, ids=IDS)
+def test_installed_kernelspec(path):
+    ks = _load(path)["metadata"].get("kernelspec", {})
+    assert ks.get("name") == "python3" and ks.get("display_name") == "Python 3 (ipykernel)", ks
+
+
+@pytest.mark.parametrize("path", NOTEBOOKS, ids=IDS)
+def test_no_widget_or_progress_bar_text(path):
+    bad = [(i, t[:60]) for i, c in _code_cells(_load(path)) for o in c.get("outputs", []) for t in _texts(o)
+           if "VBox(children=" in t or "HBox(children=" in t or "0%|" in t]
+    assert not bad, f"widget / initial progress-bar text stored (cell, text): {bad}"
+
+
+@pytest.mark.parametrize("path", NOTEBOOKS, ids=IDS)
+def test_no_adjacent_streams_of_the_same_name(path):
+    bad = []
+    for i, c in _code_cells(_load(path)):
+        outs = c.get("outputs", [])
+        bad += [i for a, b in zip(outs, outs[1:]) if a["output_type"] == b["output_type"] == "stream"
+                and a.get("name") == b.get("name")]
+    assert not bad, f"split stream outputs in cells {bad}: run python notebooks/tidy.py"
+
+
+@pytest.mark.parametrize("path", NOTEBOOKS, ids=IDS)
+def test_every_code_cell_executed_without_error(path):
+    cells = _code_cells(_load(path))
+    assert cells
+    unrun = [i for i, c in cells if "".join(c["source"]).strip() and c.get("execution_count") is None]
+    errors = [i for i, c in cells for o in c.get("outputs", []) if o["output_type"] == "error"]
+    assert not unrun, f"code cells never executed: {unrun}"
+    assert not errors, f"error outputs in cells {errors}"
+
+
+@pytest.mark.parametrize("path", NOTEBOOKS, ids=IDS)
+def test_result_tables_render_as_markdown(path):
+    bad = [i for i, c in _code_cells(_load(path)) for o in c.get("outputs", []) if o["output_type"] == "stream"
+           and any(line.startswith("| Scene |") for line in "".join(o.get("text", "")).splitlines())]
+    assert not bad, f"raw '| Scene | ...' table text in cells {bad}: display(Markdown(...)) instead"
+
+
+def test_clean_checks_catch_a_dirty_notebook(tmp_path):
+    """The checks above are not vacuous: a notebook with each defect fails each of them."""
+    dirty = {"metadata": {"kernelspec": {"name": "python3", "display_name": "Python 3"}}, "cells": [
+        {"cell_type": "code", "source": "x", "execution_count": None, "outputs": [
+            {"output_type": "stream", "name": "stdout", "text": "a"},
+            {"output_type": "stream", "name": "stdout", "text": "| Scene | G |\n"},
+            {"output_type": "display_data", "data": {"text/plain": "  0%|          | 0/40"}},
+            {"output_type": "error", "ename": "E", "evalue": "", "traceback": []}]}]}
+    p = tmp_path / "dirty.ipynb"
+    p.write_text(json.dumps(dirty))
+    for check in (test_installed_kernelspec, test_no_widget_or_progress_bar_text,
+                  test_no_adjacent_streams_of_the_same_name, test_every_code_cell_executed_without_error,
+                  test_result_tables_render_as_markdown):
+        with pytest.raises(AssertionError):
+            check(p)
