@@ -84,10 +84,15 @@ def trajectory_topdown(pred: Mapping, dims: Sequence[int] | None = None, error_l
                        max_lines: int | None = 300, highlight: int | None = None, ax=None,
                        title: str | None = None) -> Figure:
     """Top-down view of ground truth and predictions on the plane of axes ``dims`` (default: the two axes of
-    largest ground-truth spread), with error lines. ``highlight`` marks one frame and prints its errors."""
+    largest ground-truth spread), with error lines. ``highlight`` marks one frame and prints its errors. The legend
+    and that text sit to the right of the axes, so that they never hide a point (a new figure leaves room)."""
     xp, x = _positions(pred)
     a, b = _plane(x, dims)
-    fig, ax = (plt.subplots(figsize=(6, 5)) if ax is None else (ax.figure, ax))
+    if ax is None:
+        fig, ax = plt.subplots(figsize=(7.6, 5))
+        fig.subplots_adjust(left=0.1, right=0.7)  # room on the right for the legend and the frame's errors
+    else:
+        fig = ax.figure
     if error_lines:
         idx = _line_indices(len(x), max_lines)
         segs = np.stack([x[idx][:, [a, b]], xp[idx][:, [a, b]]], axis=1)  # (L, 2, 2)
@@ -106,13 +111,14 @@ def trajectory_topdown(pred: Mapping, dims: Sequence[int] | None = None, error_l
         msg = f"frame {i}: {np.linalg.norm(xp[i] - x[i]):.3f} m"
         if "q_pred" in pred and "q" in pred:
             msg += f", {float(rotation_error_deg(torch.as_tensor(pred['q_pred'][i]), torch.as_tensor(pred['q'][i]))):.2f}°"
-        ax.text(0.02, 0.02, msg, transform=ax.transAxes)
+        ax.text(1.03, 0.0, msg, transform=ax.transAxes, ha="left", va="bottom", fontsize="small")
     names = "xyz"
     ax.set_xlabel(f"{names[a]} (m)")
     ax.set_ylabel(f"{names[b]} (m)")
     ax.set_aspect("equal", adjustable="datalim")
     ax.autoscale_view()
-    ax.legend(loc="upper right", fontsize="small")
+    # outside the axes: inside, a legend can cover the very prediction that ``highlight`` marks
+    ax.legend(loc="upper left", bbox_to_anchor=(1.03, 1.0), borderaxespad=0.0, fontsize="small")
     ax.set_title(title or "Trajectory (top-down)")
     return fig
 
@@ -176,56 +182,95 @@ def _series(records: Sequence[Mapping], x_key: str, key: str) -> tuple[list, lis
     return xs, ys
 
 
-def training_curves(history: Mapping, title: str | None = None) -> Figure:
-    """Training curves from the trainer's history ``{"steps": [{"step", "epoch", "total", "L_Gx", ..., "s_x",
-    "s_q", "lr"}], "evals": [{"epoch", "median_pos", "median_rot", ...}]}``: loss parts over steps (log scale),
-    the learned weights ``s_x``, ``s_q`` (eq. final_loss) over steps, test-split median errors over epochs.
-    Missing keys and empty lists are tolerated (the panel says "no data")."""
-    if not isinstance(history, Mapping):
-        raise ValueError(f"history must be a dict with 'steps' and/or 'evals', got {type(history).__name__}")
-    steps, evals = list(history.get("steps") or []), list(history.get("evals") or [])
-    fig, (ax_l, ax_s, ax_e) = plt.subplots(1, 3, figsize=(14, 3.8))
-    loss_keys = list(dict.fromkeys(k for s in steps for k in s if k == "total" or k.startswith("L_")))
-    for k in loss_keys:
-        xs, ys = _series(steps, "step", k)
-        ax_l.plot(xs, ys, lw=2 if k == "total" else 1, label=k, color="k" if k == "total" else None)
-    if loss_keys:
-        values = [v for k in loss_keys for v in _series(steps, "step", k)[1]]
-        # log scale; symlog when a hinge loss sits at exactly 0 or the total (which includes s_x + s_q) is < 0
-        if values and all(v > 0 for v in values):
-            ax_l.set_yscale("log")
-        elif values:
-            ax_l.set_yscale("symlog", linthresh=1e-3)
-    for k in ("s_x", "s_q"):
-        xs, ys = _series(steps, "step", k)
-        if ys:
-            ax_s.plot(xs, ys, label=k)
-    ax_r = None
+_TERM_COLORS = {"G": "tab:blue", "C": "tab:orange", "R": "tab:green"}
+
+
+def _loss_panels(keys: Sequence[str]) -> dict[str, list[str]]:
+    """Loss keys of a history split by unit: position parts (``L_?x``), orientation parts (``L_?q``) and the rest
+    (``total``, the metric loss), each group in the order G, C, R, then the sum (``L_x``, ``L_q``)."""
+    def order(k):  # L_Gx, L_Cx, L_Rx, then the sum L_x (and any other part by name)
+        return ("GCR".find(k[2]) if len(k) == 4 and k[2] in "GCR" else 3, len(k) == 3, k)
+    pos = sorted((k for k in keys if k.startswith("L_") and k.endswith("x")), key=order)
+    ort = sorted((k for k in keys if k.startswith("L_") and k.endswith("q")), key=order)
+    rest = [k for k in keys if k not in pos and k not in ort]
+    return {"position losses (m)": pos, "orientation losses": ort, "total and metric loss": rest}
+
+
+def _line_style(key: str) -> dict:
+    """One colour per loss term (G, C, R), black and thick for a sum (L_x, L_q, total)."""
+    if key in ("L_x", "L_q", "total"):
+        return dict(color="k", lw=2)
+    if key.startswith("L_") and len(key) == 4 and key[2] in _TERM_COLORS:
+        return dict(color=_TERM_COLORS[key[2]], lw=1.2)
+    return dict(color="tab:purple", lw=1.2)
+
+
+def _set_loss_scale(ax, values: Sequence[float]) -> None:
+    """Log scale when every value is positive; symlog when a hinge loss sits at 0 or the total is negative."""
+    if values and all(v > 0 for v in values):
+        ax.set_yscale("log")
+    elif values:
+        ax.set_yscale("symlog", linthresh=1e-3)
+
+
+def _eval_panel(ax_e, evals: Sequence[Mapping]) -> bool:
+    """Test-split median position (left axis) and orientation (twin right axis) errors over epochs; False if
+    there is nothing to draw."""
     xs, ys = _series(evals, "epoch", "median_pos")
     if ys:
         ax_e.plot(xs, ys, "o-", color="tab:blue", label="median position (m)")
+        ax_e.set_ylabel("median position error (m)", color="tab:blue")
     xs2, ys2 = _series(evals, "epoch", "median_rot")
+    ax_r = None
     if ys2:
         ax_r = ax_e.twinx()
         ax_r.plot(xs2, ys2, "s--", color="tab:orange", label="median orientation (°)")
         ax_r.set_ylabel("median orientation error (°)", color="tab:orange")
-    for ax, name, xl in ((ax_l, "loss terms", "step"), (ax_s, "learned weights s_x, s_q", "step"),
-                         (ax_e, "test-split median errors", "epoch")):
-        ax.set_title(name)
-        ax.set_xlabel(xl)
-        if not ax.lines:
-            ax.text(0.5, 0.5, "no data", ha="center", va="center", transform=ax.transAxes, color="0.5")
-        else:
-            ax.grid(alpha=0.3)
-    if loss_keys:
-        ax_l.legend(fontsize="x-small", ncol=2)
-    if ax_s.lines:
-        ax_s.legend(fontsize="small")
-    if ys:
-        ax_e.set_ylabel("median position error (m)", color="tab:blue")
     if ys or ys2:
         handles = ax_e.get_lines() + (ax_r.get_lines() if ax_r is not None else [])
         ax_e.legend(handles, [h.get_label() for h in handles], fontsize="small")
+    return bool(ys or ys2)
+
+
+def training_curves(history: Mapping, title: str | None = None) -> Figure:
+    """Training curves from the trainer's history ``{"steps": [{"step", "epoch", "total", "L_Gx", ..., "s_x",
+    "s_q", "lr"}], "evals": [{"epoch", "median_pos", "median_rot", ...}]}``, one panel per quantity so that each
+    has a few distinguishable lines: position losses (``L_Gx, L_Cx, L_Rx`` and their sum ``L_x``, eq.
+    ``loss_pos``), orientation losses (``L_Gq, L_Cq, L_Rq``, ``L_q``, eq. ``loss_ort``), the total (eq.
+    ``final_loss``) with the metric loss, the learned weights ``s_x, s_q``, and the test-split median errors over
+    epochs. Loss panels are log scale when all their values are positive (symlog otherwise). Missing keys and
+    empty lists are tolerated (the panel says "no data").
+
+    Axes order in ``fig.axes``: the three loss panels, the weights, the errors (and its twin axis when there are
+    orientation errors)."""
+    if not isinstance(history, Mapping):
+        raise ValueError(f"history must be a dict with 'steps' and/or 'evals', got {type(history).__name__}")
+    steps, evals = list(history.get("steps") or []), list(history.get("evals") or [])
+    fig, axd = plt.subplot_mosaic([["pos", "ort", "tot"], ["s", "err", "err"]], figsize=(14, 7.2))
+    keys = list(dict.fromkeys(k for s in steps for k in s if k == "total" or k.startswith("L_")))
+    for ax, (name, group) in zip((axd["pos"], axd["ort"], axd["tot"]), _loss_panels(keys).items()):
+        values = []
+        for k in group:
+            xs, ys = _series(steps, "step", k)
+            ax.plot(xs, ys, label=k, **_line_style(k))
+            values += ys
+        _set_loss_scale(ax, values)
+        ax.set_title(name)
+    for k, color in (("s_x", "tab:blue"), ("s_q", "tab:orange")):
+        xs, ys = _series(steps, "step", k)
+        if ys:
+            axd["s"].plot(xs, ys, label=k, color=color)
+    axd["s"].set_title("learned weights s_x, s_q (eq. final_loss)")
+    has_evals = _eval_panel(axd["err"], evals)
+    axd["err"].set_title("test-split median errors")
+    for key, ax in axd.items():
+        ax.set_xlabel("epoch" if key == "err" else "step")
+        if not (has_evals if key == "err" else ax.lines):
+            ax.text(0.5, 0.5, "no data", ha="center", va="center", transform=ax.transAxes, color="0.5")
+            continue
+        ax.grid(alpha=0.3)
+        if key != "err":
+            ax.legend(fontsize="small")
     if title:
         fig.suptitle(title)
     fig.tight_layout()

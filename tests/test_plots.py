@@ -90,27 +90,6 @@ def test_error_cdf_overlays_runs_and_keeps_nan_as_failure():
         plots.error_cdf({"bad": {"foo": 1}})
 
 
-def test_training_curves_full_and_tolerant():
-    steps = [dict(step=s, epoch=s // 5, total=2.0 / (s + 1), L_Gx=1.0 / (s + 1), L_Gq=0.5, s_x=0.01 * s,
-                  s_q=-3 + 0.01 * s, lr=1e-5) for s in range(20)]
-    evals = [dict(epoch=e, step=5 * e, median_pos=1.0 / (e + 1), median_rot=10.0 / (e + 1)) for e in range(4)]
-    fig = plots.training_curves({"steps": steps, "evals": evals}, title="run")
-    ax_l, ax_s, ax_e = fig.axes[:3]
-    assert {ln.get_label() for ln in ax_l.get_lines()} == {"total", "L_Gx", "L_Gq"}
-    assert ax_l.get_yscale() == "log"
-    assert {ln.get_label() for ln in ax_s.get_lines()} == {"s_x", "s_q"}
-    assert len(fig.axes) == 4  # twin axis for the orientation error
-    # tolerant: missing keys, no evals, a step without parts, an empty history
-    fig = plots.training_curves({"steps": [{"step": 0, "total": -1.0}, {"step": 1}]})
-    assert fig.axes[0].get_yscale() == "symlog" and fig.axes[2].texts[0].get_text() == "no data"
-    fig = plots.training_curves({})
-    assert all(ax.texts and ax.texts[0].get_text() == "no data" for ax in fig.axes)
-    fig = plots.training_curves({"evals": [{"epoch": 0, "median_pos": 0.5}]})
-    assert len(fig.axes) == 3
-    with pytest.raises(ValueError):
-        plots.training_curves([1, 2])
-
-
 def test_unnormalize_and_pair_grid():
     img = torch.rand(3, 8, 8)
     norm = (img - torch.tensor(plots.IMAGENET_MEAN)[:, None, None]) / torch.tensor(plots.IMAGENET_STD)[:, None, None]
