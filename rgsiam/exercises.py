@@ -835,7 +835,7 @@ def _check_06_2(answer: Any) -> Optional[str]:
 
 
 @register("06.3", "06_relative_regression_loss", "implement",
-          "Write relative_regression_loss(x_rel_pred, q_rel_pred, x_rel, q_rel) -> (L_Rx, L_Rq), "
+          "Write rel_r_loss(x_rel_pred, q_rel_pred, x_rel, q_rel) -> (L_Rx, L_Rq), "
           "eqs. direc_rel_pos_loss and direc_rel_ort_loss")
 def _check_06_3(fn: Any) -> Optional[str]:
     import torch
@@ -941,7 +941,7 @@ def _late_md_batch(seed: int) -> tuple:
 
 
 @register("07.1", "07_metric_distance_loss", "implement",
-          "Write metric_distance_loss(f, f_ref, x, q, x_ref, q_ref, alpha=10.0), eq. e:metric_distance_loss, "
+          "Write md_loss(f, f_ref, x, q, x_ref, q_ref, alpha=10.0), eq. e:metric_distance_loss, "
           "with the sign-invariant d_q")
 def _check_07_1(fn: Any) -> Optional[str]:
     import torch
@@ -996,7 +996,7 @@ def _check_07_1(fn: Any) -> Optional[str]:
 
 
 @register("07.2", "07_metric_distance_loss", "implement",
-          "Write triplet_loss(f_a, f_p, f_n, margin=1e-3), eq. triplet: squared distances, summed over the batch")
+          "Write triplet(f_a, f_p, f_n, margin=1e-3), eq. triplet: squared distances, summed over the batch")
 def _check_07_2(fn: Any) -> Optional[str]:
     import torch
 

@@ -528,7 +528,8 @@ def fit(cfg: Config, out_dir=None, resume: bool = False, progress: bool = True) 
         if progress and main:
             from tqdm.auto import tqdm
 
-            bar = tqdm(total=total_steps, initial=min(step, total_steps), desc=f"train {cfg.preset} {cfg.terms}",
+            label = f"train {cfg.preset} {cfg.terms}" + (f" ({cfg.metric})" if "M" in loss_fn.terms else "")
+            bar = tqdm(total=total_steps, initial=min(step, total_steps), desc=label,
                        unit="step", dynamic_ncols=True)
 
         def save(path, **extra):

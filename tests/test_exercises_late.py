@@ -347,3 +347,62 @@ def _be_zeros(resp, blocks=4):
 ])
 def test_10_4_rejects_wrong_block_energies(capsys, fn, words):
     _wrong(capsys, "10.4", fn, *words)
+
+
+# ----------------------------------------------------------------------------------------------------------
+# The teacher's page (notebooks/README.md)
+# ----------------------------------------------------------------------------------------------------------
+
+README = (__import__("pathlib").Path(__file__).resolve().parents[1] / "notebooks" / "README.md").read_text()
+PAPER = __import__("pathlib").Path("/work/shared/paper/000_f506f80eb3f51b2f.txt")
+
+
+def test_teacher_readme_lists_every_exercise_in_the_table_and_the_syllabus():
+    table = {line.split("|")[1].strip() for line in README.splitlines() if line.startswith("| ") and "|" in line[2:]}
+    syllabus = README[README.index("## Syllabus"):README.index("### Every exercise")]
+    for eid in X.EXERCISES:
+        assert eid in table, f"{eid} missing from the exercise table"
+        assert eid in syllabus, f"{eid} missing from the syllabus (in class / homework)"
+
+
+def test_teacher_readme_indexes_every_equation_label():
+    import re
+
+    labels = ["loss:global_overall", "global_pos_loss", "global_ort_loss", "loss:beta", "final_Globalloss",
+              "e:rel_pos", "e:rel_ort", "loss:relativeConstancy", "loss:relativeConstancy_pos",
+              "loss:relativeConstancy_ort", "loss:relative regression loss", "direc_rel_pos_loss",
+              "direc_rel_ort_loss", "e:metric_distance_loss", "init_overall_loss", "loss:trains", "loss_pos",
+              "loss_ort", "final_loss", "siamese", "triplet"]
+    if PAPER.is_file():  # the paper's own list of equation labels, when the shared folder is there
+        text = PAPER.read_text()
+        eq = re.findall(r"\\begin\{equation\}\\label\{([^}]*)\}", text)
+        assert sorted(eq) == sorted(labels)
+    index = README[README.index("## Equation index"):README.index("## Reading the paper critically")]
+    for label in labels:
+        assert f"| `{label}` |" in index, label
+
+
+def test_claims_in_the_critical_reading_hold_in_the_paper_tables():
+    from rgsiam.evaluate import PAPER_INCONSISTENCIES, PAPER_RESULTS
+
+    rises = 0
+    for fam in ("7Scene", "Cam"):
+        t = PAPER_RESULTS[f"tab:loss analysis:{fam}"]
+        cols = ["G", "G+C", "G+C+R", "Ours"]
+        for sc in t["G"]:
+            for k in (0, 1):
+                v = [t[c][sc][k] for c in cols]
+                rises += any(b > a for a, b in zip(v, v[1:]))
+    assert rises == 12 and "Twelve scene-and-measure pairs" in README
+    t = PAPER_RESULTS["tab:loss analysis:7Scene"]
+    assert t["G"]["Pumpkin"][0] == 0.215 and t["G+C"]["Pumpkin"][0] == 0.226
+    assert t["G"]["Redkitchen"][1] < t["Ours"]["Redkitchen"][1]
+    r = PAPER_RESULTS["tab:rel_loss analysis:Cam"]
+    assert r["G+M"]["Average"][1] > max(r["G+C"]["Average"][1], r["G+R"]["Average"][1])
+    assert PAPER_RESULTS["tab:rel_loss analysis:7Scene"]["G+R"]["Office"][0] > t["G"]["Office"][0]
+    c = PAPER_RESULTS["tab:comparison_7Scenes"]
+    assert c["Ours"]["Stairs"][0] == c["Vidloc"]["Stairs"][0]
+    ref = PAPER_RESULTS["tab:refence performance:Cam"]
+    assert ref["Random"]["Average"][0] > ref["G+C+R"]["Average"][0]
+    for table, column, _ in PAPER_INCONSISTENCIES:
+        assert f"`{table}`" in README and column in README
