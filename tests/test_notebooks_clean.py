@@ -6,12 +6,14 @@ Fix a failure with ``jupyter nbconvert --to notebook --execute --inplace NB`` th
 """
 
 import json
+import re
 from pathlib import Path
 
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 NOTEBOOKS = sorted((ROOT / "notebooks").glob("*.ipynb")) + sorted((ROOT / "solutions").glob("*.ipynb"))
+_INITIAL_BAR = re.compile(r"(?<!\d)0%\|")  # a tqdm bar saved as first displayed (100%| is fine)
 IDS = [f"{p.parent.name}/{p.name}" for p in NOTEBOOKS]
 
 
@@ -46,7 +48,7 @@ def test_installed_kernelspec(path):
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=IDS)
 def test_no_widget_or_progress_bar_text(path):
     bad = [(i, t[:60]) for i, c in _code_cells(_load(path)) for o in c.get("outputs", []) for t in _texts(o)
-           if "VBox(children=" in t or "HBox(children=" in t or "0%|" in t]
+           if "VBox(children=" in t or "HBox(children=" in t or _INITIAL_BAR.search(t)]
     assert not bad, f"widget / initial progress-bar text stored (cell, text): {bad}"
 
 
@@ -84,6 +86,7 @@ def test_clean_checks_catch_a_dirty_notebook(tmp_path):
             {"output_type": "stream", "name": "stdout", "text": "a"},
             {"output_type": "stream", "name": "stdout", "text": "| Scene | G |\n"},
             {"output_type": "display_data", "data": {"text/plain": "  0%|          | 0/40"}},
+            {"output_type": "display_data", "data": {"text/plain": "100%|##########| 40/40"}},
             {"output_type": "error", "ename": "E", "evalue": "", "traceback": []}]}]}
     p = tmp_path / "dirty.ipynb"
     p.write_text(json.dumps(dirty))

@@ -69,7 +69,7 @@ def test_trajectory_viewer():
         widgets.trajectory_viewer(pred, frame=20)
 
 
-def test_explorer_displays_a_static_png_and_no_text_repr():
+def test_explorer_displays_a_static_png_and_no_text_repr(monkeypatch):
     """A saved notebook shows the explorer's first figure (a safe PNG), never the widget's VBox(...) text."""
     import base64
 
@@ -79,5 +79,9 @@ def test_explorer_displays_a_static_png_and_no_text_repr():
     data = box._repr_mimebundle_()
     assert set(data) == {"application/vnd.jupyter.widget-view+json", "image/png"}
     assert base64.b64decode(data["image/png"]) == first
+    shown = []
+    monkeypatch.setattr(widgets, "display", lambda obj, raw=False: shown.append((obj, raw)))
+    box._ipython_display_()  # what a cell ending in the explorer stores: the raw bundle, no text/plain
+    assert shown == [(data, True)]
     box.controls["yaw"].value = 0.0  # a redraw keeps the initial static figure
     assert box.static_png == first
