@@ -819,8 +819,9 @@ def _check_06_2(answer: Any) -> Optional[str]:
     a = _late_text(answer)
     if a not in options:
         return f"answer with one of {', '.join(repr(o) for o in options)}"
-    torch.manual_seed(0)
-    model = SiameseNet("compact").eval()  # the reference: which groups get a gradient on a random pair batch
+    with torch.random.fork_rng(devices=[]):  # leave the student's random state as it was
+        torch.manual_seed(0)
+        model = SiameseNet("compact").eval()  # the reference: which groups get a gradient on a random pair batch
     img, img_ref = torch.rand(2, 3, 32, 32, generator=_late_gen(6)), torch.rand(2, 3, 32, 32, generator=_late_gen(7))
     out = model(img, img_ref)
     lx, lq = relative_regression_loss(out.x_rel, out.q_rel, torch.zeros(2, 3), torch.tensor([[1.0, 0, 0, 0]] * 2))

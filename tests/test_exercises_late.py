@@ -406,3 +406,12 @@ def test_claims_in_the_critical_reading_hold_in_the_paper_tables():
     assert ref["Random"]["Average"][0] > ref["G+C+R"]["Average"][0]
     for table, column, _ in PAPER_INCONSISTENCIES:
         assert f"`{table}`" in README and column in README
+
+
+def test_checks_leave_the_global_random_state_alone(capsys):
+    torch.manual_seed(123)
+    before = torch.random.get_rng_state()
+    for eid, answer in RIGHT.items():
+        X.check(eid, answer)
+    capsys.readouterr()
+    assert torch.equal(torch.random.get_rng_state(), before)
