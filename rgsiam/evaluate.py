@@ -4,7 +4,7 @@ The paper's *Testing phase* (sec:experiment, Setup) feeds one image to one of th
 Each scene is summarised by its median position error (metres) and median orientation error (degrees), as in
 tab:comparison_7Scenes and tab:comparison_Cambridge; the Average row of every table is the mean of the per-scene
 medians. Errors use :func:`rgsiam.geometry.position_error` and :func:`rgsiam.geometry.rotation_error_deg`
-(``2 acos |<q1, q2>|``, DESIGN.md).
+(``2 acos |<q1, q2>|``, docs/design.md).
 
 NaN predictions never vanish: :func:`summarize` raises on them by default, or (``nan="inf"``) counts them as
 infinitely wrong frames that enter the median and the thresholds as failures and are reported in ``n_nan``.

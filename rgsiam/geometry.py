@@ -1,6 +1,6 @@
 """Pose geometry: quaternions, rotation matrices, Euler angles, relative poses and error metrics.
 
-Conventions (the whole project follows them, see DESIGN.md):
+Conventions (the whole project follows them, see docs/design.md):
 
 * A quaternion is a tensor of shape ``(..., 4)``, **scalar first** ``(w, x, y, z)``, multiplied with the
   Hamilton product. Every function is batched over any number of leading dimensions.

@@ -27,11 +27,11 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor
 
-__all__ = ["gist", "gist_distance", "dataset_gist", "pair_distances", "pair_similarity", "gabor_bank",
-           "prefilter", "IMAGENET_MEAN", "IMAGENET_STD"]
+from rgsiam.data.transforms import IMAGENET_MEAN, IMAGENET_STD
 
-IMAGENET_MEAN = (0.485, 0.456, 0.406)
-IMAGENET_STD = (0.229, 0.224, 0.225)
+__all__ = ["gist", "gist_distance", "dataset_gist", "pair_distances", "pair_similarity", "gabor_bank",
+           "prefilter"]
+
 ORIENTATIONS = (8, 8, 8, 8)  # per scale, LMgist's default
 BLOCKS = 4  # 4 x 4 grid
 FC_PREFILT = 4.0

@@ -1,6 +1,6 @@
 """Every loss of the paper, one function per equation, and the comprehensive loss ``RGSiamLoss``.
 
-Equation labels refer to the paper's LaTeX source. Conventions (DESIGN.md):
+Equation labels refer to the paper's LaTeX source. Conventions (docs/design.md):
 
 * Quaternions are scalar first ``(w, x, y, z)``. *Predicted* quaternions are raw network outputs and are
   normalised here; ground-truth ones are unit and on the hemisphere ``w >= 0``.
@@ -135,7 +135,7 @@ def metric_distance_loss(f: Tensor, f_ref: Tensor, x: Tensor, q: Tensor, x_ref: 
     pair: images taken far apart must have features at least that far apart.
 
     One departure from the letter of the equation: ``d_q = min(||q - q_ref||, ||q + q_ref||)``. ``q`` and ``-q``
-    are the same rotation, and labels kept on the ``w >= 0`` hemisphere (DESIGN.md) put two almost equal
+    are the same rotation, and labels kept on the ``w >= 0`` hemisphere (docs/design.md) put two almost equal
     orientations on opposite sides when ``w`` is near 0: the literal formula then gives them ``d_q`` near 2 (a
     margin near 20 with alpha = 10) instead of near 0. On the cpu-size synthetic scenes this happens to 0.2 %
     (indoor) and 0.7 % (outdoor) of Next pairs and to 21-29 % of Random pairs. Where both labels are on the same

@@ -17,16 +17,14 @@ import numpy as np
 import torch
 from matplotlib.figure import Figure
 
+from rgsiam.data.transforms import IMAGENET_MEAN, IMAGENET_STD
 from rgsiam.geometry import position_error, quat_to_matrix, rotation_error_deg
 
 __all__ = [
-    "IMAGENET_MEAN", "IMAGENET_STD", "to_numpy", "unnormalize", "trajectory_3d", "trajectory_topdown",
+    "to_numpy", "unnormalize", "trajectory_3d", "trajectory_topdown",
     "error_cdf", "training_curves", "pair_grid", "relative_motion", "average_error_bars", "draw_camera", "camera_figure",
     "margin_figure",
 ]
-
-IMAGENET_MEAN = (0.485, 0.456, 0.406)
-IMAGENET_STD = (0.229, 0.224, 0.225)
 
 
 def to_numpy(a) -> np.ndarray:

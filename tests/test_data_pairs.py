@@ -4,8 +4,9 @@ import pytest
 import torch
 
 from rgsiam.data import PairDataset, paper_transforms, small_transforms
-from rgsiam.data.transforms import IMAGENET_MEAN, IMAGENET_STD, denormalize
+from rgsiam.data.transforms import IMAGENET_MEAN, IMAGENET_STD
 from rgsiam.geometry import qnormalize, relative_pose
+from rgsiam.plots import unnormalize
 
 
 class FakeBase:
@@ -120,7 +121,7 @@ def test_paper_transforms_shapes_and_statistics():
     out = te(flat)
     want = (torch.tensor([0.2, 0.5, 0.8]) - torch.tensor(IMAGENET_MEAN)) / torch.tensor(IMAGENET_STD)
     assert torch.allclose(out.mean((1, 2)), want, atol=1e-4) and out.std((1, 2)).max() < 1e-4
-    assert torch.allclose(denormalize(out), flat[:, :224, :224], atol=1e-5)
+    assert torch.allclose(torch.from_numpy(unnormalize(out)).float(), flat[:, :224, :224].permute(1, 2, 0), atol=1e-5)
     u8 = (img * 255).to(torch.uint8)
     assert torch.allclose(te(u8), te(u8.float() / 255), atol=1e-5)  # uint8 input is scaled like float
 

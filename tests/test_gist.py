@@ -7,6 +7,7 @@ import torch
 from torch.utils.data import Dataset
 
 from rgsiam import gist as G
+from rgsiam.data.transforms import IMAGENET_MEAN, IMAGENET_STD
 
 
 def camera_crops():
@@ -49,7 +50,7 @@ def test_batching_equals_one_by_one_and_input_forms():
     assert torch.allclose(batched, single, atol=1e-5)
     grey = x.mean(1)
     assert torch.allclose(G.gist(grey, size=32, boundary=16), batched, atol=1e-4)
-    mean, std = torch.tensor(G.IMAGENET_MEAN)[:, None, None], torch.tensor(G.IMAGENET_STD)[:, None, None]
+    mean, std = torch.tensor(IMAGENET_MEAN)[:, None, None], torch.tensor(IMAGENET_STD)[:, None, None]
     assert torch.allclose(G.gist((x - mean) / std, size=32, boundary=16), batched, atol=1e-4)
 
 

@@ -145,7 +145,7 @@ def test_bad_inputs():
 
 
 def test_signature_is_the_design_contract():
-    """DESIGN.md: SiameseNet(backbone, pretrained, hidden, dropout); weights_path only by keyword."""
+    """docs/design.md: SiameseNet(backbone, pretrained, hidden, dropout); weights_path only by keyword."""
     m = SiameseNet("compact", False, 64, 0.5)
     assert m.gpru.fc.out_features == 64 and m.rpru.drop.p == 0.5
     with pytest.raises(TypeError):

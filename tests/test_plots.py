@@ -14,6 +14,7 @@ from matplotlib.figure import Figure  # noqa: E402
 from torch.utils.data import Dataset  # noqa: E402
 
 from rgsiam import plots  # noqa: E402
+from rgsiam.data.transforms import IMAGENET_MEAN, IMAGENET_STD  # noqa: E402
 from rgsiam.geometry import axis_angle_to_quat, qconj, qmul  # noqa: E402
 
 
@@ -47,7 +48,7 @@ class FakePairs(Dataset):
     def __getitem__(self, i):
         g = torch.Generator().manual_seed(i)
         img, img_ref = torch.rand(3, 24, 32, generator=g), torch.rand(3, 24, 32, generator=g)
-        norm = lambda a: (a - torch.tensor(plots.IMAGENET_MEAN)[:, None, None]) / torch.tensor(plots.IMAGENET_STD)[:, None, None]  # noqa: E731
+        norm = lambda a: (a - torch.tensor(IMAGENET_MEAN)[:, None, None]) / torch.tensor(IMAGENET_STD)[:, None, None]  # noqa: E731
         x, q, xr, qr = self.pred["x"][i], self.pred["q"][i], self.pred["x"][i + 1], self.pred["q"][i + 1]
         return dict(image=norm(img), image_ref=norm(img_ref), x=x, q=q, x_ref=xr, q_ref=qr, x_rel=x - xr,
                     q_rel=qmul(qconj(qr), q), index=i, ref_index=i + 1)
@@ -113,7 +114,7 @@ def test_training_curves_full_and_tolerant():
 
 def test_unnormalize_and_pair_grid():
     img = torch.rand(3, 8, 8)
-    norm = (img - torch.tensor(plots.IMAGENET_MEAN)[:, None, None]) / torch.tensor(plots.IMAGENET_STD)[:, None, None]
+    norm = (img - torch.tensor(IMAGENET_MEAN)[:, None, None]) / torch.tensor(IMAGENET_STD)[:, None, None]
     assert np.allclose(plots.unnormalize(norm), img.permute(1, 2, 0).numpy(), atol=1e-6)
     assert np.allclose(plots.unnormalize(img), img.permute(1, 2, 0).numpy())  # already in [0, 1]
     assert plots.unnormalize(torch.rand(8, 8)).shape == (8, 8, 3)

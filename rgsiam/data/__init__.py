@@ -7,7 +7,7 @@ from .cambridge import Cambridge
 from .pairs import PairDataset
 from .sevenscenes import SevenScenes
 from .synthetic import SyntheticScene, default_root
-from .transforms import denormalize, paper_transforms, small_transforms
+from .transforms import IMAGENET_MEAN, IMAGENET_STD, paper_transforms, small_transforms
 
 __all__ = ["SevenScenes", "Cambridge", "SyntheticScene", "PairDataset", "paper_transforms", "small_transforms",
-           "denormalize", "default_root"]
+           "IMAGENET_MEAN", "IMAGENET_STD", "default_root"]

@@ -301,7 +301,7 @@ def _retrieval_stats(thumbs, x, q, split, kind) -> dict:
     re = rotation_error_deg(q[tr][nn], q[~tr])
     near, far = (0.3, 1.0) if kind == "indoor" else (3.0, 10.0)
     dpos = torch.cdist(x[~tr], x[tr])
-    drot = 2 * torch.rad2deg(torch.acos((q[~tr] @ q[tr].T).abs().clamp(max=1.0)))
+    drot = rotation_error_deg(q[~tr][:, None], q[tr][None])  # (n_test, n_train) angles in degrees
     covered = ((dpos < near) & (drot < 15)).any(1)
     bad = (pe > far) | (re > 45)
     return dict(retrieval_median_pos_m=round(pe.median().item(), 3), retrieval_median_rot_deg=round(re.median().item(), 2),

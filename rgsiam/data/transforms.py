@@ -38,9 +38,3 @@ def paper_transforms(train: bool) -> v2.Compose:
     """Resize the shorter side to 256, random (train) / centre (test) 224 crop, ImageNet normalisation."""
     return small_transforms(224, train, resize=256)
 
-
-def denormalize(img: torch.Tensor) -> torch.Tensor:
-    """Undo the ImageNet normalisation of ``(..., 3, H, W)`` for display; result clamped to [0, 1]."""
-    m = torch.tensor(IMAGENET_MEAN, dtype=img.dtype).view(3, 1, 1)
-    s = torch.tensor(IMAGENET_STD, dtype=img.dtype).view(3, 1, 1)
-    return (img * s + m).clamp(0, 1)
