@@ -258,7 +258,7 @@ class RGSiamLoss(nn.Module):
     def extra_repr(self) -> str:
         return f"terms={'+'.join(self.terms)}, metric={self.metric}, alpha={self.alpha}, margin={self.margin}"
 
-    def forward(self, out: Any, batch: Mapping[str, Tensor]) -> tuple[Tensor, dict[str, float]]:
+    def forward(self, out: Any, batch: Mapping[str, Tensor]) -> tuple[Tensor, dict[str, Tensor]]:
         single = not hasattr(out, "cur")
         if single and self.needs_pairs:
             raise ValueError(f"terms {'+'.join(self.terms)} need a pair output (model(img, img_ref))")
@@ -292,9 +292,11 @@ class RGSiamLoss(nn.Module):
                 L_m = triplet_loss(out.cur.feat, out.ref.feat, out.neg.feat, self.margin)
             comps["L_metric"] = L_m
             total = total + L_m
-        parts = {"total": float(total.detach())}
-        parts.update({k: float(v.detach()) for k, v in comps.items()})
-        parts["L_x"], parts["L_q"] = float(L_x.detach()), float(L_q.detach())
-        parts["s_x"] = float(self.weighting.s_x.detach())
-        parts["s_q"] = float(self.weighting.s_q.detach())
+        # detached 0-dim tensors, not floats: a float() here would be a host sync per part on a GPU. s_x, s_q
+        # are cloned, or the optimiser's in-place update would change the values logged for this step.
+        parts = {"total": total.detach()}
+        parts.update({k: v.detach() for k, v in comps.items()})
+        parts["L_x"], parts["L_q"] = L_x.detach(), L_q.detach()
+        parts["s_x"] = self.weighting.s_x.detach().clone()
+        parts["s_q"] = self.weighting.s_q.detach().clone()
         return total, parts

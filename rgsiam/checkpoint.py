@@ -1,0 +1,107 @@
+"""Checkpoints: plain tensors, numbers, strings, lists and dicts, written atomically, read with
+``torch.load(weights_only=True)`` so that a file from elsewhere cannot run code.
+
+A checkpoint holds ``format``, ``torch_version``, ``config`` (``Config.to_dict()``), ``arch`` (backbone, hidden,
+feat_dim; for a reader who inspects the file), ``model``, ``optimizer``, ``loss_fn`` (s_x, s_q), ``rng``
+(:func:`rgsiam.rng.rng_state`) and what ``fit`` adds: ``epoch``, ``step``, ``epoch_step``, ``best``,
+``train_seconds``, ``history``.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Any
+
+import torch
+from torch import nn
+
+from .build import build_model
+from .config import Config
+from .rng import rng_state
+
+__all__ = ["save_checkpoint", "load_checkpoint", "read_checkpoint", "check_compatible", "CheckpointError",
+           "CHECKPOINT_FORMAT"]
+
+CHECKPOINT_FORMAT = "rgsiam-checkpoint-1"
+
+
+class CheckpointError(ValueError):
+    """A checkpoint that cannot be used: unreadable, not ours, or from a different architecture or preset."""
+
+
+def save_checkpoint(path, model: nn.Module, optimizer, loss_fn: nn.Module, cfg: Config, **state: Any) -> Path:
+    """Write a checkpoint atomically (a temporary file in the same folder, fsync, then ``os.replace``): a crash
+    never leaves a half-written file. ``state`` adds keys, and may replace ``rng`` with an earlier snapshot."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    obj = {
+        "format": CHECKPOINT_FORMAT,
+        "torch_version": str(torch.__version__),
+        "config": cfg.to_dict(),
+        "arch": {"backbone": cfg.backbone, "hidden": cfg.hidden, "feat_dim": int(getattr(model, "feat_dim", -1))},
+        "model": model.state_dict(),
+        "optimizer": optimizer.state_dict() if optimizer is not None else None,
+        "loss_fn": loss_fn.state_dict(),
+        "rng": rng_state(),
+        **state,
+    }
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        with open(tmp, "wb") as f:
+            torch.save(obj, f)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+    return path
+
+
+def read_checkpoint(path, map_location="cpu") -> dict:
+    """The checkpoint dict at ``path``; ``FileNotFoundError`` if absent, :class:`CheckpointError` if it is not a
+    plain-weights rgsiam checkpoint."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"no checkpoint at {path}")
+    try:
+        ckpt = torch.load(path, map_location=map_location, weights_only=True)
+    except Exception as e:
+        lines = [ln.strip() for ln in str(e).splitlines() if ln.strip()] or [type(e).__name__]
+        first = next((ln for ln in lines if "Unsupported global" in ln), lines[0])
+        raise CheckpointError(f"cannot load {path} as a plain-weights checkpoint (weights_only=True refuses "
+                              f"anything that could run code): {first}") from None
+    if not isinstance(ckpt, dict) or ckpt.get("format") != CHECKPOINT_FORMAT:
+        raise CheckpointError(f"{path} is not an rgsiam checkpoint (expected format {CHECKPOINT_FORMAT!r})")
+    return ckpt
+
+
+def check_compatible(ckpt_cfg: Config, cfg: Config, path) -> None:
+    """:class:`CheckpointError` naming every field outside RUNTIME_FIELDS where the two configs differ."""
+    diff = ckpt_cfg.diff(cfg)
+    if diff:
+        what = "; ".join(f"{k}: checkpoint {a!r}, this run {b!r}" for k, (a, b) in diff.items())
+        raise CheckpointError(f"refusing to use {path}: it comes from a different configuration ({what}). "
+                              "Use a new output folder, or the checkpoint's settings.")
+
+
+def load_checkpoint(path, map_location="cpu", expect: Config | None = None):
+    """Load a checkpoint written by ``rgsiam.train.fit``: ``(model, cfg, state)``.
+
+    The model is rebuilt from the stored config (backbone, hidden, dropout; never downloading weights) and put
+    in eval mode on ``map_location``. ``state`` is the whole checkpoint dict (optimizer, loss_fn, epoch, step,
+    history, rng, ...). With ``expect``, a checkpoint whose configuration differs outside RUNTIME_FIELDS (another
+    architecture, preset, loss, ...) is refused with a :class:`CheckpointError` naming the mismatching fields.
+    """
+    ckpt = read_checkpoint(path, map_location)
+    cfg = Config.from_dict(ckpt["config"])
+    if expect is not None:
+        check_compatible(cfg, expect, path)
+    model = build_model(cfg.replace(pretrained=False, weights_path=None))
+    try:
+        model.load_state_dict(ckpt["model"])
+    except RuntimeError as e:
+        raise CheckpointError(f"{path}: weights do not fit a SiameseNet({cfg.backbone}, hidden={cfg.hidden}): "
+                              f"{str(e).splitlines()[0]}") from None
+    model.to(map_location).eval()
+    return model, cfg, ckpt

@@ -1,0 +1,37 @@
+"""Ctrl-C that waits for the end of a training step, so that a checkpoint never holds half a step."""
+
+from __future__ import annotations
+
+import signal
+import threading
+
+__all__ = ["DeferInterrupt"]
+
+
+class DeferInterrupt:
+    """Hold a first Ctrl-C (SIGINT) until the ``with`` block ends, then raise ``KeyboardInterrupt``.
+
+    A training step (forward with its BatchNorm updates, backward, optimiser step, counters, log entry) is thus
+    never cut in half, and ``last.pt`` resumes exactly. A second Ctrl-C interrupts at once (a hung collective
+    must still be stoppable). Outside the main thread, where Python cannot handle signals, this is a no-op.
+    """
+
+    def __enter__(self):
+        self.pending, self.old = False, None
+        if threading.current_thread() is threading.main_thread():
+            # getsignal gives None for a handler not set from Python: put Python's default back then
+            self.old = signal.getsignal(signal.SIGINT) or signal.default_int_handler
+            signal.signal(signal.SIGINT, self._handler)
+        return self
+
+    def _handler(self, signum, frame):
+        if self.pending:
+            raise KeyboardInterrupt
+        self.pending = True
+
+    def __exit__(self, exc_type, exc, tb):
+        if self.old is not None:
+            signal.signal(signal.SIGINT, self.old)
+        if self.pending and exc_type is None:
+            raise KeyboardInterrupt
+        return False

@@ -1,0 +1,88 @@
+"""Where and how a run computes: the device, bf16 autocast and the channels_last memory format.
+
+``"auto"`` picks what pays on this machine (``docs/design.md``, Runtime; the timings behind the choices are in
+``results/bench.md``); an explicit value is obeyed or refused with a one-line ``ValueError``.
+"""
+
+from __future__ import annotations
+
+import platform
+
+import torch
+
+__all__ = ["resolve_device", "resolve_amp", "resolve_channels_last", "cpu_has_native_bf16", "cpu_info"]
+
+
+def _mps_available() -> bool:
+    return getattr(torch.backends, "mps", None) is not None and torch.backends.mps.is_available()
+
+
+def resolve_device(name: str = "auto") -> torch.device:
+    """``"auto"``: CUDA, then Apple MPS, then CPU. Anything else is passed to ``torch.device`` (and checked).
+
+    Raises ``ValueError`` for an unknown name or a device this machine does not have.
+    """
+    if name == "auto":
+        if torch.cuda.is_available():
+            return torch.device("cuda")
+        return torch.device("mps") if _mps_available() else torch.device("cpu")
+    try:
+        dev = torch.device(name)
+    except RuntimeError as e:
+        raise ValueError(f"unknown device {name!r} ({e})") from None
+    if dev.type == "cuda" and not torch.cuda.is_available():
+        raise ValueError(f"device {name!r} requested but CUDA is not available here")
+    if dev.type == "mps" and not _mps_available():
+        raise ValueError(f"device {name!r} requested but MPS is not available here")
+    return dev
+
+
+def cpu_info() -> dict:
+    """``{"model": "Intel(R) Xeon(R) ...", "flags": {"avx2", ...}}`` from ``/proc/cpuinfo`` (Linux); elsewhere
+    the model is ``platform.processor()`` (or the machine type) and the flags are empty."""
+    model, flags = None, set()
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                key, _, value = line.partition(":")
+                if key.strip() == "model name" and model is None:
+                    model = value.strip()
+                elif key.strip() == "flags" and not flags:
+                    flags = set(value.split())
+    except OSError:
+        pass
+    return {"model": model or platform.processor() or platform.machine(), "flags": flags}
+
+
+def cpu_has_native_bf16() -> bool:
+    """True when the CPU computes bf16 in hardware (AVX512-BF16 or AMX), where oneDNN's bf16 kernels pay."""
+    try:
+        return (bool(torch.ops.mkldnn._is_mkldnn_bf16_supported())
+                and cpu_info()["flags"] & {"avx512_bf16", "amx_bf16"} != set())
+    except Exception:
+        return False
+
+
+def resolve_amp(amp: str, device: torch.device) -> bool:
+    """Whether to train under bf16 autocast: ``"bf16"`` yes, ``"off"`` no, ``"auto"`` where bf16 is native.
+
+    ``"auto"`` is on for a CUDA GPU with native bf16 (Ampere and later; older GPUs emulate it, slower than
+    float32) and for a CPU with AVX512-BF16/AMX; off on other CPUs (emulated bf16 is slower) and on MPS.
+    """
+    if amp == "off":
+        return False
+    if amp == "bf16":
+        return True
+    if device.type == "cuda":
+        return torch.cuda.is_bf16_supported(including_emulation=False)
+    if device.type == "cpu":
+        return cpu_has_native_bf16()
+    return False
+
+
+def resolve_channels_last(channels_last: bool | None, device: torch.device, use_amp: bool) -> bool:
+    """``None`` (auto): NHWC on CUDA, and on the CPU together with bf16 (oneDNN's bf16 kernels want NHWC; with
+    float32 on the CPU it does not pay). ``True``/``False`` are obeyed."""
+    if channels_last is not None:
+        return bool(channels_last)
+    return device.type == "cuda" or (device.type == "cpu" and use_amp)
