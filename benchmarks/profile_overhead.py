@@ -1,5 +1,5 @@
 """Where the Siamese step's extra time goes: torch.profiler over a Siamese training step and over the plain backbone
-step of bench_step.py (same preset, same 2B images), and the per-step difference of self CPU time per operator.
+step of rgsiam.bench (same preset, same 2B images), and the per-step difference of self CPU time per operator.
 
     python benchmarks/profile_overhead.py [--preset cpu] [--steps 20] [--threads 2]
 
@@ -15,10 +15,9 @@ from pathlib import Path
 import torch
 from torch.profiler import profile
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from bench_step import make_steps  # noqa: E402  (bench_step puts the repository root on sys.path)
-
+from rgsiam.bench import make_steps  # noqa: E402
 from rgsiam.config import PRESETS, Config  # noqa: E402
 
 

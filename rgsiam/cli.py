@@ -2,7 +2,7 @@
 
 Every subcommand has ``--help``. Expected failures (bad arguments, missing data, a mismatching checkpoint, a
 diverged run) print one line ``rgsiam <command>: error: ...`` and exit with status 2 (``RGSIAM_DEBUG=1`` shows
-the traceback instead).
+the traceback instead); any other error is a bug and shows its full traceback.
 """
 
 from __future__ import annotations
@@ -14,12 +14,14 @@ import sys
 import time
 from pathlib import Path
 
-from .config import PRESETS, Config
+from .config import METRICS, PRESETS, Config
+from .train import NonFiniteLossError
 
 __all__ = ["main", "build_parser", "config_from_args", "demo_config"]
 
-# Failures that are the user's to fix; anything else is a bug and keeps its traceback.
-_EXPECTED = (FileNotFoundError, NotADirectoryError, ValueError, KeyError, RuntimeError)
+# Failures that are the user's to fix (bad arguments or config values, a missing dataset or checkpoint, a
+# checkpoint from another run, a diverged run): one line. Anything else is a bug and keeps its traceback.
+_EXPECTED = (FileNotFoundError, NotADirectoryError, ValueError, NonFiniteLossError)
 
 
 class _Parser(argparse.ArgumentParser):
@@ -31,8 +33,6 @@ class _Parser(argparse.ArgumentParser):
 
 def _fail(cmd: str, err: BaseException) -> int:
     msg = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
-    if isinstance(err, KeyError):
-        msg = f"missing key {msg}"
     print(f"rgsiam {cmd}: error: {msg}", file=sys.stderr)
     return 2
 
@@ -71,7 +71,7 @@ def cmd_demo(a) -> int:
     from .train import build_datasets
 
     train_ds, test = build_datasets(cfg)
-    ev = E.evaluate(run["model"], test)
+    ev = run["evaluation"] or E.evaluate(run["model"], test)  # None only when a finished run was resumed
     rows = {f"synthetic {cfg.scene}": {"G+C+R+M (ours)": (m["median_pos"], m["median_rot"]),
                                        "mean-pose baseline": E.mean_pose_baseline(train_ds, test)}}
     table = E.to_markdown(E.results_table(rows, average=False))
@@ -114,7 +114,8 @@ def cmd_generate(a) -> int:
 
 def config_from_args(a) -> Config:
     """The Config that ``python -m rgsiam train ...`` would train: ``a`` is ``build_parser().parse_args(argv)``
-    of a ``train`` (or ``demo``) command line. Raises ValueError for missing --scene/--root with real data."""
+    of a ``train`` (or ``demo``) command line. Raises ValueError for a missing --scene with real data (a
+    missing --root is refused by ``rgsiam.build.check_root``, as for every other way of starting a run)."""
     over = {}
     for key in ("data", "root", "scene", "terms", "metric", "pairs", "epochs", "device", "amp", "seed",
                 "lr", "batch_size", "max_steps", "num_workers", "scene_size", "weights_path", "eval_every"):
@@ -126,10 +127,6 @@ def config_from_args(a) -> Config:
     data = over.get("data", PRESETS[a.preset]["data"])
     if data != "synthetic" and "scene" not in over:
         raise ValueError(f"--scene is required with --data {data} (e.g. chess, KingsCollege)")
-    if data == "synthetic" and "scene" in over and over["scene"] not in ("indoor", "outdoor"):
-        raise ValueError(f"--scene for synthetic data is indoor or outdoor, got {over['scene']!r}")
-    if data != "synthetic" and "root" not in over:
-        raise ValueError(f"--root is required with --data {data}: the folder holding the scene folders")
     if a.preset == "paper" and data == "synthetic" and "scene_size" not in over:
         over["scene_size"] = "cpu"
     return Config.preset(a.preset, **over)
@@ -140,13 +137,11 @@ def _default_out(cfg: Config) -> Path:
 
 
 def cmd_train(a) -> int:
+    from .build import check_root
     from .train import fit
 
     cfg = config_from_args(a)
-    if cfg.data != "synthetic":
-        root = Path(cfg.root)
-        if not root.is_dir():
-            raise FileNotFoundError(f"--root {root} is not a folder (see data/README.md for the layout)")
+    check_root(cfg)
     out = Path(a.out) if a.out else _default_out(cfg)
     if (out / "last.pt").exists() and not a.resume:
         raise ValueError(f"{out} already holds a run: pass --resume to continue it or --out for a new folder")
@@ -191,21 +186,10 @@ def cmd_similarity(a) -> int:
     return 0
 
 
-def _benchmarks_module():
-    here = Path(__file__).resolve().parents[1] / "benchmarks" / "bench_step.py"
-    if not here.is_file():
-        raise FileNotFoundError("bench needs a source checkout (benchmarks/bench_step.py next to rgsiam/)")
-    import importlib.util
-
-    spec = importlib.util.spec_from_file_location("rgsiam_bench_step", here)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
-
-
 def cmd_bench(a) -> int:
-    mod = _benchmarks_module()
-    return mod.main(["--preset", a.preset, "--out", a.out, "--repeats", str(a.repeats)]
+    from .bench import main as bench_main
+
+    return bench_main(["--preset", a.preset, "--out", a.out, "--repeats", str(a.repeats)]
                     + (["--device", a.device] if a.device else []) + (["--quick"] if a.quick else [])
                     + (["--no-paper"] if a.no_paper else [])
                     + (["--sweep"] if a.sweep else []) + (["--threads", *map(str, a.threads)] if a.threads else []))
@@ -275,20 +259,13 @@ def _positive(v: str) -> int:
     return n
 
 
-def build_parser() -> argparse.ArgumentParser:
-    from .ablate import TABLES
+def _add(sub, name: str, help_: str) -> argparse.ArgumentParser:
+    return sub.add_parser(name, help=help_, description=help_)
 
-    p = _Parser(prog="rgsiam", description="Relative Geometry-Aware Siamese network for 6DOF camera "
-                "relocalization: generate synthetic scenes, train, evaluate, benchmark, run the ablations.")
-    sub = p.add_subparsers(dest="command", metavar="{demo,generate,train,evaluate,similarity,bench,ablate}",
-                           parser_class=_Parser)
-    sub.required = True
 
-    def add(name, help_):
-        return sub.add_parser(name, help=help_, description=help_)
-
-    d = add("demo", "generate the synthetic indoor scene if missing, train the full model briefly, evaluate, "
-                    "print the error table and write figures")
+def _add_demo(sub) -> None:
+    d = _add(sub, "demo", "generate the synthetic indoor scene if missing, train the full model briefly, evaluate, "
+                          "print the error table and write figures")
     d.add_argument("--preset", choices=["cpu", "tiny"], default="cpu", help="cpu (default, minutes) or tiny (seconds)")
     d.add_argument("--epochs", type=_positive, help="override the demo's number of epochs")
     d.add_argument("--out", default="runs/demo", help="folder for the run, table.md and figures (default runs/demo)")
@@ -298,21 +275,25 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--no-progress", action="store_true", help="no progress bar")
     d.set_defaults(func=cmd_demo)
 
-    g = add("generate", "render a synthetic scene (7-Scenes layout indoor, Cambridge layout outdoor)")
+
+def _add_generate(sub) -> None:
+    g = _add(sub, "generate", "render a synthetic scene (7-Scenes layout indoor, Cambridge layout outdoor)")
     g.add_argument("--scene", choices=["indoor", "outdoor", "all"], default="all")
     g.add_argument("--size", choices=["tiny", "cpu"], default="cpu")
     g.add_argument("--seed", type=int, default=0)
     g.add_argument("--root", help="output folder (default: rgsiam.data.default_root())")
     g.set_defaults(func=cmd_generate)
 
-    t = add("train", "train a SiameseNet with RGSiamLoss (any of the paper's ablation settings)")
+
+def _add_train(sub) -> None:
+    t = _add(sub, "train", "train a SiameseNet with RGSiamLoss (any of the paper's ablation settings)")
     t.add_argument("--data", choices=["synthetic", "7scenes", "cambridge"], help="dataset (default: the preset's)")
     t.add_argument("--root", help="dataset folder (7scenes: holds chess/, fire/, ...; cambridge: KingsCollege/, ...)")
     t.add_argument("--scene", help="synthetic: indoor|outdoor; 7scenes: chess, fire, ...; cambridge: KingsCollege, ...")
     t.add_argument("--scene-size", dest="scene_size", choices=["tiny", "cpu"], help="synthetic scene size")
     t.add_argument("--preset", choices=list(PRESETS), default="cpu", help="paper, cpu (default) or tiny")
     t.add_argument("--terms", help="loss terms, e.g. G, G+C, G+C+R, G+M, G+R, G+C+R+M (default: the preset's)")
-    t.add_argument("--metric", choices=["md", "siamese", "triplet"], help="the M term: MDLoss, Siamese or triplet")
+    t.add_argument("--metric", choices=list(METRICS), help="the M term: MDLoss, Siamese or triplet")
     t.add_argument("--pairs", choices=["next", "random"], help="reference image selection")
     t.add_argument("--epochs", type=_positive)
     t.add_argument("--max-steps", dest="max_steps", type=_positive, help="stop after this many optimiser steps")
@@ -331,7 +312,9 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--no-progress", action="store_true")
     t.set_defaults(func=cmd_train)
 
-    e = add("evaluate", "evaluate a checkpoint on its test split (median errors, thresholds)")
+
+def _add_evaluate(sub) -> None:
+    e = _add(sub, "evaluate", "evaluate a checkpoint on its test split (median errors, thresholds)")
     e.add_argument("--checkpoint", required=True, help="a last.pt or best.pt written by train")
     e.add_argument("--root", help="dataset folder, if it moved since training")
     e.add_argument("--device", help="auto, cpu, cuda, mps")
@@ -339,8 +322,10 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--no-progress", action="store_true")
     e.set_defaults(func=cmd_evaluate)
 
-    s = add("similarity", "paired-image similarity: average GIST distance of Next and Random pairs per scene "
-                          "(tab:dataset_details)")
+
+def _add_similarity(sub) -> None:
+    s = _add(sub, "similarity", "paired-image similarity: average GIST distance of Next and Random pairs per scene "
+                                "(tab:dataset_details)")
     s.add_argument("--scenes", nargs="+", choices=["indoor", "outdoor"], default=["indoor", "outdoor"])
     s.add_argument("--size", choices=["tiny", "cpu"], default="cpu")
     s.add_argument("--seed", type=int, default=0)
@@ -348,8 +333,10 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--no-progress", action="store_true")
     s.set_defaults(func=cmd_similarity)
 
-    b = add("bench", "Siamese training step vs plain backbone step, loader throughput, inference latency "
-                     "-> results/bench.md")
+
+def _add_bench(sub) -> None:
+    b = _add(sub, "bench", "Siamese training step vs plain backbone step, loader throughput, inference latency "
+                           "-> results/bench.md")
     b.add_argument("--preset", choices=list(PRESETS), default="cpu")
     b.add_argument("--out", default="results/bench.md")
     b.add_argument("--repeats", type=_positive, default=10)
@@ -363,7 +350,11 @@ def build_parser() -> argparse.ArgumentParser:
                    "comparison (default: the current count and 1)")
     b.set_defaults(func=cmd_bench)
 
-    ab = add("ablate", "the paper's ablations on the synthetic indoor and outdoor scenes -> results/ablation.{json,md}")
+
+def _add_ablate(sub) -> None:
+    from .ablate import TABLES
+
+    ab = _add(sub, "ablate", "the paper's ablations on the synthetic indoor and outdoor scenes -> results/ablation.{json,md}")
     ab.add_argument("--preset", choices=["cpu", "tiny"], default="cpu")
     ab.add_argument("--seeds", type=_positive, default=3)
     ab.add_argument("--scenes", nargs="+", choices=["indoor", "outdoor"], default=["indoor", "outdoor"])
@@ -383,6 +374,17 @@ def build_parser() -> argparse.ArgumentParser:
     ab.add_argument("--threads", type=_positive, help="torch threads for this process (1 per shard is fastest)")
     ab.add_argument("--no-progress", action="store_true")
     ab.set_defaults(func=cmd_ablate)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The ``rgsiam`` parser: one subparser per command, each with ``func`` set to its ``cmd_*`` function."""
+    p = _Parser(prog="rgsiam", description="Relative Geometry-Aware Siamese network for 6DOF camera "
+                "relocalization: generate synthetic scenes, train, evaluate, benchmark, run the ablations.")
+    sub = p.add_subparsers(dest="command", metavar="{demo,generate,train,evaluate,similarity,bench,ablate}",
+                           parser_class=_Parser)
+    sub.required = True
+    for add in (_add_demo, _add_generate, _add_train, _add_evaluate, _add_similarity, _add_bench, _add_ablate):
+        add(sub)
     return p
 
 

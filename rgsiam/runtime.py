@@ -10,7 +10,7 @@ import platform
 
 import torch
 
-__all__ = ["resolve_device", "resolve_amp", "resolve_channels_last", "cpu_has_native_bf16", "cpu_info"]
+__all__ = ["resolve_device", "resolve_amp", "resolve_channels_last", "cpu_has_native_bf16", "cpu_info", "to_device"]
 
 
 def _mps_available() -> bool:
@@ -86,3 +86,16 @@ def resolve_channels_last(channels_last: bool | None, device: torch.device, use_
     if channels_last is not None:
         return bool(channels_last)
     return device.type == "cuda" or (device.type == "cpu" and use_amp)
+
+
+def to_device(batch: dict, device: torch.device, channels_last: bool) -> dict:
+    """The batch's tensors on ``device``; image batches ``(B, 3, H, W)`` in NHWC memory with ``channels_last``.
+    Other values (paths, indices as lists) pass through."""
+    out = {}
+    for k, v in batch.items():
+        if isinstance(v, torch.Tensor):
+            v = v.to(device, non_blocking=True)
+            if channels_last and v.dim() == 4:
+                v = v.contiguous(memory_format=torch.channels_last)
+        out[k] = v
+    return out

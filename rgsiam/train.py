@@ -3,28 +3,23 @@
 One loop serves every experiment of the paper: the loss terms (``cfg.terms``), the metric loss (``cfg.metric``)
 and the reference selection (``cfg.pairs``) are configuration, not code paths.
 
->>> from rgsiam.config import Config
 >>> run = fit(Config.preset("tiny"), out_dir="runs/tiny")          # doctest: +SKIP
 >>> run["metrics"]["median_pos"], run["history"]["evals"][-1]        # doctest: +SKIP
 
-What a step does (the *Training phase*): a batch of B pairs goes through the backbone as one batch of 2B images
-(3B for the triplet loss), both GPRUs and the RPRU run, ``RGSiamLoss`` (eq. final_loss) gives the total, and Adam
+A step (the *Training phase*): a batch of B pairs goes through the backbone as one batch of 2B images (3B for
+the triplet loss), both GPRUs and the RPRU run, ``RGSiamLoss`` (eq. final_loss) gives the total, and Adam
 updates the network *and* the learned weights s_x, s_q. Testing uses one stream (``rgsiam.evaluate``).
 
 Files in ``out_dir`` (rank 0 only): ``config.json``, ``history.json``, ``metrics.json``, ``last.pt`` (after every
-epoch, at the end, and when interrupted with Ctrl-C) and ``best.pt`` (lowest median position error on the test
-split). 7-Scenes and Cambridge have no validation split, so ``best.pt`` is selected on the test split: report the
-final model (``metrics``), not the best one, when comparing with the paper. Checkpoints: ``rgsiam.checkpoint``.
+epoch, at the end, and on Ctrl-C) and ``best.pt`` (lowest median position error on the test split: 7-Scenes and
+Cambridge have no validation split, so report the final model, ``metrics``, not the best one).
 
-Resuming (``resume=True``) restores model, optimiser, s_x/s_q, step counters and the RNG states, and skips the
-batches of the current epoch already seen: on the CPU with ``num_workers=0`` a resumed run reproduces the
-uninterrupted run's losses exactly. A first Ctrl-C waits for the end of the current step (``rgsiam.interrupt``).
-Only the fields in ``rgsiam.config.RUNTIME_FIELDS`` (epochs, device, ...) may change on resume.
-
-Multi-GPU / multi-node: ``torchrun --nproc_per_node=N -m rgsiam train ...``. ``fit`` sees ``WORLD_SIZE`` > 1,
-joins the process group (``rgsiam.distributed``), wraps the network *and the loss* (so that s_x, s_q are averaged
-too) in DistributedDataParallel, and gives each rank its share of every epoch. ``batch_size`` is per process.
-Only rank 0 evaluates, logs, and writes files. The layout and conventions are in ``docs/design.md``.
+``resume=True`` restores model, optimiser, s_x/s_q, counters and RNG states and skips the batches of the current
+epoch already seen: on the CPU with ``num_workers=0`` the resumed run reproduces the uninterrupted one exactly.
+Only ``rgsiam.config.RUNTIME_FIELDS`` (epochs, device, ...) may change on resume. Under ``torchrun`` (WORLD_SIZE
+> 1) the network *and the loss* (so s_x, s_q too) are wrapped in DistributedDataParallel, each rank gets its
+share of every epoch (``batch_size`` is per process), and only rank 0 evaluates, logs and writes files
+(``docs/design.md``: layout and conventions).
 """
 
 from __future__ import annotations
@@ -41,48 +36,31 @@ from torch import nn
 
 from . import distributed as dist
 from .build import build_datasets, build_loss, build_model, build_optimizer
-from .checkpoint import (CHECKPOINT_FORMAT, CheckpointError, check_compatible, load_checkpoint, read_checkpoint,
-                         save_checkpoint)
+from .checkpoint import CHECKPOINT_FORMAT, CheckpointError, check_compatible, load_checkpoint, read_checkpoint
+from .checkpoint import save_checkpoint
 from .config import Config, atomic_write_text
 from .distributed import has_unused_parameters
 from .interrupt import DeferInterrupt
 from .losses import RGSiamLoss
 from .model import SiameseNet
 from .rng import rng_raw, rng_state, seed_everything, set_rng_state
-from .runtime import cpu_has_native_bf16, resolve_amp, resolve_channels_last, resolve_device
+from .runtime import resolve_amp, resolve_channels_last, resolve_device, to_device
 from .sampler import EpochSampler, epoch_generator
+from .step import TrainStep
 
-__all__ = [
-    "fit", "load_checkpoint", "save_checkpoint", "build_model", "build_loss", "build_optimizer", "build_datasets",
-    "resolve_device", "resolve_amp", "resolve_channels_last", "NonFiniteLossError", "CheckpointError",
-    "CHECKPOINT_FORMAT", "TrainStep", "EpochSampler", "has_unused_parameters", "cpu_has_native_bf16",
-]
+__all__ = ["fit", "load_checkpoint", "save_checkpoint", "build_model", "build_loss", "build_optimizer",
+           "build_datasets", "resolve_device", "resolve_amp", "resolve_channels_last", "NonFiniteLossError",
+           "CheckpointError", "CHECKPOINT_FORMAT", "TrainStep", "EpochSampler", "has_unused_parameters"]
 
 
 class NonFiniteLossError(RuntimeError):
     """The loss became NaN or infinite; training stopped before the bad step changed any weights."""
 
 
-class TrainStep(nn.Module):
-    """``forward(batch) -> (total, parts)``: the pair (and negative) through the model under autocast, then the
-    loss (the pose units and the loss run in float32). Holds the model and the loss so that one DDP wrapper
-    averages the gradients of both parameter sets (the network and s_x, s_q)."""
-
-    def __init__(self, model: SiameseNet, loss_fn: RGSiamLoss, device_type: str = "cpu", amp: bool = False):
-        super().__init__()
-        self.model, self.loss_fn = model, loss_fn
-        self.device_type, self.amp = device_type, amp
-
-    def forward(self, batch: dict):
-        with torch.autocast(self.device_type, dtype=torch.bfloat16, enabled=self.amp):
-            out = self.model(batch["image"], batch["image_ref"], batch.get("image_neg"))
-        return self.loss_fn(out, batch)
-
-
 @dataclass
 class _Run:
-    """Everything one ``fit`` call works with. The counters, ``best``, ``train_seconds`` and ``history`` are what a
-    checkpoint saves (:meth:`counters`) and a resume restores."""
+    """Everything one ``fit`` call works with; the fields from ``epoch`` to ``history`` are what a checkpoint
+    saves (:func:`_save`) and a resume restores."""
 
     cfg: Config
     device: torch.device
@@ -91,41 +69,34 @@ class _Run:
     out: Path | None
     channels_last: bool = False
     amp: bool = False
+    # built by _build
     model: SiameseNet | None = None
     loss_fn: RGSiamLoss | None = None
     optimizer: torch.optim.Optimizer | None = None
-    step_fn: nn.Module | None = None
-    pairs: Any = None
+    step_fn: nn.Module | None = None  # TrainStep, in DDP with several ranks
+    pairs: Any = None  # the training PairDataset
     test_set: Any = None
     steps_per_epoch: int = 0
+    # saved in every checkpoint
     epoch: int = 0
     step: int = 0
-    epoch_step: int = 0
-    best: float = math.inf
+    epoch_step: int = 0  # steps done in the current epoch
+    best: float = math.inf  # lowest median position error of an evaluation so far
     train_seconds: float = 0.0
     history: dict = field(default_factory=lambda: {"steps": [], "evals": []})
     evaluation: dict | None = None  # the last full rgsiam.evaluate.evaluate result (rank 0)
     rng_after_step: tuple | None = None  # RNG state right after the last completed step (for Ctrl-C)
 
     @property
-    def main(self) -> bool:
+    def main(self) -> bool:  # rank 0 evaluates, logs and writes files
         return self.rank == 0
 
     @property
     def last_path(self) -> Path | None:
         return self.out / "last.pt" if self.out is not None else None
 
-    def counters(self) -> dict:
-        return dict(epoch=self.epoch, step=self.step, epoch_step=self.epoch_step, best=self.best,
-                    train_seconds=self.train_seconds, history=self.history)
-
     def stop_reached(self) -> bool:
         return self.cfg.max_steps is not None and self.step >= self.cfg.max_steps
-
-
-# ----------------------------------------------------------------------------------------------------------
-# fit
-# ----------------------------------------------------------------------------------------------------------
 
 
 def fit(cfg: Config, out_dir=None, resume: bool = False, progress: bool = True) -> dict:
@@ -199,13 +170,12 @@ def _build(run: _Run, resume: bool) -> None:
 
 def _place(run: _Run) -> None:
     """Move model and loss to the device; NHWC weights when channels_last pays (``rgsiam.runtime``)."""
-    use_amp = resolve_amp(run.cfg.amp, run.device)
-    run.channels_last = resolve_channels_last(run.cfg.channels_last, run.device, use_amp)
+    run.amp = resolve_amp(run.cfg.amp, run.device)
+    run.channels_last = resolve_channels_last(run.cfg.channels_last, run.device, run.amp)
     run.model.to(run.device)
     run.loss_fn.to(run.device)
     if run.channels_last:
         run.model.to(memory_format=torch.channels_last)
-    run.amp = use_amp
 
 
 def _wrap(run: _Run) -> nn.Module:
@@ -266,7 +236,7 @@ def _train_step(run: _Run, batch: dict) -> dict:
     The finite check is the one host sync per step: it must come before ``backward`` so that a NaN never
     reaches the weights.
     """
-    batch = _to_device(batch, run.device, run.channels_last)
+    batch = to_device(batch, run.device, run.channels_last)
     total, parts = run.step_fn(batch)
     if not dist.all_finite(total, run.world):
         raise _non_finite(run, total, parts)
@@ -279,19 +249,8 @@ def _train_step(run: _Run, batch: dict) -> dict:
     return parts
 
 
-def _to_device(batch: dict, device: torch.device, channels_last: bool) -> dict:
-    """The batch's tensors on ``device``; image batches ``(B, 3, H, W)`` in NHWC memory with ``channels_last``."""
-    out = {}
-    for k, v in batch.items():
-        if isinstance(v, torch.Tensor):
-            v = v.to(device, non_blocking=True)
-            if channels_last and v.dim() == 4:
-                v = v.contiguous(memory_format=torch.channels_last)
-        out[k] = v
-    return out
-
-
 def _non_finite(run: _Run, total: torch.Tensor, parts: dict) -> NonFiniteLossError:
+    """The one-line error for a NaN/inf loss: where, which parts, and what to try."""
     bad = [k for k, v in parts.items() if not math.isfinite(float(v))]
     where = f" ({run.last_path} holds the last good state)" if run.last_path else ""
     return NonFiniteLossError(
@@ -311,6 +270,7 @@ def _log(run: _Run, parts: dict) -> dict | None:
 
 
 def _progress_bar(run: _Run):
+    """A tqdm bar over the run's optimiser steps, starting at the resumed step."""
     from tqdm.auto import tqdm
 
     total = run.steps_per_epoch * run.cfg.epochs
@@ -352,7 +312,8 @@ def _evaluate(run: _Run) -> dict:
         with torch.random.fork_rng(devices=[]):
             run.evaluation = E.evaluate(run.model, run.test_set, batch_size=max(64, run.cfg.batch_size),
                                         device=run.device, nan="inf")
-        summary = _summary(run.evaluation)
+        summary = {k: v for k, v in run.evaluation.items()  # its JSON-friendly part
+                   if not isinstance(v, (torch.Tensor, dict)) or k == "within"}
         evals.append({"step": run.step, "epoch": run.epoch, **summary})
         if run.out is not None and summary["median_pos"] < run.best:
             run.best = summary["median_pos"]
@@ -360,13 +321,10 @@ def _evaluate(run: _Run) -> dict:
     return dist.broadcast(summary, run.world)
 
 
-def _summary(ev: dict) -> dict:
-    """The JSON-friendly part of rgsiam.evaluate.evaluate's result."""
-    return {k: v for k, v in ev.items() if not isinstance(v, (torch.Tensor, dict)) or k == "within"}
-
-
 def _save(run: _Run, path: Path, **extra) -> None:
-    save_checkpoint(path, run.model, run.optimizer, run.loss_fn, run.cfg, **run.counters(), **extra)
+    save_checkpoint(path, run.model, run.optimizer, run.loss_fn, run.cfg, epoch=run.epoch, step=run.step,
+                    epoch_step=run.epoch_step, best=run.best, train_seconds=run.train_seconds, history=run.history,
+                    **extra)
 
 
 def _save_last(run: _Run, **extra) -> None:

@@ -1,0 +1,27 @@
+"""One training step's forward pass as a module: the pair through the network, then the loss."""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+from .losses import RGSiamLoss
+from .model import SiameseNet
+
+__all__ = ["TrainStep"]
+
+
+class TrainStep(nn.Module):
+    """``forward(batch) -> (total, parts)``: the pair (and negative) through the model under autocast, then the
+    loss (the pose units and the loss run in float32). Holds the model and the loss so that one DDP wrapper
+    averages the gradients of both parameter sets (the network and s_x, s_q)."""
+
+    def __init__(self, model: SiameseNet, loss_fn: RGSiamLoss, device_type: str = "cpu", amp: bool = False):
+        super().__init__()
+        self.model, self.loss_fn = model, loss_fn
+        self.device_type, self.amp = device_type, amp
+
+    def forward(self, batch: dict):
+        with torch.autocast(self.device_type, dtype=torch.bfloat16, enabled=self.amp):
+            out = self.model(batch["image"], batch["image_ref"], batch.get("image_neg"))
+        return self.loss_fn(out, batch)
