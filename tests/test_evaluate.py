@@ -116,22 +116,22 @@ def test_nan_predictions_do_not_vanish():
     # a zero quaternion has no orientation: NaN error, caught too
     err = ev.pose_errors(dict(x_pred=torch.zeros(2, 3), q_pred=torch.zeros(2, 4), x=torch.zeros(2, 3),
                               q=torch.tensor([[1.0, 0, 0, 0]] * 2)))
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="2 of 2 frames have NaN"):
         ev.summarize(err["pos"], err["rot"])
 
 
 def test_bad_inputs():
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="dataset is empty"):
         ev.predict(FakeNet(), FakeScene(0))
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="batch_size must be >= 1, got 0"):
         ev.predict(FakeNet(), FakeScene(2), batch_size=0)
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="same number of frames, got 2 and 1"):
         ev.summarize([0.1, 0.2], [1.0])
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="no frames"):
         ev.summarize([], [])
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="nan must be 'raise' or 'inf', got 'omit'"):
         ev.summarize([0.1], [1.0], nan="omit")
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match=r"lacks \['q_pred', 'x', 'q'\]"):
         ev.pose_errors({"x_pred": torch.zeros(1, 3)})
 
 

@@ -202,6 +202,47 @@ def test_gradcheck_float64():
     assert torch.autograd.gradcheck(lambda m: g.matrix_to_quat(m), (R.requires_grad_(),))
 
 
+def _pairs_between(lo_deg: float, hi_deg: float, n: int = 6, seed: int = 0):
+    """Unnormalised float64 quaternions q1, q2 ``(n, 4)`` whose rotations are lo..hi degrees apart, with random
+    signs (so both hemispheres occur)."""
+    gen = torch.Generator().manual_seed(seed)
+    q1 = torch.randn(n, 4, generator=gen, dtype=torch.float64)
+    axis = g.qnormalize(torch.cat((torch.zeros(n, 1, dtype=torch.float64),
+                                   torch.randn(n, 3, generator=gen, dtype=torch.float64)), -1))[:, 1:]
+    angle = torch.deg2rad(lo_deg + (hi_deg - lo_deg) * torch.rand(n, 1, generator=gen, dtype=torch.float64))
+    sign = torch.where(torch.rand(n, 1, generator=gen) < 0.5, -1.0, 1.0).double()
+    scale = 0.5 + torch.rand(n, 1, generator=gen, dtype=torch.float64)
+    q2 = g.qmul(q1, g.axis_angle_to_quat(axis * angle)) * sign * scale
+    return q1.requires_grad_(), q2.requires_grad_()
+
+
+def test_gradcheck_relative_pose_and_errors_float64():
+    """Float64 gradcheck of relative_pose (a polynomial: smooth everywhere), quat_distance and rotation_error_deg.
+
+    The last two are not differentiable everywhere, so the inputs stay 20 to 160 degrees apart: away from equal
+    rotations (q2 = +-q1: the norm in d_q and acos at |<q1, q2>| = 1 have infinite slope), from 180 degrees apart
+    (<q1, q2> = 0: where d_q switches between ||q1 - q2|| and ||q1 + q2|| and |<q1, q2>| has a kink) and from the
+    zero quaternion."""
+    gen = torch.Generator().manual_seed(1)
+    x, x_ref = (torch.randn(5, 3, generator=gen, dtype=torch.float64).requires_grad_() for _ in range(2))
+    q, q_ref = (torch.randn(5, 4, generator=gen, dtype=torch.float64).requires_grad_() for _ in range(2))
+    assert torch.autograd.gradcheck(g.relative_pose, (x, q, x_ref, q_ref))
+    q1, q2 = _pairs_between(20.0, 160.0)
+    dot = (g.qnormalize(q1) * g.qnormalize(q2)).sum(-1).abs()
+    assert dot.min() > 0.15 and dot.max() < 0.99  # the inputs really avoid the non-differentiable points
+    assert torch.autograd.gradcheck(g.rotation_error_deg, (q1, q2))
+    u1, u2 = g.qnormalize(q1.detach()).requires_grad_(), g.qnormalize(q2.detach()).requires_grad_()
+    assert torch.autograd.gradcheck(g.quat_distance, (u1, u2))
+    assert torch.autograd.gradcheck(g.quat_distance, (q1, q2))  # unnormalised inputs too
+    # the gradient of the angle is the one of 2 acos|<u1, u2>| (radians -> degrees): check a value, not only a shape
+    err = g.rotation_error_deg(u1, u2).sum()
+    (grad,) = torch.autograd.grad(err, u1)
+    d = (u1 * u2).sum(-1, keepdim=True)
+    tangent = torch.sign(d) * (u2 - d * u1)  # the derivative of |<u1, u2>| along the unit sphere at u1
+    want = -2 * 180 / math.pi * tangent / torch.sqrt(1 - d**2)
+    assert torch.allclose(grad, want, atol=1e-9)
+
+
 @pytest.mark.parametrize(
     "fn, args",
     [

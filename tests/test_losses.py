@@ -199,6 +199,7 @@ def test_terms_include_exactly_their_components(terms):
     out, b = _pair_batch()
     loss = L.RGSiamLoss(terms).double()
     total, parts = loss(out, b)
+    parts = {k: float(v) for k, v in parts.items()}
     comps = {k for k in parts if k.startswith("L_") and k not in ("L_x", "L_q")}
     assert comps == EXPECTED[terms]
     # eq. final_loss recomputed from the parts
@@ -241,10 +242,19 @@ def test_metric_choice_and_needs_negative():
         L.RGSiamLoss("G+C")(out.cur, b)
 
 
-def test_learned_weights_are_parameters():
-    loss = L.RGSiamLoss()
-    names = {n for n, _ in loss.named_parameters()}
-    assert names == {"weighting.s_x", "weighting.s_q"}
+def test_learned_weights_are_trained_by_their_gradient():
+    """s_x and s_q are the loss's only parameters, and backward gives them d/ds_x (L_x exp(-s_x) + s_x) =
+    1 - L_x exp(-s_x) (likewise s_q): an optimiser that steps the loss's parameters learns the weighting."""
+    out, b = _pair_batch()
+    loss = L.RGSiamLoss("G+C+R", s_x=0.5, s_q=-2.0).double()
+    assert {n for n, _ in loss.named_parameters()} == {"weighting.s_x", "weighting.s_q"}
+    total, parts = loss(out, b)
+    total.backward()
+    w = loss.weighting
+    assert w.s_x.grad.item() == pytest.approx(1 - float(parts["L_x"]) * math.exp(-0.5), rel=1e-9)
+    assert w.s_q.grad.item() == pytest.approx(1 - float(parts["L_q"]) * math.exp(2.0), rel=1e-9)
+    torch.optim.SGD(loss.parameters(), lr=0.1).step()
+    assert w.s_q.item() == pytest.approx(-2.0 - 0.1 * (1 - float(parts["L_q"]) * math.exp(2.0)), rel=1e-9)
 
 
 @pytest.mark.parametrize("bad", ["", "G+X", "G+G", "M", "g+c+r+m+q", None])

@@ -4,6 +4,9 @@ RPRU width, weights loading and the offline error for ImageNet weights."""
 import pytest
 import torch
 
+from torch import nn
+
+from rgsiam.geometry import qconj
 from rgsiam.model import BACKBONES, PairOut, PoseOut, SiameseNet, count_parameters
 
 FEAT = {"resnet50": 2048, "resnet34": 512, "resnet18": 512, "compact": 256}
@@ -29,10 +32,13 @@ def test_shapes_every_backbone(backbone):
 
 def test_one_parameter_set_and_both_streams_reach_it():
     m = SiameseNet("compact")
-    # one backbone module: parameters are not duplicated
-    n_backbone = count_parameters(m.backbone)
-    assert count_parameters(m) == n_backbone + count_parameters(m.gpru) + count_parameters(m.rpru)
     img, ref = torch.randn(3, 3, 48, 48), torch.randn(3, 3, 48, 48)
+    # in eval mode the reference stream is exactly the single-stream network applied to the reference image
+    m.eval()
+    with torch.no_grad():
+        for a, b in zip(m(img, ref).ref, m(ref)):
+            assert torch.allclose(a, b, atol=1e-5)
+    m.train()
     w = m.backbone.features[0].weight
     # gradient from the current stream only, then from the reference stream only: both reach the same tensor
     grads = []
@@ -150,3 +156,74 @@ def test_signature_is_the_design_contract():
     assert m.gpru.fc.out_features == 64 and m.rpru.drop.p == 0.5
     with pytest.raises(TypeError):
         SiameseNet("compact", False, 64, 0.5, "weights.pth")
+
+
+def test_count_parameters_counts_trainable_and_shared_once():
+    lin = nn.Linear(3, 2)  # 3 * 2 weights + 2 biases
+    tied = nn.Sequential(lin, nn.ReLU(), lin, nn.Linear(2, 1))  # lin twice: counted once; + 2 + 1
+    assert count_parameters(lin) == 8 and count_parameters(tied) == 11
+    tied[3].weight.requires_grad_(False)
+    assert count_parameters(tied) == 9
+
+
+def _antisymmetric_rpru(m: SiameseNet, seed: int = 0) -> tuple[torch.Tensor, torch.Tensor]:
+    """Set the RPRU (hidden = 2D, no dropout) to x_rel = P d, q_rel = (1, P' d) with d = f_in[:D] - f_in[D:], so
+    that its output tells which half of its input is which. Returns P (3, D) and P' (3, D)."""
+    d = m.feat_dim
+    assert m.rpru.fc.out_features == 2 * d
+    g = torch.Generator().manual_seed(seed)
+    P, Pq = torch.randn(3, d, generator=g), torch.randn(3, d, generator=g)
+    eye = torch.eye(d)
+    with torch.no_grad():
+        m.rpru.fc.weight.copy_(torch.cat((torch.cat((eye, -eye), 1), torch.cat((-eye, eye), 1))))  # [relu(d), relu(-d)]
+        m.rpru.fc.bias.zero_()
+        m.rpru.fc_x.weight.copy_(torch.cat((P, -P), 1))  # P relu(d) - P relu(-d) = P d
+        m.rpru.fc_x.bias.zero_()
+        m.rpru.fc_q.weight.copy_(torch.cat((torch.zeros(1, 2 * d), torch.cat((Pq, -Pq), 1))))
+        m.rpru.fc_q.bias.copy_(torch.tensor([1.0, 0.0, 0.0, 0.0]))
+    return P, Pq
+
+
+def test_rpru_input_order_is_current_then_reference():
+    """The RPRU sees [f, f_ref] (current first), as eq. e:rel_pos / e:rel_ort define x_rel = x - x_ref and
+    q_rel = conj(q_ref) * q: with an RPRU that is antisymmetric in its two halves, swapping the images negates
+    x_rel and conjugates q_rel, just as swapping the poses does in geometry.relative_pose."""
+    m = SiameseNet("compact", hidden=512, dropout=0.0).eval()
+    P, Pq = _antisymmetric_rpru(m)
+    img, ref = torch.randn(2, 3, 32, 32), torch.randn(2, 3, 32, 32)
+    with torch.no_grad():
+        fwd, bwd = m(img, ref), m(ref, img)
+        diff = m(img).feat - m(ref).feat  # f - f_ref from single streams
+    assert torch.allclose(fwd.x_rel, diff @ P.T, atol=1e-4)  # the sign says f comes first
+    assert torch.allclose(fwd.q_rel[:, 1:], diff @ Pq.T, atol=1e-4)
+    assert fwd.x_rel.abs().min() > 1e-3  # not a vacuous sign check
+    assert torch.allclose(bwd.x_rel, -fwd.x_rel, atol=1e-4)
+    assert torch.allclose(bwd.q_rel, qconj(fwd.q_rel), atol=1e-4)
+
+
+def test_dropout_active_in_train_mode_only():
+    """Dropout (p = 0.2, after the hidden layer of both units) draws a new mask on every training call and is off
+    in eval mode; without dropout two training calls agree, so the difference comes from dropout alone."""
+    img, ref = torch.randn(4, 3, 32, 32), torch.randn(4, 3, 32, 32)
+    m = SiameseNet("compact", dropout=0.2)
+    a, b = m(img, ref), m(img, ref)
+    assert not torch.allclose(a.cur.x, b.cur.x) and not torch.allclose(a.x_rel, b.x_rel)
+    assert torch.equal(a.cur.feat, b.cur.feat)  # the backbone has no dropout
+    m.eval()
+    with torch.no_grad():
+        c, d = m(img, ref), m(img, ref)
+    assert torch.equal(c.cur.x, d.cur.x) and torch.equal(c.q_rel, d.q_rel)
+    # the share of hidden units zeroed in training is p, and survivors are scaled by 1 / (1 - p)
+    seen = []
+    m.train()
+    m.gpru.drop.register_forward_hook(lambda mod, inp, out: seen.append((inp[0], out)))
+    m(torch.randn(64, 3, 32, 32))
+    h, out = seen[0]
+    alive = h > 0
+    zeroed = (out[alive] == 0).float().mean().item()
+    assert 0.17 < zeroed < 0.23
+    kept = out[alive] != 0
+    assert torch.allclose(out[alive][kept], h[alive][kept] / 0.8)
+    no_drop = SiameseNet("compact", dropout=0.0)
+    e, f = no_drop(img, ref), no_drop(img, ref)
+    assert torch.equal(e.cur.x, f.cur.x) and torch.equal(e.x_rel, f.x_rel)
