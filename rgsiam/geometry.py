@@ -13,8 +13,9 @@ Conventions (the whole project follows them, see docs/design.md):
   [yaw, pitch, roll])``. Gimbal lock happens at ``pitch = +-pi/2``.
 
 Paper equations implemented here: relative position ``e:rel_pos`` and relative orientation ``e:rel_ort``.
-The orientation error is ``2 * acos(|<q1, q2>|)`` in degrees, with both quaternions normalised first; the
-factor 2 is what the original PoseNet test script omitted (it halves every error).
+The orientation error is ``2 * acos(|<q1, q2>|)`` in degrees, with both quaternions normalised first. The factor
+2 is there because a unit quaternion holds half the rotation angle (``w = cos(theta / 2)``); a script that drops
+it reports half of every error.
 """
 
 from __future__ import annotations
@@ -55,11 +56,13 @@ def _check_last(t: Tensor, n: int, name: str) -> None:
 
 
 def _check_same(a: Tensor, b: Tensor, na: str, nb: str) -> None:
+    """Raise ``ValueError`` unless ``a`` and ``b`` have the same shape."""
     if a.shape != b.shape:
         raise ValueError(f"{na} and {nb} must have the same shape, got {tuple(a.shape)} and {tuple(b.shape)}")
 
 
 def _check_broadcast(a: Tensor, b: Tensor, na: str, nb: str) -> None:
+    """Raise ``ValueError`` unless the shapes of ``a`` and ``b`` broadcast against each other."""
     try:
         torch.broadcast_shapes(a.shape, b.shape)
     except RuntimeError:
@@ -72,20 +75,42 @@ def _check_broadcast(a: Tensor, b: Tensor, na: str, nb: str) -> None:
 
 
 def qnormalize(q: Tensor, eps: float = 1e-8) -> Tensor:
-    """Scale ``q`` ``(..., 4)`` to unit length. A zero quaternion stays zero (no NaN, finite gradient)."""
+    """Scale quaternions to unit length.
+
+    Args:
+        q: ``(..., 4)`` quaternions, any norm.
+        eps: the smallest norm divided by; a zero quaternion stays zero (no NaN, finite gradient).
+
+    Returns:
+        ``(..., 4)`` unit quaternions (zero where ``q`` is zero).
+    """
     _check_last(q, 4, "q")
     return q / torch.linalg.vector_norm(q, dim=-1, keepdim=True).clamp_min(eps)
 
 
 def qconj(q: Tensor) -> Tensor:
-    """Conjugate ``(w, -x, -y, -z)`` of ``q`` ``(..., 4)``; the inverse rotation for a unit quaternion."""
+    """Conjugate ``(w, -x, -y, -z)``: the inverse rotation of a unit quaternion.
+
+    Args:
+        q: ``(..., 4)`` scalar-first quaternions.
+
+    Returns:
+        ``(..., 4)`` conjugates.
+    """
     _check_last(q, 4, "q")
     return q * q.new_tensor([1.0, -1.0, -1.0, -1.0])
 
 
 def qmul(a: Tensor, b: Tensor) -> Tensor:
-    """Hamilton product ``a * b`` of ``(..., 4)`` quaternions (broadcasting). Rotating by ``a * b`` applies
-    ``b`` first, then ``a``."""
+    """Hamilton product ``a * b``. Rotating by ``a * b`` applies ``b`` first, then ``a``.
+
+    Args:
+        a: ``(..., 4)`` scalar-first quaternions.
+        b: ``(..., 4)`` scalar-first quaternions; leading dimensions broadcast against ``a``'s.
+
+    Returns:
+        ``(..., 4)`` products.
+    """
     _check_last(a, 4, "a")
     _check_last(b, 4, "b")
     aw, ax, ay, az = a.unbind(-1)
@@ -102,13 +127,29 @@ def qmul(a: Tensor, b: Tensor) -> Tensor:
 
 
 def qhemisphere(q: Tensor) -> Tensor:
-    """Flip the sign of ``q`` ``(..., 4)`` where ``w < 0``, so that every rotation has one representative."""
+    """Put quaternions on the hemisphere ``w >= 0`` (flip the sign where ``w < 0``). ``q`` and ``-q`` are one
+    rotation; this picks one representative of each (ground-truth labels are stored that way).
+
+    Args:
+        q: ``(..., 4)`` scalar-first quaternions.
+
+    Returns:
+        ``(..., 4)`` quaternions with ``w >= 0``.
+    """
     _check_last(q, 4, "q")
     return torch.where(q[..., :1] < 0, -q, q)
 
 
 def qrotate(q: Tensor, v: Tensor) -> Tensor:
-    """Rotate vectors ``v`` ``(..., 3)`` by unit quaternions ``q`` ``(..., 4)``: ``q * (0, v) * conj(q)``."""
+    """Rotate vectors by unit quaternions: ``q * (0, v) * conj(q)`` (active rotation).
+
+    Args:
+        q: ``(..., 4)`` unit quaternions.
+        v: ``(..., 3)`` vectors; leading dimensions broadcast against ``q``'s.
+
+    Returns:
+        ``(..., 3)`` rotated vectors.
+    """
     _check_last(q, 4, "q")
     _check_last(v, 3, "v")
     qv = torch.cat((torch.zeros_like(v[..., :1]), v), dim=-1)
@@ -121,7 +162,14 @@ def qrotate(q: Tensor, v: Tensor) -> Tensor:
 
 
 def quat_to_matrix(q: Tensor) -> Tensor:
-    """Rotation matrix ``(..., 3, 3)`` of ``q`` ``(..., 4)`` (normalised first)."""
+    """Rotation matrix ``R`` with ``R @ v == q * (0, v) * conj(q)``.
+
+    Args:
+        q: ``(..., 4)`` scalar-first quaternions, normalised here first.
+
+    Returns:
+        ``(..., 3, 3)`` rotation matrices.
+    """
     _check_last(q, 4, "q")
     w, x, y, z = qnormalize(q).unbind(-1)
     rows = (
@@ -133,11 +181,17 @@ def quat_to_matrix(q: Tensor) -> Tensor:
 
 
 def matrix_to_quat(R: Tensor) -> Tensor:
-    """Unit quaternion ``(..., 4)`` with ``w >= 0`` of rotation matrices ``R`` ``(..., 3, 3)``.
+    """Quaternion of a rotation matrix (inverse of :func:`quat_to_matrix`).
 
     Shepperd's method: of the four algebraically equal formulas (one per largest component among
     ``|w|, |x|, |y|, |z|``), each row uses the one that divides by the largest component, so the result is
     accurate for every rotation, 180-degree ones (``w = 0``) included.
+
+    Args:
+        R: ``(..., 3, 3)`` rotation matrices.
+
+    Returns:
+        ``(..., 4)`` unit quaternions, scalar first, on the hemisphere ``w >= 0``.
     """
     if not isinstance(R, Tensor) or R.dim() < 2 or R.shape[-2:] != (3, 3):
         shape = tuple(R.shape) if isinstance(R, Tensor) else type(R).__name__
@@ -177,25 +231,39 @@ def matrix_to_quat(R: Tensor) -> Tensor:
 
 
 def relative_pose(x: Tensor, q: Tensor, x_ref: Tensor, q_ref: Tensor) -> tuple[Tensor, Tensor]:
-    """Relative pose of ``(x, q)`` with respect to a reference ``(x_ref, q_ref)``.
-
-    eq. ``e:rel_pos``: ``x_rel = x - x_ref``; eq. ``e:rel_ort``: ``q_rel = conj(q_ref) * q``.
-
-    Args: ``x, x_ref``: ``(..., 3)``; ``q, q_ref``: ``(..., 4)`` unit quaternions (predicted quaternions must be
-    normalised by the caller first, as the paper notes). Returns ``x_rel`` ``(..., 3)``, ``q_rel`` ``(..., 4)``.
-    The relative position is expressed in world coordinates, as in the paper. ``q_rel`` is not moved to the
-    hemisphere: it is exactly the product of the equation, so that predicted and true relative rotations are
+    """Relative pose of ``(x, q)`` with respect to a reference ``(x_ref, q_ref)`` (eq. ``e:rel_pos``,
+    ``e:rel_ort``). With camera-to-world ``q``, ``q_rel`` is the current camera's rotation in the reference
+    camera's frame. The relative position stays in world coordinates, as in the paper. ``q_rel`` is not moved to
+    the hemisphere: it is exactly the product of the equation, so that predicted and true relative rotations are
     compared with the same formula.
+
+    Args:
+        x: ``(..., 3)`` position of the current image.
+        q: ``(..., 4)`` unit quaternion of the current image (a predicted one must be normalised by the caller
+            first, as the paper notes).
+        x_ref: ``(..., 3)`` position of the reference image.
+        q_ref: ``(..., 4)`` unit quaternion of the reference image.
+
+    Returns:
+        ``x_rel`` ``(..., 3)`` and ``q_rel`` ``(..., 4)``.
     """
     _check_last(x, 3, "x")
     _check_last(x_ref, 3, "x_ref")
     _check_last(q, 4, "q")
     _check_last(q_ref, 4, "q_ref")
-    return x - x_ref, qmul(qconj(q_ref), q)
+    return x - x_ref, qmul(qconj(q_ref), q)  # e:rel_pos: x_rel = x - x_ref; e:rel_ort: q_rel = conj(q_ref) * q
 
 
 def compose_pose(x_ref: Tensor, q_ref: Tensor, x_rel: Tensor, q_rel: Tensor) -> tuple[Tensor, Tensor]:
-    """Inverse of :func:`relative_pose`: ``x = x_ref + x_rel``, ``q = q_ref * q_rel``."""
+    """Inverse of :func:`relative_pose`: ``x = x_ref + x_rel``, ``q = q_ref * q_rel``.
+
+    Args:
+        x_ref: ``(..., 3)``, q_ref: ``(..., 4)``: the reference pose.
+        x_rel: ``(..., 3)``, q_rel: ``(..., 4)``: the pose relative to it.
+
+    Returns:
+        ``x`` ``(..., 3)`` and ``q`` ``(..., 4)``.
+    """
     _check_last(x_ref, 3, "x_ref")
     _check_last(x_rel, 3, "x_rel")
     _check_last(q_ref, 4, "q_ref")
@@ -204,8 +272,16 @@ def compose_pose(x_ref: Tensor, q_ref: Tensor, x_rel: Tensor, q_rel: Tensor) -> 
 
 
 def position_error(x_pred: Tensor, x: Tensor) -> Tensor:
-    """Euclidean position error ``(...)`` in the dataset's unit (metres) between ``(..., 3)`` positions
-    (leading dimensions broadcast, e.g. ``(N, 1, 3)`` against ``(1, M, 3)`` gives all ``(N, M)`` distances)."""
+    """Euclidean position error ``||x_pred - x||`` in the dataset's unit (metres).
+
+    Args:
+        x_pred: ``(..., 3)`` positions.
+        x: ``(..., 3)`` positions; leading dimensions broadcast (``(N, 1, 3)`` against ``(1, M, 3)`` gives all
+            ``(N, M)`` distances).
+
+    Returns:
+        ``(...)`` errors, in the inputs' floating dtype (the default one for integer inputs).
+    """
     _check_last(x_pred, 3, "x_pred")
     _check_last(x, 3, "x")
     _check_broadcast(x_pred, x, "x_pred", "x")
@@ -213,12 +289,18 @@ def position_error(x_pred: Tensor, x: Tensor) -> Tensor:
 
 
 def rotation_error_deg(q_pred: Tensor, q: Tensor) -> Tensor:
-    """Angle ``(...)`` in degrees of the rotation between ``q_pred`` and ``q`` ``(..., 4)``.
+    """Angle in degrees of the rotation between ``q_pred`` and ``q``: the orientation error.
 
     ``2 * acos(clamp(|<q1, q2>|, 0, 1)) * 180 / pi`` after normalising both; ``q`` and ``-q`` give 0. Computed in
-    float64 (acos is ill-conditioned near 1) and returned in the inputs' floating dtype (the default one for
-    integer inputs). A zero quaternion has no orientation: its error is NaN, so that it cannot silently look
-    accurate. Leading dimensions broadcast.
+    float64 (acos is ill-conditioned near 1). A zero quaternion has no orientation: its error is NaN, so that it
+    cannot silently look accurate. Differentiable except where the rotations are equal or 180 degrees apart.
+
+    Args:
+        q_pred: ``(..., 4)`` scalar-first quaternions, any norm.
+        q: ``(..., 4)`` scalar-first quaternions, any norm; leading dimensions broadcast.
+
+    Returns:
+        ``(...)`` angles in ``[0, 180]``, in the inputs' floating dtype (the default one for integer inputs).
     """
     _check_last(q_pred, 4, "q_pred")
     _check_last(q, 4, "q")
@@ -226,7 +308,7 @@ def rotation_error_deg(q_pred: Tensor, q: Tensor) -> Tensor:
     a, b = q_pred.double(), q.double()
     na, nb = torch.linalg.vector_norm(a, dim=-1), torch.linalg.vector_norm(b, dim=-1)
     dot = (a * b).sum(-1).abs() / (na * nb)
-    err = torch.rad2deg(2 * torch.acos(dot.clamp(0.0, 1.0)))
+    err = torch.rad2deg(2 * torch.acos(dot.clamp(0.0, 1.0)))  # theta = 2 acos |<q1, q2>| (w = cos(theta / 2))
     err = torch.where((na > 0) & (nb > 0), err, torch.full_like(err, float("nan")))
     return err.to(_float_dtype(q_pred, q))
 
@@ -239,12 +321,21 @@ def _float_dtype(a: Tensor, b: Tensor) -> torch.dtype:
 
 
 def quat_distance(q1: Tensor, q2: Tensor) -> Tensor:
-    """Sign-invariant chordal distance ``(...)`` between unit quaternions ``(..., 4)``:
-    ``min(||q1 - q2||, ||q1 + q2||)``, the ``d_q`` of MDLoss (rgsiam.losses.metric_distance_loss).
+    """Sign-invariant chordal distance ``min(||q1 - q2||, ||q1 + q2||)``, the ``d_q`` of MDLoss
+    (eq. ``e:metric_distance_loss``, :func:`rgsiam.losses.metric_distance_loss`).
 
     ``q`` and ``-q`` are the same rotation, so the plain ``||q1 - q2||`` can be near 2 for two almost equal
     orientations stored on opposite hemispheres. For unit inputs the result is ``2 sin(theta / 4)``, theta being
-    :func:`rotation_error_deg` in radians; in [0, sqrt(2)]. Leading dimensions broadcast."""
+    :func:`rotation_error_deg` in radians. Differentiable except where ``<q1, q2> = 0`` (the two branches meet)
+    and where ``q1 = +-q2``.
+
+    Args:
+        q1: ``(..., 4)`` unit quaternions.
+        q2: ``(..., 4)`` unit quaternions; leading dimensions broadcast.
+
+    Returns:
+        ``(...)`` distances in ``[0, sqrt(2)]``.
+    """
     _check_last(q1, 4, "q1")
     _check_last(q2, 4, "q2")
     _check_broadcast(q1, q2, "q1", "q2")
@@ -257,6 +348,7 @@ def quat_distance(q1: Tensor, q2: Tensor) -> Tensor:
 
 
 def _axis_quat(angle: Tensor, axis: int) -> Tensor:
+    """Quaternion ``(..., 4)`` of a rotation by ``angle`` ``(...)`` radians about coordinate axis ``axis`` (0 = x)."""
     half = angle / 2
     parts = [torch.cos(half), torch.zeros_like(half), torch.zeros_like(half), torch.zeros_like(half)]
     parts[axis + 1] = torch.sin(half)
@@ -264,8 +356,15 @@ def _axis_quat(angle: Tensor, axis: int) -> Tensor:
 
 
 def euler_to_quat(euler: Tensor) -> Tensor:
-    """Quaternion ``(..., 4)`` (``w >= 0``) of Euler angles ``(..., 3)`` = ``(yaw, pitch, roll)`` in radians,
-    intrinsic Z-Y'-X'': ``q = qz(yaw) * qy(pitch) * qx(roll)``, i.e. ``R = Rz(yaw) Ry(pitch) Rx(roll)``."""
+    """Quaternion of Euler angles, intrinsic Z-Y'-X'': ``q = qz(yaw) * qy(pitch) * qx(roll)``, i.e.
+    ``R = Rz(yaw) Ry(pitch) Rx(roll)``.
+
+    Args:
+        euler: ``(..., 3)`` ``(yaw, pitch, roll)`` in radians.
+
+    Returns:
+        ``(..., 4)`` unit quaternions with ``w >= 0``.
+    """
     _check_last(euler, 3, "euler")
     yaw, pitch, roll = euler.unbind(-1)
     q = qmul(qmul(_axis_quat(yaw, 2), _axis_quat(pitch, 1)), _axis_quat(roll, 0))
@@ -273,16 +372,28 @@ def euler_to_quat(euler: Tensor) -> Tensor:
 
 
 def euler_to_matrix(euler: Tensor) -> Tensor:
-    """Rotation matrix ``(..., 3, 3)`` of ``(yaw, pitch, roll)`` ``(..., 3)`` (see :func:`euler_to_quat`)."""
+    """Rotation matrix of Euler angles (see :func:`euler_to_quat`).
+
+    Args:
+        euler: ``(..., 3)`` ``(yaw, pitch, roll)`` in radians.
+
+    Returns:
+        ``(..., 3, 3)`` rotation matrices.
+    """
     return quat_to_matrix(euler_to_quat(euler))
 
 
 def quat_to_euler(q: Tensor) -> Tensor:
-    """Euler angles ``(yaw, pitch, roll)`` ``(..., 3)`` in radians of ``q`` ``(..., 4)`` (intrinsic Z-Y'-X'').
+    """Euler angles (intrinsic Z-Y'-X'') of a quaternion (inverse of :func:`euler_to_quat`).
 
-    ``pitch`` is in ``[-pi/2, pi/2]``, ``yaw`` and ``roll`` in ``(-pi, pi]``. At gimbal lock (``|pitch| = pi/2``)
-    only ``yaw - roll`` (pitch up) or ``yaw + roll`` (pitch down) is defined; this function then returns
-    ``roll = 0`` and puts the whole rotation about the vertical axis into ``yaw``.
+    At gimbal lock (``|pitch| = pi/2``) only ``yaw - roll`` (pitch up) or ``yaw + roll`` (pitch down) is defined;
+    this function then returns ``roll = 0`` and puts the whole rotation about the vertical axis into ``yaw``.
+
+    Args:
+        q: ``(..., 4)`` scalar-first quaternions, normalised here first.
+
+    Returns:
+        ``(..., 3)`` ``(yaw, pitch, roll)`` in radians: pitch in ``[-pi/2, pi/2]``, yaw and roll in ``(-pi, pi]``.
     """
     _check_last(q, 4, "q")
     w, x, y, z = qnormalize(q).unbind(-1)
@@ -300,8 +411,15 @@ def quat_to_euler(q: Tensor) -> Tensor:
 
 
 def axis_angle_to_quat(rotvec: Tensor) -> Tensor:
-    """Quaternion ``(..., 4)`` (``w >= 0``) of a rotation vector ``(..., 3)``: unit axis times angle (radians).
-    Stable at angle 0 (uses ``sin(t/2)/t`` through ``torch.sinc``)."""
+    """Quaternion of a rotation vector (unit axis times angle). Stable at angle 0 (``sin(t/2)/t`` through
+    ``torch.sinc``).
+
+    Args:
+        rotvec: ``(..., 3)`` axis times angle in radians.
+
+    Returns:
+        ``(..., 4)`` unit quaternions with ``w >= 0``.
+    """
     _check_last(rotvec, 3, "rotvec")
     angle = torch.linalg.vector_norm(rotvec, dim=-1, keepdim=True)
     # sin(angle/2) / angle = 0.5 * sinc(angle / (2 pi)) with torch.sinc(x) = sin(pi x) / (pi x)
@@ -311,7 +429,14 @@ def axis_angle_to_quat(rotvec: Tensor) -> Tensor:
 
 
 def quat_to_axis_angle(q: Tensor) -> Tensor:
-    """Rotation vector ``(..., 3)`` (axis times angle in ``[0, pi]``) of ``q`` ``(..., 4)``."""
+    """Rotation vector of a quaternion (inverse of :func:`axis_angle_to_quat`).
+
+    Args:
+        q: ``(..., 4)`` scalar-first quaternions, normalised here first.
+
+    Returns:
+        ``(..., 3)`` unit axis times angle, the angle in ``[0, pi]``.
+    """
     _check_last(q, 4, "q")
     q = qhemisphere(qnormalize(q))
     v = q[..., 1:]
@@ -330,8 +455,14 @@ def gimbal_lock_demo(pitch_deg: float = 90.0, yaw_deg: float = 30.0, roll_deg: f
     opposite signs) leaves the rotation unchanged, so the Euler angles cannot be recovered and one degree of
     freedom is lost: the Jacobian of the map (yaw, pitch, roll) -> rotation drops from rank 3 to rank 2.
 
-    Returns a dict with the two Euler triplets (degrees), their rotation matrices, the largest entry-wise
-    difference between the matrices, and the Jacobian rank at ``(yaw, pitch, roll)``.
+    Args:
+        pitch_deg, yaw_deg, roll_deg: the first Euler triplet, degrees.
+        shift_deg: how far yaw and roll of the second triplet are turned.
+
+    Returns:
+        dict with ``euler_a_deg``, ``euler_b_deg`` (the two triplets), ``R_a``, ``R_b`` (their ``(3, 3)``
+        matrices), ``max_abs_diff`` (largest entry-wise difference of the matrices) and ``jacobian_rank`` (of the
+        map at the first triplet).
     """
     sign = 1.0 if pitch_deg >= 0 else -1.0
     e1 = torch.tensor([yaw_deg, pitch_deg, roll_deg], dtype=torch.float64)
