@@ -60,8 +60,12 @@ class PairOut(NamedTuple):
 
 class CompactCNN(nn.Module):
     """A small CNN for seconds-long CPU runs: four blocks ``Conv3x3(stride 2) -> BatchNorm -> ReLU`` with
-    32, 64, 128 and 256 channels, then global average pooling to a 256-d feature. At 64x64 input the last
-    feature map is 4x4; it trains at several hundred images/s on two CPU cores."""
+    32, 64, 128 and 256 channels, then global average pooling to a 256-d feature. Each block halves the image,
+    so a 64x64 input ends in a 4x4 feature map. Convolutions are Kaiming-initialised (fan-out, ReLU).
+
+    Args:
+        channels: output channels of the blocks; the feature size ``out_dim`` is the last one.
+    """
 
     def __init__(self, channels: tuple[int, ...] = (32, 64, 128, 256)):
         super().__init__()
@@ -77,10 +81,12 @@ class CompactCNN(nn.Module):
                 nn.init.kaiming_normal_(m.weight, mode="fan_out", nonlinearity="relu")
 
     def forward(self, img: Tensor) -> Tensor:
+        """Features ``(B, out_dim)`` of images ``img`` ``(B, 3, H, W)``."""
         return self.pool(self.features(img)).flatten(1)
 
 
 def _imagenet_weights(name: str):
+    """torchvision's ImageNet weight enum (``IMAGENET1K_V1``) of ResNet ``name``."""
     import torchvision
 
     enum = {"resnet50": "ResNet50_Weights", "resnet34": "ResNet34_Weights", "resnet18": "ResNet18_Weights"}[name]
@@ -89,11 +95,17 @@ def _imagenet_weights(name: str):
 
 def build_backbone(name: str = "resnet50", pretrained: bool = False,
                    weights_path: str | os.PathLike | None = None) -> tuple[nn.Module, int]:
-    """Backbone module mapping images (B, 3, H, W) to features (B, D), and D.
+    """The backbone of the twin streams: a torchvision ResNet without its classifier, or the compact CNN.
 
-    ``pretrained=True`` asks torchvision for ImageNet weights (downloaded once into ``$TORCH_HOME``); offline
-    this raises a ``RuntimeError`` saying where to get the file. ``weights_path`` loads a local state dict
-    instead (a torchvision ResNet state dict; its ``fc.*`` classifier entries are ignored).
+    Args:
+        name: one of :data:`BACKBONES`.
+        pretrained: ask torchvision for ImageNet weights (downloaded once into ``$TORCH_HOME``); offline this
+            raises a ``RuntimeError`` saying where to get the file.
+        weights_path: a local state dict to load instead (a torchvision ResNet state dict, optionally under a
+            ``state_dict`` key; ``module.`` prefixes are stripped and ``fc.*`` classifier entries ignored).
+
+    Returns:
+        ``(module, D)``: the module maps images ``(B, 3, H, W)`` to features ``(B, D)``.
     """
     if name not in BACKBONES:
         raise ValueError(f"backbone must be one of {BACKBONES}, got {name!r}")
@@ -141,15 +153,21 @@ def build_backbone(name: str = "resnet50", pretrained: bool = False,
 def _no_autocast(t: Tensor):
     """A context that turns autocast off on ``t``'s device: the pose units always run in float32. Under bf16
     autocast their outputs would otherwise be rounded to 8 significant bits (0.25 m steps at 50 m from the
-    origin, Cambridge's scale), and for the small heads the casts cost more than bf16 saves (measured on the
-    compact CNN with the profiler of benchmarks/profile_overhead.py)."""
+    origin, Cambridge's scale), and for such small heads the casts cost more than bf16 saves (profile:
+    benchmarks/profile_overhead.py)."""
     kind = t.device.type
     return torch.autocast(kind, enabled=False) if kind in ("cpu", "cuda", "mps", "xpu") else contextlib.nullcontext()
 
 
 class PoseRegressionUnit(nn.Module):
     """A pose regression unit: ``FC(in, hidden) -> ReLU -> Dropout``, then ``FC(hidden, 3)`` (position) and
-    ``FC(hidden, 4)`` (raw quaternion). The GPRU takes one feature (in = D), the RPRU a pair's (in = 2D)."""
+    ``FC(hidden, 4)`` (raw quaternion). The GPRU takes one feature (in = D), the RPRU a pair's (in = 2D).
+
+    Args:
+        in_dim: input feature size.
+        hidden: width of the first fully connected layer (1024 in the paper).
+        dropout: dropout probability after it (0.2 in the paper); active in training mode only.
+    """
 
     def __init__(self, in_dim: int, hidden: int = 1024, dropout: float = 0.2):
         super().__init__()
@@ -162,6 +180,7 @@ class PoseRegressionUnit(nn.Module):
             nn.init.zeros_(lin.bias)
 
     def forward(self, f: Tensor) -> tuple[Tensor, Tensor]:
+        """Position ``(B, 3)`` and raw (unnormalised) quaternion ``(B, 4)`` of features ``f`` ``(B, in_dim)``."""
         h = self.drop(torch.relu(self.fc(f)))
         return self.fc_x(h), self.fc_q(h)
 
@@ -190,13 +209,31 @@ class SiameseNet(nn.Module):
         self.rpru = PoseRegressionUnit(2 * self.feat_dim, hidden, dropout)
 
     def stream(self, f: Tensor) -> PoseOut:
-        """GPRU on backbone features ``f`` (B, D), in float32 (see :meth:`forward`)."""
+        """The GPRU on backbone features, in float32 (see :meth:`forward`).
+
+        Args:
+            f: ``(B, D)`` backbone features (any float dtype).
+
+        Returns:
+            :class:`PoseOut` with ``x`` ``(B, 3)``, raw ``q`` ``(B, 4)`` and the float32 ``feat`` ``(B, D)``.
+        """
         with _no_autocast(f):
             f = f.float()
             x, q = self.gpru(f)
         return PoseOut(x, q, f)
 
     def forward(self, img: Tensor, img_ref: Tensor | None = None, img_neg: Tensor | None = None):
+        """One stream (testing) or the twin streams and the RPRU (training).
+
+        Args:
+            img: ``(B, 3, H, W)`` current images, ImageNet-normalised floats.
+            img_ref: ``(B, 3, H, W)`` reference images, or None for one stream.
+            img_neg: ``(B, 3, H, W)`` negatives of the triplet loss (needs ``img_ref``), or None.
+
+        Returns:
+            :class:`PoseOut` for one image batch; else :class:`PairOut` whose RPRU output is computed from
+            ``[f, f_ref]`` in that order (current first), the order of eq. e:rel_pos / e:rel_ort.
+        """
         for t, n in ((img, "img"), (img_ref, "img_ref"), (img_neg, "img_neg")):
             if t is None:
                 continue
@@ -220,7 +257,7 @@ class SiameseNet(nn.Module):
             f_all = f_all.float()
             x_all, q_all = self.gpru(f_all)  # one GPRU call for every stream (shared weights)
             f, x, q = f_all.chunk(n), x_all.chunk(n), q_all.chunk(n)
-            x_rel, q_rel = self.rpru(torch.cat((f[0], f[1]), dim=1))  # RPRU input: (B, 2D)
+            x_rel, q_rel = self.rpru(torch.cat((f[0], f[1]), dim=1))  # RPRU input [f, f_ref]: (B, 2D)
         streams = [PoseOut(x[i], q[i], f[i]) for i in range(n)]
         return PairOut(streams[0], streams[1], x_rel, q_rel, streams[2] if img_neg is not None else None)
 
