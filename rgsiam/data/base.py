@@ -72,6 +72,7 @@ class PoseDataset(Dataset):
     frame: list
 
     def _init_common(self, transform, cache):
+        """Check ``cache`` and set up the image caches; a subclass calls it after filling its frame lists."""
         if not isinstance(cache, (bool, int)) or (not isinstance(cache, bool) and cache < 1):
             raise ValueError(f"cache must be True, False or a positive shorter-side size, got {cache!r}")
         self.transform, self.cache = transform, cache
@@ -129,6 +130,8 @@ class PoseDataset(Dataset):
         return self._prefix, self._rest
 
     def __getitem__(self, i: int) -> dict:
+        """Frame ``i`` (negative indices count from the end): ``image`` (the transform's output, or float32
+        ``(3, H, W)`` in [0, 1]), ``x`` ``(3,)``, ``q`` ``(4,)``, ``seq``, ``frame``, ``path`` and ``index``."""
         if not -len(self) <= i < len(self):
             raise IndexError(f"index {i} out of range for {len(self)} frames")
         i = int(i) % len(self)

@@ -136,7 +136,20 @@ def _sample(atlas, tex: Tensor, s: Tensor, t: Tensor, lod: Tensor) -> Tensor:
 def cast(boxes: Boxes, atlas, light: Lighting, origins: Tensor, dirs: Tensor, focal: float) -> Tensor:
     """Colours ``(N, 3)`` in [0, 1] seen along rays ``origins`` ``(N, 3)``, ``dirs`` ``(N, 3)`` (unit).
 
-    ``atlas`` is ``TextureAtlas.build()`` plus the base texture size; ``focal`` (pixels) sets the mip level.
+    Args:
+        boxes: the scene's :class:`Boxes`.
+        atlas: ``TextureAtlas.build()`` plus the base texture size.
+        light: the scene's :class:`Lighting`.
+        origins: ``(N, 3)`` ray origins (world coordinates).
+        dirs: ``(N, 3)`` unit ray directions.
+        focal: focal length in pixels; with the hit distance it sets the mip level.
+
+    Returns:
+        ``(N, 3)`` colours in [0, 1].
+
+    One vectorised kernel (ray-box slabs, nearest hit, face texture coordinates, lookup, lighting, fog, sky) kept in
+    one piece so that the order of its tensor operations reads top to bottom; it is the stated exception to the
+    project's 60-line bound on functions.
     """
     n = dirs.shape[0]
     d = torch.where(dirs.abs() < 1e-9, torch.full_like(dirs, 1e-9), dirs)

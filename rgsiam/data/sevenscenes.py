@@ -81,8 +81,14 @@ def read_pose(path: Path, tol: float = 1e-3) -> torch.Tensor:
 
 
 class SevenScenes(PoseDataset):
-    """One 7-Scenes scene split. ``root`` holds the scene folders (``<root>/chess/seq-01/...``), ``scene`` is a
-    folder name (``"chess"``, or a synthetic scene's name), ``split`` is ``"train"`` or ``"test"``.
+    """One 7-Scenes scene split.
+
+    Args:
+        root: folder holding the scene folders (``<root>/chess/seq-01/...``).
+        scene: a folder name (``"chess"``, or a synthetic scene's name).
+        split: ``"train"`` or ``"test"`` (the official ``TrainSplit.txt`` / ``TestSplit.txt``).
+        transform: applied to each float32 image in [0, 1] (e.g. :func:`rgsiam.data.small_transforms`).
+        cache: see :class:`rgsiam.data.base.PoseDataset`.
 
     Returns, per frame: ``x`` the camera centre (the pose's translation column, metres) and ``q`` the
     camera-to-world rotation of the pose as a unit quaternion ``(w, x, y, z)`` with ``w >= 0``. ``.x`` ``(N, 3)``,
