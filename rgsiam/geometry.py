@@ -61,6 +61,14 @@ def _check_same(a: Tensor, b: Tensor, na: str, nb: str) -> None:
         raise ValueError(f"{na} and {nb} must have the same shape, got {tuple(a.shape)} and {tuple(b.shape)}")
 
 
+def _check_two_poses(tensors: tuple[Tensor, Tensor, Tensor, Tensor], names: tuple[str, str, str, str]) -> None:
+    """Raise ``ValueError`` unless ``(x_a, q_a, x_b, q_b)`` are ``(..., 3)``, ``(..., 4)``, ``(..., 3)``, ``(..., 4)``
+    (positions checked first, then quaternions)."""
+    x_a, q_a, x_b, q_b = tensors
+    for t, n, name in ((x_a, 3, names[0]), (x_b, 3, names[2]), (q_a, 4, names[1]), (q_b, 4, names[3])):
+        _check_last(t, n, name)
+
+
 def _check_broadcast(a: Tensor, b: Tensor, na: str, nb: str) -> None:
     """Raise ``ValueError`` unless the shapes of ``a`` and ``b`` broadcast against each other."""
     try:
@@ -247,10 +255,7 @@ def relative_pose(x: Tensor, q: Tensor, x_ref: Tensor, q_ref: Tensor) -> tuple[T
     Returns:
         ``x_rel`` ``(..., 3)`` and ``q_rel`` ``(..., 4)``.
     """
-    _check_last(x, 3, "x")
-    _check_last(x_ref, 3, "x_ref")
-    _check_last(q, 4, "q")
-    _check_last(q_ref, 4, "q_ref")
+    _check_two_poses((x, q, x_ref, q_ref), ("x", "q", "x_ref", "q_ref"))
     return x - x_ref, qmul(qconj(q_ref), q)  # e:rel_pos: x_rel = x - x_ref; e:rel_ort: q_rel = conj(q_ref) * q
 
 
@@ -264,10 +269,7 @@ def compose_pose(x_ref: Tensor, q_ref: Tensor, x_rel: Tensor, q_rel: Tensor) -> 
     Returns:
         ``x`` ``(..., 3)`` and ``q`` ``(..., 4)``.
     """
-    _check_last(x_ref, 3, "x_ref")
-    _check_last(x_rel, 3, "x_rel")
-    _check_last(q_ref, 4, "q_ref")
-    _check_last(q_rel, 4, "q_rel")
+    _check_two_poses((x_ref, q_ref, x_rel, q_rel), ("x_ref", "q_ref", "x_rel", "q_rel"))
     return x_ref + x_rel, qmul(q_ref, q_rel)
 
 
