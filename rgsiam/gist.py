@@ -146,11 +146,22 @@ def prefilter(img: Tensor, fc: float = FC_PREFILT) -> Tensor:
 
 def gist(images: Tensor, size: int = 128, orientations: tuple[int, ...] = ORIENTATIONS, blocks: int = BLOCKS,
          fc: float = FC_PREFILT, boundary: int = BOUNDARY, normalized="auto", chunk: int | None = None) -> Tensor:
-    """GIST descriptors ``(B, sum(orientations) * blocks^2)`` (default ``(B, 512)``) of ``images``
-    ``(B, C, H, W)`` or ``(B, H, W)`` in [0, 1] (ImageNet-normalised input is detected and undone when
-    ``normalized="auto"``). Runs on the images' device, ``chunk`` images at a time (default: one 128 x 128
-    image on CPU, where it is fastest, 64 on a GPU; memory about ``chunk * 32 * (size + 2 boundary)^2 * 8``
-    bytes). Exact to float32 rounding: spectrum lines where a filter is below 1e-6 of its peak are skipped.
+    """GIST descriptors of a batch of images (LMgist's steps 1-4 of the module docstring), on the images' device.
+
+    Args:
+        images: ``(B, C, H, W)`` with C in (1, 3), or ``(B, H, W)``; values in [0, 1], or ImageNet-normalised.
+        size: side of the square the images are resized and cropped to.
+        orientations: Gabor orientations per scale (LMgist: 8 at each of 4 scales).
+        blocks: the descriptor averages each response over a ``blocks`` x ``blocks`` grid.
+        fc: cut-off of ``prefilt``'s whitening, cycles per image.
+        boundary: symmetric padding before filtering, pixels.
+        normalized: True, False, or "auto" (undo the ImageNet normalisation when values leave [0, 1]).
+        chunk: images per filtering pass; default: about 2M response values at a time on a CPU (one 128 x 128
+            image), 64 images on a GPU. Memory is about ``chunk * 32 * (size + 2 boundary)^2 * 8`` bytes.
+
+    Returns:
+        ``(B, sum(orientations) * blocks^2)`` descriptors, ``(B, 512)`` by default. Exact to float32 rounding:
+        spectrum lines where a filter is below 1e-6 of its peak are skipped.
     """
     if size < 16:
         raise ValueError(f"size must be >= 16, got {size}")
