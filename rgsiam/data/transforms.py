@@ -10,15 +10,23 @@ from __future__ import annotations
 import torch
 from torchvision.transforms import v2
 
+# The one definition of the ImageNet statistics (rgsiam.plots and rgsiam.gist import them to undo the normalisation).
 IMAGENET_MEAN = (0.485, 0.456, 0.406)
 IMAGENET_STD = (0.229, 0.224, 0.225)
 
 
 def small_transforms(size: int, train: bool, resize: int | None = None) -> v2.Compose:
-    """The paper's recipe at crop ``size``: shorter side resized to ``resize`` (default ``round(size * 256 /
-    224)``, the paper's ratio), random (``train``) or centre crop of ``size`` x ``size``, ImageNet normalisation.
-    Each call of the returned transform draws its own crop, so the two images of a pair are cropped
-    independently."""
+    """The paper's recipe at crop ``size``: resize, crop, ImageNet normalisation.
+
+    Args:
+        size: side of the square crop, pixels (>= 8).
+        train: a random crop (training) or the centre crop (testing).
+        resize: the shorter side before cropping; default ``round(size * 256 / 224)``, the paper's ratio.
+
+    Returns:
+        A transform from a ``(3, H, W)`` image (float in [0, 1], uint8, or PIL) to float32 ``(3, size, size)``.
+        Each call draws its own crop, so the two images of a pair are cropped independently.
+    """
     if size < 8:
         raise ValueError(f"crop size must be at least 8 pixels, got {size}")
     resize = resize if resize is not None else round(size * 256 / 224)
