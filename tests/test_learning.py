@@ -2,6 +2,7 @@
 indoor scene. A broken gradient path (a detach, a frozen head, a loss that ignores the prediction, an optimiser
 that misses the parameters) leaves the loss where it starts and fails this test."""
 
+import pytest
 import torch
 from torch.utils.data import default_collate
 
@@ -34,7 +35,17 @@ def _losses(model, crit, batches) -> dict[str, float]:
     return acc
 
 
-def test_overfits_two_fixed_batches():
+@pytest.fixture
+def one_thread():
+    """One torch thread for this test: the model is small, and a second thread only adds synchronisation (on a
+    busy machine it multiplies the run time); the thread count of the other tests is restored afterwards."""
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
+
+
+def test_overfits_two_fixed_batches(one_thread):
     torch.manual_seed(0)
     batches = _fixed_batches()
     model = SiameseNet("compact", hidden=128)
