@@ -6,7 +6,7 @@ import json
 
 import pytest
 
-from rgsiam import ablate
+from rgsiam import ablate, suite
 from rgsiam.ablate import FULL, GCR, TABLES, Run
 
 
@@ -23,7 +23,7 @@ def test_tables_follow_the_paper():
         if key == "similarity":
             continue
         for kind in ("indoor", "outdoor"):
-            label = ablate._paper_label(stem, kind)
+            label = suite.paper_label(stem, kind)
             for _, _, p_in, p_out in columns:
                 assert (p_in if kind == "indoor" else p_out) in PAPER_RESULTS[label], (label, p_in)
 
@@ -141,7 +141,7 @@ def test_similarity_figure_has_ours_and_the_papers_averages(tmp_path):
     from rgsiam.evaluate import PAPER_RESULTS
 
     d = PAPER_RESULTS["tab:dataset_details"]
-    seven = sum(d["Next"][s] for s in ablate._PAPER_SCENES["indoor"]) / 7
+    seven = sum(d["Next"][s] for s in suite.PAPER_SCENES["indoor"]) / 7
     assert heights[:2] == [0.17, 0.54] and heights[4:6] == [0.87, 0.96]
     assert heights[2] == pytest.approx(seven, abs=1e-4)
     labels = [t.get_text() for t in ax.get_xticklabels()]

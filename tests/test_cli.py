@@ -18,12 +18,16 @@ def test_module_help_lists_every_subcommand():
         assert c in r.stdout
 
 
-@pytest.mark.parametrize("cmd", COMMANDS)
-def test_every_subcommand_has_help(cmd, capsys):
-    with pytest.raises(SystemExit) as e:
-        main([cmd, "--help"])
-    assert e.value.code == 0
-    assert "usage: rgsiam " + cmd in capsys.readouterr().out
+@pytest.mark.parametrize("argv", [["demo"], ["generate"], ["train"], ["evaluate", "--checkpoint", "x.pt"],
+                                  ["similarity"], ["bench"], ["ablate"]])
+def test_every_subcommand_reaches_its_function(argv, monkeypatch):
+    """The parser and the dispatch table agree: each command line runs its own cmd_* with its own defaults."""
+    from rgsiam import cli
+
+    seen = []
+    monkeypatch.setitem(cli.COMMANDS, argv[0], lambda a: seen.append(a) or 0)
+    assert main(argv) == 0 and len(seen) == 1 and seen[0].command == argv[0]
+    assert set(cli.COMMANDS) == set(COMMANDS)
 
 
 @pytest.mark.parametrize("argv, message", [
@@ -31,7 +35,7 @@ def test_every_subcommand_has_help(cmd, capsys):
     (["train", "--epochs", "0"], "expected a positive integer"),
     (["train", "--data", "7scenes", "--scene", "chess"], "--root is required"),
     (["train", "--data", "7scenes", "--scene", "chess", "--root", "/no/such/folder"], "is not a folder"),
-    (["train", "--preset", "tiny", "--scene", "chess"], "indoor or outdoor"),
+    (["train", "--preset", "tiny", "--scene", "chess"], "scene must be one of indoor, outdoor"),
     (["train", "--preset", "tiny", "--terms", "G+X"], "terms"),
     (["evaluate", "--checkpoint", "/no/such.pt"], "no checkpoint at /no/such.pt"),
     (["frobnicate"], "invalid choice"),
@@ -100,13 +104,20 @@ def test_generate_tiny_is_idempotent(tmp_path, capsys):
     assert {p: p.stat().st_mtime_ns for p in tmp_path.rglob("*") if p.is_file()} == first  # nothing re-rendered
 
 
-def test_similarity_prints_the_papers_table(capsys):
+def test_similarity_prints_the_papers_table(capsys, monkeypatch):
+    from rgsiam import ablate
+
+    computed, real = [], ablate.similarity_rows
+    monkeypatch.setattr(ablate, "similarity_rows", lambda *a, **k: computed.extend(real(*a, **k)) or computed)
     assert main(["similarity", "--size", "tiny", "--scenes", "indoor", "--no-progress"]) == 0
     out = capsys.readouterr().out
     rows = [line for line in out.splitlines() if line.startswith("|") and "indoor" in line.lower()]
     assert len(rows) == 1, out
-    nums = [float(t) for t in rows[0].replace("|", " ").split() if t.replace(".", "", 1).isdigit() and "." in t]
-    assert nums, rows  # GIST distances are printed
+    cells = [c.strip() for c in rows[0].strip("|").split("|")]
+    (want,) = computed
+    assert cells[1:3] == [str(want["train"]), str(want["test"])]
+    assert [float(c) for c in cells[4:6]] == pytest.approx([want["next"], want["random"]], abs=5e-5)
+    assert want["next"] < want["random"]  # Next pairs are more alike than Random pairs (tab:dataset_details)
 
 
 def test_diverged_run_is_one_line_and_debug_shows_the_traceback(tmp_path, monkeypatch, capsys):
@@ -123,6 +134,26 @@ def test_diverged_run_is_one_line_and_debug_shows_the_traceback(tmp_path, monkey
     monkeypatch.setenv("RGSIAM_DEBUG", "1")
     with pytest.raises(train.NonFiniteLossError):
         main(argv)
+
+
+@pytest.mark.parametrize("error, expected", [(ValueError("bad value"), True), (FileNotFoundError("no data"), True),
+                                             (RuntimeError("mat1 and mat2 shapes cannot be multiplied"), False),
+                                             (KeyError("image"), False), (TypeError("oops"), False)])
+def test_only_bad_input_is_one_line(tmp_path, monkeypatch, capsys, error, expected):
+    """Bad input is one line; an unexpected error (a shape error, CUDA out of memory, a bug) keeps its traceback."""
+    from rgsiam import train
+
+    def failing(*a, **k):
+        raise error
+
+    monkeypatch.setattr(train, "fit", failing)
+    argv = ["train", "--preset", "tiny", "--out", str(tmp_path / "run"), "--no-progress"]
+    if expected:
+        assert main(argv) == 2
+        assert capsys.readouterr().err.strip() == f"rgsiam train: error: {error.args[0]}"
+    else:
+        with pytest.raises(type(error)):
+            main(argv)
 
 
 def test_bench_quick_writes_markdown(tmp_path, capsys):
@@ -179,9 +210,9 @@ def test_config_from_args_is_what_train_would_use():
 
 
 def _bench_module():
-    from rgsiam.cli import _benchmarks_module
+    from rgsiam import bench
 
-    return _benchmarks_module()
+    return bench
 
 
 def test_bench_verdict_is_on_the_paper_model():
@@ -210,10 +241,32 @@ def test_bench_render_reports_extra_time_and_the_sweep():
                        backbone="resnet50")}, "sweep": {"compact, 128 px": r(0.141, 0.135),
                        "compact, 64 px, hidden 128": r(0.055, 0.050)},
                        "latency": {"latency_fp32_ms": 1.5}})
-    assert "| cpu | compact, 64, 32 | 2 | 0.0600 | 0.0500 | 10.0 | 1.200 |" in text
-    assert "ratio 1.030, within 1.10" in text and "adds 10.0-10.0 ms" in text and "ratios 1.20-1.20, above" in text
-    assert "| compact, 128 px | 135.0 | 6.0 | 1.044 |" in text
-    assert "from 10.0 to 5.0 ms (ratio 1.100)" in text and "(compact, 128 px, 135 ms) has ratio 1.044" in text
+    steps = _table(text, "| preset |")
+    assert [r["preset"] for r in steps] == ["cpu", "paper"]
+    cpu = steps[0]
+    assert (float(cpu["Siamese step (s)"]), float(cpu["plain backbone step (s)"])) == (0.06, 0.05)
+    assert float(cpu["extra (ms)"]) == pytest.approx(10.0) and float(cpu["ratio"]) == pytest.approx(1.2)
+    assert "within 1.10" in text and "ABOVE" not in text  # the paper's model decides: 1.7 / 1.65 = 1.03
+    assert ", above the bound" in text  # every compact row is above it
+    sweep = {r["variant"]: r for r in _table(text, "| variant |")}
+    assert float(sweep["compact, 128 px"]["extra (ms)"]) == pytest.approx(6.0)
+    assert "from 10.0 to 5.0 ms" in text  # narrowing the heads: the cpu row's extra time against the sweep's
+    slow = mod.render({"machine": machine, "steps": {"cpu": r(0.060, 0.050), "paper": dict(r(2.0, 1.65),
+                       backbone="resnet50")}, "latency": {"latency_fp32_ms": 1.5}})
+    assert "ABOVE 1.10" in slow
+
+
+def _table(text: str, header_start: str) -> list[dict]:
+    """The rows of the markdown table whose header line starts with ``header_start``, as dicts by column."""
+    lines = text.splitlines()
+    i = next(k for k, line in enumerate(lines) if line.startswith(header_start))
+    cols = [c.strip() for c in lines[i].strip("|").split("|")]
+    rows = []
+    for line in lines[i + 2:]:
+        if not line.startswith("|"):
+            break
+        rows.append(dict(zip(cols, (c.strip() for c in line.strip("|").split("|")))))
+    return rows
 
 
 def test_profile_overhead_lists_what_only_the_siamese_step_runs(capsys):

@@ -61,9 +61,42 @@ def test_diff_ignores_runtime_fields():
     assert set(a.diff(Config.preset("cpu"))) >= {"preset", "scene_size", "image_size"}
 
 
-def test_every_preset_validates():
-    for name in PRESETS:
-        Config.preset(name).validate()
+@pytest.mark.parametrize("name", list(PRESETS))
+def test_every_preset_survives_json(name):
+    c = Config.preset(name)
+    assert Config.from_dict(json.loads(json.dumps(c.to_dict()))) == c  # JSON lists and ints come back typed
+
+
+@pytest.mark.parametrize("field, value, message", [
+    ("lr", "abc", "lr must be a finite number; got 'abc'"), ("epochs", 2.5, "epochs must be a whole number"),
+    ("epochs", True, "epochs must be a whole number"), ("dropout", float("nan"), "dropout must be a finite"),
+    ("betas", 0.9, "betas must be two numbers"), ("cache", "yes", "cache must be true or false"),
+    ("max_steps", "x", "max_steps must be a whole number or None"), ("root", 3, "root must be a string or None"),
+    ("channels_last", 1, "channels_last must be true or false or None"), ("scene_params", [1], "a dict")])
+def test_types_come_from_the_field_annotations(field, value, message):
+    with pytest.raises(ValueError, match=message.replace("(", r"\(")):
+        Config(**{field: value})
+
+
+def test_values_are_coerced_to_the_field_types():
+    c = Config(epochs=3.0, lr=1, betas=[0.5, 0.9], max_steps=None, scene_params=None)
+    assert (c.epochs, type(c.epochs), c.lr, type(c.lr), c.betas, c.scene_params) == (3, int, 1.0, float, (0.5, 0.9), {})
+
+
+def test_config_is_a_leaf_module():
+    import subprocess
+    import sys
+
+    code = "import sys, rgsiam.config; print(sorted(m for m in sys.modules if m.startswith(('rgsiam', 'torch'))))"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "['rgsiam', 'rgsiam.config']"
+
+
+def test_preset_function_and_field():
+    from rgsiam.config import preset
+
+    assert Config.preset is preset and preset("cpu").preset == "cpu" and Config().preset == "custom"
+    assert Config.preset("tiny", preset="mine").preset == "mine"  # an override of the name itself
 
 
 def test_plain_config_defaults():

@@ -10,7 +10,7 @@ import socket
 import pytest
 import torch
 
-from rgsiam import train
+from rgsiam import runtime, train
 from rgsiam.config import Config
 
 
@@ -220,18 +220,46 @@ def test_devices_and_precision(monkeypatch):
     assert train.resolve_amp("off", cpu) is False and train.resolve_amp("bf16", cpu) is True
     onednn = bool(torch.ops.mkldnn._is_mkldnn_bf16_supported())  # the build's oneDNN must have bf16 kernels too
     for flags, native in (({"avx512_bf16"}, True), ({"amx_bf16", "amx_tile"}, True), ({"avx2", "avx512f"}, False)):
-        monkeypatch.setattr(train, "_cpu_flags", lambda f=flags: f)
+        monkeypatch.setattr(runtime, "cpu_info", lambda f=flags: {"model": "test", "flags": f})
         want = native and onednn
-        assert train.cpu_has_native_bf16() is want and train.resolve_amp("auto", cpu) is want
+        assert runtime.cpu_has_native_bf16() is want and train.resolve_amp("auto", cpu) is want
     assert train.resolve_channels_last(None, cpu, False) is False
     assert train.resolve_channels_last(False, cpu, True) is False
 
 
-def test_auto_bf16_on_cuda_needs_native_support(monkeypatch):
-    calls = []
-    monkeypatch.setattr(torch.cuda, "is_bf16_supported", lambda **kw: calls.append(kw) or False)
-    assert train.resolve_amp("auto", torch.device("cuda")) is False
-    assert calls == [{"including_emulation": False}]  # an emulating pre-Ampere GPU must not count
+def test_cpu_info_reads_model_and_flags():
+    info = runtime.cpu_info()
+    assert isinstance(info["model"], str) and info["model"] and isinstance(info["flags"], set)
+    if os.path.exists("/proc/cpuinfo"):
+        text = open("/proc/cpuinfo").read()
+        assert info["model"] in text and all(f in text for f in info["flags"])
+
+
+@pytest.mark.parametrize("native, emulated, want", [(True, True, True), (False, True, False), (False, False, False)])
+def test_auto_bf16_on_cuda_needs_native_support(monkeypatch, native, emulated, want):
+    """A pre-Ampere GPU emulates bf16 (slower than float32): "auto" must only count native support."""
+    monkeypatch.setattr(torch.cuda, "is_bf16_supported",
+                        lambda including_emulation=True: native or (emulated and including_emulation))
+    assert train.resolve_amp("auto", torch.device("cuda")) is want
+    assert train.resolve_amp("bf16", torch.device("cuda")) is True
+
+
+def test_loss_parts_are_detached_tensors_logged_before_the_step():
+    """RGSiamLoss returns 0-dim detached tensors (no host sync per part); the history holds the values of the
+    forward pass: s_x, s_q as they were before Adam changed them, so step 1 logs the initial values."""
+    from rgsiam.data import PairDataset
+
+    cfg = tiny(max_steps=2, eval_every=0)
+    model, loss_fn = train.build_model(cfg).train(), train.build_loss(cfg)
+    pairs = PairDataset(train.build_datasets(cfg)[0])
+    batch = torch.utils.data.default_collate([pairs[i] for i in range(4)])
+    total, parts = loss_fn(model(batch["image"], batch["image_ref"]), batch)
+    assert all(isinstance(v, torch.Tensor) and v.dim() == 0 and not v.requires_grad for v in parts.values())
+    assert torch.equal(parts["total"], total.detach()) and total.requires_grad
+    run = train.fit(cfg, progress=False)
+    first, second = run["history"]["steps"]
+    assert (first["s_x"], first["s_q"]) == (cfg.s_x, cfg.s_q) and second["s_x"] != cfg.s_x
+    assert all(type(v) is float for k, v in first.items() if k not in ("step", "epoch"))
 
 
 @pytest.mark.parametrize("terms, unused", [("G+C+R+M", False), ("G+R", False), ("C+R", False), ("G", True),

@@ -1,0 +1,148 @@
+"""The argument parser of ``python -m rgsiam``: one subparser per command (``rgsiam.cli`` runs them)."""
+
+from __future__ import annotations
+
+import argparse
+
+from .config import METRICS, PRESETS
+
+__all__ = ["build_parser"]
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with a one-line error (no usage block): ``rgsiam train: error: ... (see --help)``."""
+
+    def error(self, message):
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+def _positive(v: str) -> int:
+    try:
+        n = int(v)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {v!r}") from None
+    if n < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {v!r}")
+    return n
+
+
+def _add(sub, name: str, help_: str) -> argparse.ArgumentParser:
+    return sub.add_parser(name, help=help_, description=help_)
+
+
+def _add_demo(sub) -> None:
+    d = _add(sub, "demo", "generate the synthetic indoor scene if missing, train the full model briefly, evaluate, "
+                          "print the error table and write figures")
+    d.add_argument("--preset", choices=["cpu", "tiny"], default="cpu", help="cpu (default, minutes) or tiny (seconds)")
+    d.add_argument("--epochs", type=_positive, help="override the demo's number of epochs")
+    d.add_argument("--out", default="runs/demo", help="folder for the run, table.md and figures (default runs/demo)")
+    d.add_argument("--root", help="where synthetic scenes live (default: rgsiam.data.default_root())")
+    d.add_argument("--device", default="auto", help="auto (CUDA, MPS, CPU), cpu, cuda, cuda:1, mps")
+    d.add_argument("--resume", action="store_true", help="continue an interrupted demo run")
+    d.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def _add_generate(sub) -> None:
+    g = _add(sub, "generate", "render a synthetic scene (7-Scenes layout indoor, Cambridge layout outdoor)")
+    g.add_argument("--scene", choices=["indoor", "outdoor", "all"], default="all")
+    g.add_argument("--size", choices=["tiny", "cpu"], default="cpu")
+    g.add_argument("--seed", type=int, default=0)
+    g.add_argument("--root", help="output folder (default: rgsiam.data.default_root())")
+
+
+def _add_train(sub) -> None:
+    t = _add(sub, "train", "train a SiameseNet with RGSiamLoss (any of the paper's ablation settings)")
+    t.add_argument("--data", choices=["synthetic", "7scenes", "cambridge"], help="dataset (default: the preset's)")
+    t.add_argument("--root", help="dataset folder (7scenes: holds chess/, fire/, ...; cambridge: KingsCollege/, ...)")
+    t.add_argument("--scene", help="synthetic: indoor|outdoor; 7scenes: chess, fire, ...; cambridge: KingsCollege, ...")
+    t.add_argument("--scene-size", dest="scene_size", choices=["tiny", "cpu"], help="synthetic scene size")
+    t.add_argument("--preset", choices=list(PRESETS), default="cpu", help="paper, cpu (default) or tiny")
+    t.add_argument("--terms", help="loss terms, e.g. G, G+C, G+C+R, G+M, G+R, G+C+R+M (default: the preset's)")
+    t.add_argument("--metric", choices=list(METRICS), help="the M term: MDLoss, Siamese or triplet")
+    t.add_argument("--pairs", choices=["next", "random"], help="reference image selection")
+    t.add_argument("--epochs", type=_positive)
+    t.add_argument("--max-steps", dest="max_steps", type=_positive, help="stop after this many optimiser steps")
+    t.add_argument("--eval-every", dest="eval_every", type=int, help="epochs between test evaluations (0: end only)")
+    t.add_argument("--lr", type=float)
+    t.add_argument("--batch-size", dest="batch_size", type=_positive, help="pairs per step (per process)")
+    t.add_argument("--seed", type=int)
+    t.add_argument("--num-workers", dest="num_workers", type=int)
+    t.add_argument("--weights", dest="weights_path", help="local ImageNet backbone weights (torchvision state dict)")
+    t.add_argument("--pretrained", dest="pretrained", action=argparse.BooleanOptionalAction, default=None,
+                   help="ImageNet-initialise the backbone (paper preset: on)")
+    t.add_argument("--amp", choices=["auto", "bf16", "off"], help="bf16 autocast (auto: where it pays)")
+    t.add_argument("--device", help="auto (CUDA, MPS, CPU), cpu, cuda, cuda:1, mps")
+    t.add_argument("--out", help="run folder (default runs/<data>-<scene>-<preset>-<terms>-<metric>-<pairs>)")
+    t.add_argument("--resume", action="store_true", help="continue the run in --out from its last.pt")
+    t.add_argument("--no-progress", action="store_true")
+
+
+def _add_evaluate(sub) -> None:
+    e = _add(sub, "evaluate", "evaluate a checkpoint on its test split (median errors, thresholds)")
+    e.add_argument("--checkpoint", required=True, help="a last.pt or best.pt written by train")
+    e.add_argument("--root", help="dataset folder, if it moved since training")
+    e.add_argument("--device", help="auto, cpu, cuda, mps")
+    e.add_argument("--json", help="also write the summary to this file")
+    e.add_argument("--no-progress", action="store_true")
+
+
+def _add_similarity(sub) -> None:
+    s = _add(sub, "similarity", "paired-image similarity: average GIST distance of Next and Random pairs per scene "
+                                "(tab:dataset_details)")
+    s.add_argument("--scenes", nargs="+", choices=["indoor", "outdoor"], default=["indoor", "outdoor"])
+    s.add_argument("--size", choices=["tiny", "cpu"], default="cpu")
+    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--root")
+    s.add_argument("--no-progress", action="store_true")
+
+
+def _add_bench(sub) -> None:
+    b = _add(sub, "bench", "Siamese training step vs plain backbone step, loader throughput, inference latency "
+                           "-> results/bench.md")
+    b.add_argument("--preset", choices=list(PRESETS), default="cpu")
+    b.add_argument("--out", default="results/bench.md")
+    b.add_argument("--repeats", type=_positive, default=10)
+    b.add_argument("--device", help="auto, cpu, cuda, mps")
+    b.add_argument("--quick", action="store_true", help="a few repeats, for a smoke test")
+    b.add_argument("--no-paper", action="store_true", help="skip the paper's model (resnet50 at 224 px, about a "
+                   "minute on a CPU), on which the 1.10 step-ratio bound is checked")
+    b.add_argument("--sweep", action="store_true", help="also time variants of the cpu preset (narrower heads, "
+                   "larger images, resnet18): what sets the step ratio")
+    b.add_argument("--threads", type=_positive, nargs="+", help="torch thread counts for the compact presets' step "
+                   "comparison (default: the current count and 1)")
+
+
+def _add_ablate(sub) -> None:
+    from .ablate import TABLES
+
+    ab = _add(sub, "ablate", "the paper's ablations on the synthetic indoor and outdoor scenes -> results/ablation.{json,md}")
+    ab.add_argument("--preset", choices=["cpu", "tiny"], default="cpu")
+    ab.add_argument("--seeds", type=_positive, default=3)
+    ab.add_argument("--scenes", nargs="+", choices=["indoor", "outdoor"], default=["indoor", "outdoor"])
+    ab.add_argument("--tables", nargs="+", choices=list(TABLES), default=list(TABLES),
+                    help="which tables to run (default all)")
+    ab.add_argument("--out", default="results", help="folder for ablation.json, ablation.md and figures")
+    ab.add_argument("--runs", default="runs/ablation", help="folder for the per-run checkpoints (resumable)")
+    ab.add_argument("--root")
+    ab.add_argument("--epochs", type=_positive)
+    ab.add_argument("--max-steps", dest="max_steps", type=_positive)
+    ab.add_argument("--device")
+    ab.add_argument("--shard", help="i/n: run only jobs i, i+n, ... (start n processes, i = 0..n-1, to use n "
+                    "cores; they share ablation.json)")
+    ab.add_argument("--only", nargs="+", help="run ids (indoor/G-next/seed1) or run keys (G|-|next) to run")
+    ab.add_argument("--set", nargs="+", metavar="KEY=VALUE", help="Config overrides for every run of the suite "
+                    "(e.g. --set alpha=100 lr=3e-4), to study one setting; use a separate --out and --runs")
+    ab.add_argument("--threads", type=_positive, help="torch threads for this process (1 per shard is fastest)")
+    ab.add_argument("--no-progress", action="store_true")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The ``rgsiam`` parser: one subparser per command, each with ``func`` set to its ``cmd_*`` function."""
+    p = _Parser(prog="rgsiam", description="Relative Geometry-Aware Siamese network for 6DOF camera "
+                "relocalization: generate synthetic scenes, train, evaluate, benchmark, run the ablations.")
+    sub = p.add_subparsers(dest="command", metavar="{demo,generate,train,evaluate,similarity,bench,ablate}",
+                           parser_class=_Parser)
+    sub.required = True
+    for add in (_add_demo, _add_generate, _add_train, _add_evaluate, _add_similarity, _add_bench, _add_ablate):
+        add(sub)
+    return p
