@@ -35,7 +35,7 @@ import tempfile
 import typing
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
-from typing import Any
+from typing import Any, Optional  # Optional, not X | None: get_type_hints must read it on Python 3.9
 
 __all__ = ["Config", "preset", "PRESETS", "RUNTIME_FIELDS", "BACKBONES", "METRICS", "TERMS", "parse_terms",
            "atomic_write_text"]
@@ -97,7 +97,7 @@ class Config:
     preset: str = "custom"
     # data
     data: str = "synthetic"
-    root: str | None = None
+    root: Optional[str] = None
     scene: str = "indoor"
     scene_size: str = "tiny"
     scene_params: dict = dataclasses.field(default_factory=dict)
@@ -109,7 +109,7 @@ class Config:
     # model
     backbone: str = "compact"
     pretrained: bool = False
-    weights_path: str | None = None
+    weights_path: Optional[str] = None
     hidden: int = 1024
     dropout: float = 0.2
     # loss
@@ -126,14 +126,14 @@ class Config:
     batch_size: int = 16
     # schedule
     epochs: int = 10
-    max_steps: int | None = None
+    max_steps: Optional[int] = None
     eval_every: int = 0
     log_every: int = 1
     seed: int = 0
     # runtime
     device: str = "auto"
     amp: str = "auto"
-    channels_last: bool | None = None
+    channels_last: Optional[bool] = None
 
     def __post_init__(self):
         if self.scene_params is None:
