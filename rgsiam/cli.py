@@ -2,37 +2,30 @@
 
 Every subcommand has ``--help``. Expected failures (bad arguments, missing data, a mismatching checkpoint, a
 diverged run) print one line ``rgsiam <command>: error: ...`` and exit with status 2 (``RGSIAM_DEBUG=1`` shows
-the traceback instead).
+the traceback instead); any other error is a bug and shows its full traceback.
 """
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import sys
 import time
 from pathlib import Path
 
+from .arguments import build_parser
 from .config import PRESETS, Config
+from .train import NonFiniteLossError
 
 __all__ = ["main", "build_parser", "config_from_args", "demo_config"]
 
-# Failures that are the user's to fix; anything else is a bug and keeps its traceback.
-_EXPECTED = (FileNotFoundError, NotADirectoryError, ValueError, KeyError, RuntimeError)
-
-
-class _Parser(argparse.ArgumentParser):
-    """argparse with a one-line error (no usage block): ``rgsiam train: error: ... (see --help)``."""
-
-    def error(self, message):
-        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+# Failures that are the user's to fix (bad arguments or config values, a missing dataset or checkpoint, a
+# checkpoint from another run, a diverged run): one line. Anything else is a bug and keeps its traceback.
+_EXPECTED = (FileNotFoundError, NotADirectoryError, ValueError, NonFiniteLossError)
 
 
 def _fail(cmd: str, err: BaseException) -> int:
     msg = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
-    if isinstance(err, KeyError):
-        msg = f"missing key {msg}"
     print(f"rgsiam {cmd}: error: {msg}", file=sys.stderr)
     return 2
 
@@ -43,7 +36,7 @@ def _fail(cmd: str, err: BaseException) -> int:
 
 
 # The demo renders the indoor "cpu" scene at 96x72 instead of 160x120: the network sees 64 px crops of a
-# 72 px image anyway, and a fresh clone then renders the scene in about a third of the time.
+# 72 px image anyway, and a fresh clone renders the scene once, at 0.36 of the pixels.
 DEMO_SCENE = {"width": 96, "height": 72}
 
 
@@ -71,7 +64,7 @@ def cmd_demo(a) -> int:
     from .train import build_datasets
 
     train_ds, test = build_datasets(cfg)
-    ev = E.evaluate(run["model"], test)
+    ev = run["evaluation"] or E.evaluate(run["model"], test)  # None only when a finished run was resumed
     rows = {f"synthetic {cfg.scene}": {"G+C+R+M (ours)": (m["median_pos"], m["median_rot"]),
                                        "mean-pose baseline": E.mean_pose_baseline(train_ds, test)}}
     table = E.to_markdown(E.results_table(rows, average=False))
@@ -114,7 +107,8 @@ def cmd_generate(a) -> int:
 
 def config_from_args(a) -> Config:
     """The Config that ``python -m rgsiam train ...`` would train: ``a`` is ``build_parser().parse_args(argv)``
-    of a ``train`` (or ``demo``) command line. Raises ValueError for missing --scene/--root with real data."""
+    of a ``train`` (or ``demo``) command line. Raises ValueError for a missing --scene with real data (a
+    missing --root is refused by ``rgsiam.build.check_root``, as for every other way of starting a run)."""
     over = {}
     for key in ("data", "root", "scene", "terms", "metric", "pairs", "epochs", "device", "amp", "seed",
                 "lr", "batch_size", "max_steps", "num_workers", "scene_size", "weights_path", "eval_every"):
@@ -126,10 +120,6 @@ def config_from_args(a) -> Config:
     data = over.get("data", PRESETS[a.preset]["data"])
     if data != "synthetic" and "scene" not in over:
         raise ValueError(f"--scene is required with --data {data} (e.g. chess, KingsCollege)")
-    if data == "synthetic" and "scene" in over and over["scene"] not in ("indoor", "outdoor"):
-        raise ValueError(f"--scene for synthetic data is indoor or outdoor, got {over['scene']!r}")
-    if data != "synthetic" and "root" not in over:
-        raise ValueError(f"--root is required with --data {data}: the folder holding the scene folders")
     if a.preset == "paper" and data == "synthetic" and "scene_size" not in over:
         over["scene_size"] = "cpu"
     return Config.preset(a.preset, **over)
@@ -140,13 +130,11 @@ def _default_out(cfg: Config) -> Path:
 
 
 def cmd_train(a) -> int:
+    from .build import check_root
     from .train import fit
 
     cfg = config_from_args(a)
-    if cfg.data != "synthetic":
-        root = Path(cfg.root)
-        if not root.is_dir():
-            raise FileNotFoundError(f"--root {root} is not a folder (see data/README.md for the layout)")
+    check_root(cfg)
     out = Path(a.out) if a.out else _default_out(cfg)
     if (out / "last.pt").exists() and not a.resume:
         raise ValueError(f"{out} already holds a run: pass --resume to continue it or --out for a new folder")
@@ -191,21 +179,10 @@ def cmd_similarity(a) -> int:
     return 0
 
 
-def _benchmarks_module():
-    here = Path(__file__).resolve().parents[1] / "benchmarks" / "bench_step.py"
-    if not here.is_file():
-        raise FileNotFoundError("bench needs a source checkout (benchmarks/bench_step.py next to rgsiam/)")
-    import importlib.util
-
-    spec = importlib.util.spec_from_file_location("rgsiam_bench_step", here)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
-
-
 def cmd_bench(a) -> int:
-    mod = _benchmarks_module()
-    return mod.main(["--preset", a.preset, "--out", a.out, "--repeats", str(a.repeats)]
+    from .bench import main as bench_main
+
+    return bench_main(["--preset", a.preset, "--out", a.out, "--repeats", str(a.repeats)]
                     + (["--device", a.device] if a.device else []) + (["--quick"] if a.quick else [])
                     + (["--no-paper"] if a.no_paper else [])
                     + (["--sweep"] if a.sweep else []) + (["--threads", *map(str, a.threads)] if a.threads else []))
@@ -260,137 +237,15 @@ def cmd_ablate(a) -> int:
     return 0
 
 
-# ----------------------------------------------------------------------------------------------------------
-# parser
-# ----------------------------------------------------------------------------------------------------------
-
-
-def _positive(v: str) -> int:
-    try:
-        n = int(v)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {v!r}") from None
-    if n < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {v!r}")
-    return n
-
-
-def build_parser() -> argparse.ArgumentParser:
-    from .ablate import TABLES
-
-    p = _Parser(prog="rgsiam", description="Relative Geometry-Aware Siamese network for 6DOF camera "
-                "relocalization: generate synthetic scenes, train, evaluate, benchmark, run the ablations.")
-    sub = p.add_subparsers(dest="command", metavar="{demo,generate,train,evaluate,similarity,bench,ablate}",
-                           parser_class=_Parser)
-    sub.required = True
-
-    def add(name, help_):
-        return sub.add_parser(name, help=help_, description=help_)
-
-    d = add("demo", "generate the synthetic indoor scene if missing, train the full model briefly, evaluate, "
-                    "print the error table and write figures")
-    d.add_argument("--preset", choices=["cpu", "tiny"], default="cpu", help="cpu (default, minutes) or tiny (seconds)")
-    d.add_argument("--epochs", type=_positive, help="override the demo's number of epochs")
-    d.add_argument("--out", default="runs/demo", help="folder for the run, table.md and figures (default runs/demo)")
-    d.add_argument("--root", help="where synthetic scenes live (default: rgsiam.data.default_root())")
-    d.add_argument("--device", default="auto", help="auto (CUDA, MPS, CPU), cpu, cuda, cuda:1, mps")
-    d.add_argument("--resume", action="store_true", help="continue an interrupted demo run")
-    d.add_argument("--no-progress", action="store_true", help="no progress bar")
-    d.set_defaults(func=cmd_demo)
-
-    g = add("generate", "render a synthetic scene (7-Scenes layout indoor, Cambridge layout outdoor)")
-    g.add_argument("--scene", choices=["indoor", "outdoor", "all"], default="all")
-    g.add_argument("--size", choices=["tiny", "cpu"], default="cpu")
-    g.add_argument("--seed", type=int, default=0)
-    g.add_argument("--root", help="output folder (default: rgsiam.data.default_root())")
-    g.set_defaults(func=cmd_generate)
-
-    t = add("train", "train a SiameseNet with RGSiamLoss (any of the paper's ablation settings)")
-    t.add_argument("--data", choices=["synthetic", "7scenes", "cambridge"], help="dataset (default: the preset's)")
-    t.add_argument("--root", help="dataset folder (7scenes: holds chess/, fire/, ...; cambridge: KingsCollege/, ...)")
-    t.add_argument("--scene", help="synthetic: indoor|outdoor; 7scenes: chess, fire, ...; cambridge: KingsCollege, ...")
-    t.add_argument("--scene-size", dest="scene_size", choices=["tiny", "cpu"], help="synthetic scene size")
-    t.add_argument("--preset", choices=list(PRESETS), default="cpu", help="paper, cpu (default) or tiny")
-    t.add_argument("--terms", help="loss terms, e.g. G, G+C, G+C+R, G+M, G+R, G+C+R+M (default: the preset's)")
-    t.add_argument("--metric", choices=["md", "siamese", "triplet"], help="the M term: MDLoss, Siamese or triplet")
-    t.add_argument("--pairs", choices=["next", "random"], help="reference image selection")
-    t.add_argument("--epochs", type=_positive)
-    t.add_argument("--max-steps", dest="max_steps", type=_positive, help="stop after this many optimiser steps")
-    t.add_argument("--eval-every", dest="eval_every", type=int, help="epochs between test evaluations (0: end only)")
-    t.add_argument("--lr", type=float)
-    t.add_argument("--batch-size", dest="batch_size", type=_positive, help="pairs per step (per process)")
-    t.add_argument("--seed", type=int)
-    t.add_argument("--num-workers", dest="num_workers", type=int)
-    t.add_argument("--weights", dest="weights_path", help="local ImageNet backbone weights (torchvision state dict)")
-    t.add_argument("--pretrained", dest="pretrained", action=argparse.BooleanOptionalAction, default=None,
-                   help="ImageNet-initialise the backbone (paper preset: on)")
-    t.add_argument("--amp", choices=["auto", "bf16", "off"], help="bf16 autocast (auto: where it pays)")
-    t.add_argument("--device", help="auto (CUDA, MPS, CPU), cpu, cuda, cuda:1, mps")
-    t.add_argument("--out", help="run folder (default runs/<data>-<scene>-<preset>-<terms>-<metric>-<pairs>)")
-    t.add_argument("--resume", action="store_true", help="continue the run in --out from its last.pt")
-    t.add_argument("--no-progress", action="store_true")
-    t.set_defaults(func=cmd_train)
-
-    e = add("evaluate", "evaluate a checkpoint on its test split (median errors, thresholds)")
-    e.add_argument("--checkpoint", required=True, help="a last.pt or best.pt written by train")
-    e.add_argument("--root", help="dataset folder, if it moved since training")
-    e.add_argument("--device", help="auto, cpu, cuda, mps")
-    e.add_argument("--json", help="also write the summary to this file")
-    e.add_argument("--no-progress", action="store_true")
-    e.set_defaults(func=cmd_evaluate)
-
-    s = add("similarity", "paired-image similarity: average GIST distance of Next and Random pairs per scene "
-                          "(tab:dataset_details)")
-    s.add_argument("--scenes", nargs="+", choices=["indoor", "outdoor"], default=["indoor", "outdoor"])
-    s.add_argument("--size", choices=["tiny", "cpu"], default="cpu")
-    s.add_argument("--seed", type=int, default=0)
-    s.add_argument("--root")
-    s.add_argument("--no-progress", action="store_true")
-    s.set_defaults(func=cmd_similarity)
-
-    b = add("bench", "Siamese training step vs plain backbone step, loader throughput, inference latency "
-                     "-> results/bench.md")
-    b.add_argument("--preset", choices=list(PRESETS), default="cpu")
-    b.add_argument("--out", default="results/bench.md")
-    b.add_argument("--repeats", type=_positive, default=10)
-    b.add_argument("--device", help="auto, cpu, cuda, mps")
-    b.add_argument("--quick", action="store_true", help="a few repeats, for a smoke test")
-    b.add_argument("--no-paper", action="store_true", help="skip the paper's model (resnet50 at 224 px, about a "
-                   "minute on a CPU), on which the 1.10 step-ratio bound is checked")
-    b.add_argument("--sweep", action="store_true", help="also time variants of the cpu preset (narrower heads, "
-                   "larger images, resnet18): what sets the step ratio")
-    b.add_argument("--threads", type=_positive, nargs="+", help="torch thread counts for the compact presets' step "
-                   "comparison (default: the current count and 1)")
-    b.set_defaults(func=cmd_bench)
-
-    ab = add("ablate", "the paper's ablations on the synthetic indoor and outdoor scenes -> results/ablation.{json,md}")
-    ab.add_argument("--preset", choices=["cpu", "tiny"], default="cpu")
-    ab.add_argument("--seeds", type=_positive, default=3)
-    ab.add_argument("--scenes", nargs="+", choices=["indoor", "outdoor"], default=["indoor", "outdoor"])
-    ab.add_argument("--tables", nargs="+", choices=list(TABLES), default=list(TABLES),
-                    help="which tables to run (default all)")
-    ab.add_argument("--out", default="results", help="folder for ablation.json, ablation.md and figures")
-    ab.add_argument("--runs", default="runs/ablation", help="folder for the per-run checkpoints (resumable)")
-    ab.add_argument("--root")
-    ab.add_argument("--epochs", type=_positive)
-    ab.add_argument("--max-steps", dest="max_steps", type=_positive)
-    ab.add_argument("--device")
-    ab.add_argument("--shard", help="i/n: run only jobs i, i+n, ... (start n processes, i = 0..n-1, to use n "
-                    "cores; they share ablation.json)")
-    ab.add_argument("--only", nargs="+", help="run ids (indoor/G-next/seed1) or run keys (G|-|next) to run")
-    ab.add_argument("--set", nargs="+", metavar="KEY=VALUE", help="Config overrides for every run of the suite "
-                    "(e.g. --set alpha=100 lr=3e-4), to study one setting; use a separate --out and --runs")
-    ab.add_argument("--threads", type=_positive, help="torch threads for this process (1 per shard is fastest)")
-    ab.add_argument("--no-progress", action="store_true")
-    ab.set_defaults(func=cmd_ablate)
-    return p
+COMMANDS = {"demo": cmd_demo, "generate": cmd_generate, "train": cmd_train, "evaluate": cmd_evaluate,
+            "similarity": cmd_similarity, "bench": cmd_bench, "ablate": cmd_ablate}
 
 
 def main(argv=None) -> int:
-    parser = build_parser()
-    a = parser.parse_args(argv)
+    """Run ``python -m rgsiam`` with ``argv``; returns the exit status (2: an expected error, one line)."""
+    a = build_parser().parse_args(argv)
     try:
-        return int(a.func(a) or 0)
+        return int(COMMANDS[a.command](a) or 0)
     except KeyboardInterrupt:
         print(f"\nrgsiam {a.command}: interrupted (a train/demo/ablate run continues with --resume)", file=sys.stderr)
         return 130

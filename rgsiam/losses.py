@@ -1,6 +1,6 @@
 """Every loss of the paper, one function per equation, and the comprehensive loss ``RGSiamLoss``.
 
-Equation labels refer to the paper's LaTeX source. Conventions (DESIGN.md):
+Equation labels refer to the paper's LaTeX source. Conventions (docs/design.md):
 
 * Quaternions are scalar first ``(w, x, y, z)``. *Predicted* quaternions are raw network outputs and are
   normalised here; ground-truth ones are unit and on the hemisphere ``w >= 0``.
@@ -135,7 +135,7 @@ def metric_distance_loss(f: Tensor, f_ref: Tensor, x: Tensor, q: Tensor, x_ref: 
     pair: images taken far apart must have features at least that far apart.
 
     One departure from the letter of the equation: ``d_q = min(||q - q_ref||, ||q + q_ref||)``. ``q`` and ``-q``
-    are the same rotation, and labels kept on the ``w >= 0`` hemisphere (DESIGN.md) put two almost equal
+    are the same rotation, and labels kept on the ``w >= 0`` hemisphere (docs/design.md) put two almost equal
     orientations on opposite sides when ``w`` is near 0: the literal formula then gives them ``d_q`` near 2 (a
     margin near 20 with alpha = 10) instead of near 0. On the cpu-size synthetic scenes this happens to 0.2 %
     (indoor) and 0.7 % (outdoor) of Next pairs and to 21-29 % of Random pairs. Where both labels are on the same
@@ -258,7 +258,7 @@ class RGSiamLoss(nn.Module):
     def extra_repr(self) -> str:
         return f"terms={'+'.join(self.terms)}, metric={self.metric}, alpha={self.alpha}, margin={self.margin}"
 
-    def forward(self, out: Any, batch: Mapping[str, Tensor]) -> tuple[Tensor, dict[str, float]]:
+    def forward(self, out: Any, batch: Mapping[str, Tensor]) -> tuple[Tensor, dict[str, Tensor]]:
         single = not hasattr(out, "cur")
         if single and self.needs_pairs:
             raise ValueError(f"terms {'+'.join(self.terms)} need a pair output (model(img, img_ref))")
@@ -292,9 +292,11 @@ class RGSiamLoss(nn.Module):
                 L_m = triplet_loss(out.cur.feat, out.ref.feat, out.neg.feat, self.margin)
             comps["L_metric"] = L_m
             total = total + L_m
-        parts = {"total": float(total.detach())}
-        parts.update({k: float(v.detach()) for k, v in comps.items()})
-        parts["L_x"], parts["L_q"] = float(L_x.detach()), float(L_q.detach())
-        parts["s_x"] = float(self.weighting.s_x.detach())
-        parts["s_q"] = float(self.weighting.s_q.detach())
+        # detached 0-dim tensors, not floats: a float() here would be a host sync per part on a GPU. s_x, s_q
+        # are cloned, or the optimiser's in-place update would change the values logged for this step.
+        parts = {"total": total.detach()}
+        parts.update({k: v.detach() for k, v in comps.items()})
+        parts["L_x"], parts["L_q"] = L_x.detach(), L_q.detach()
+        parts["s_x"] = self.weighting.s_x.detach().clone()
+        parts["s_q"] = self.weighting.s_q.detach().clone()
         return total, parts
