@@ -183,24 +183,24 @@ def relative_pose(x: Tensor, q: Tensor, x_ref: Tensor, q_ref: Tensor) -> tuple[T
 
     Args: ``x, x_ref``: ``(..., 3)``; ``q, q_ref``: ``(..., 4)`` unit quaternions (predicted quaternions must be
     normalised by the caller first, as the paper notes). Returns ``x_rel`` ``(..., 3)``, ``q_rel`` ``(..., 4)``.
-    The relative position is expressed in world coordinates, as in the paper. ``q_rel`` is not moved to the
-    hemisphere: it is exactly the product of the equation, so that predicted and true relative rotations are
-    compared with the same formula.
+    The relative position is expressed in world coordinates, as in the paper. ``q_rel`` is put on the hemisphere
+    ``w >= 0`` (DESIGN.md), like every ground-truth quaternion; the losses that compare relative rotations are
+    sign-invariant, so the flip never changes a loss.
     """
     _check_last(x, 3, "x")
     _check_last(x_ref, 3, "x_ref")
     _check_last(q, 4, "q")
     _check_last(q_ref, 4, "q_ref")
-    return x - x_ref, qmul(qconj(q_ref), q)
+    return x - x_ref, qhemisphere(qmul(qconj(q_ref), q))
 
 
 def compose_pose(x_ref: Tensor, q_ref: Tensor, x_rel: Tensor, q_rel: Tensor) -> tuple[Tensor, Tensor]:
-    """Inverse of :func:`relative_pose`: ``x = x_ref + x_rel``, ``q = q_ref * q_rel``."""
+    """Inverse of :func:`relative_pose`: ``x = x_ref + x_rel``, ``q = q_ref * q_rel`` put on ``w >= 0``."""
     _check_last(x_ref, 3, "x_ref")
     _check_last(x_rel, 3, "x_rel")
     _check_last(q_ref, 4, "q_ref")
     _check_last(q_rel, 4, "q_rel")
-    return x_ref + x_rel, qmul(q_ref, q_rel)
+    return x_ref + x_rel, qhemisphere(qmul(q_ref, q_rel))
 
 
 def position_error(x_pred: Tensor, x: Tensor) -> Tensor:

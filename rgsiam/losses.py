@@ -2,8 +2,14 @@
 
 Equation labels refer to the paper's LaTeX source. Conventions (DESIGN.md):
 
-* Quaternions are scalar first ``(w, x, y, z)``. *Predicted* quaternions are raw network outputs and are
-  normalised here; ground-truth ones are unit and on the hemisphere ``w >= 0``.
+* Quaternions are scalar first ``(w, x, y, z)``, camera-to-world for every dataset. *Predicted* quaternions are
+  raw network outputs and are normalised here; ground-truth ones (``q`` and ``q_rel``) are unit and on the
+  hemisphere ``w >= 0``.
+* Departures from the letter of the paper, each stated where it is made: the orientation terms that compare two
+  quaternions of *relative* rotations or of a pair of labels (``L_Cq``, ``L_Rq`` and MDLoss's ``d_q``) use the
+  sign-invariant distance :func:`rgsiam.geometry.quat_distance`, ``min(||a - b||, ||a + b||)``, one definition for
+  all three. ``L_Gq`` stays literal: its labels are continuous on ``w >= 0`` except at ``w = 0``, and the
+  network learns that hemisphere. Reading ``L_Gx``/``L_Gq`` over both twins: see :class:`RGSiamLoss`.
 * Every per-sample L2 norm loss is averaged over the batch. The metric distance loss (eq.
   ``e:metric_distance_loss``) and the Siamese loss (eq. ``siamese``) keep the paper's ``1/(2N)`` sum; the
   triplet loss (eq. ``triplet``) is the paper's plain sum over the batch.
@@ -58,9 +64,15 @@ def _check_pose(x: Tensor, q: Tensor, nx: str, nq: str) -> None:
 def global_loss(x_pred: Tensor, q_pred: Tensor, x: Tensor, q: Tensor) -> tuple[Tensor, Tensor]:
     """GlobalLoss components, eq. ``global_pos_loss`` and ``global_ort_loss``.
 
-    ``L_Gx = mean ||x - x_pred||``, ``L_Gq = mean ||q - q_pred / ||q_pred|| ||``.
+    ``L_Gx = mean ||x - x_pred||``, ``L_Gq = mean ||q - q_pred / ||q_pred|| ||``, literally as in the paper
+    (not sign-invariant: the network regresses the labels' hemisphere ``w >= 0``).
 
-    Args: ``x_pred, x``: ``(B, 3)``; ``q_pred`` ``(B, 4)`` raw; ``q`` ``(B, 4)`` unit. Returns two scalars.
+    Args:
+        x_pred, x: ``(B, 3)`` predicted and true camera centres.
+        q_pred: ``(B, 4)`` raw predicted quaternions; q: ``(B, 4)`` unit camera-to-world labels, ``w >= 0``.
+
+    Returns:
+        ``(L_Gx, L_Gq)``: two scalar tensors, batch means.
     """
     _check_pose(x_pred, q_pred, "x_pred", "q_pred")
     _check_pose(x, q, "x", "q")
@@ -100,30 +112,54 @@ def relative_pose_loss(x_pred: Tensor, q_pred: Tensor, x_ref_pred: Tensor, q_ref
 
     The predicted relative pose is computed from the two *predicted global* poses with eq. ``e:rel_pos`` /
     ``e:rel_ort`` (predicted quaternions normalised first, as the paper requires), then
-    ``L_Cx = mean ||x_rel_hat - x_rel||`` and ``L_Cq = mean ||q_rel_hat - q_rel||``.
+    ``L_Cx = mean ||x_rel_hat - x_rel||`` and ``L_Cq = mean min(||q_rel_hat - q_rel||, ||q_rel_hat + q_rel||)``.
 
-    Args: ``x_pred, x_ref_pred, x_rel``: ``(B, 3)``; ``q_pred, q_ref_pred`` ``(B, 4)`` raw; ``q_rel`` ``(B, 4)``.
+    Departure from the letter of eq. ``loss:relativeConstancy_ort`` (which reads ``||q_rel_hat - q_rel||``):
+    the distance is sign-invariant (:func:`rgsiam.geometry.quat_distance`, the ``d_q`` of MDLoss). ``q`` and
+    ``-q`` are one rotation, and ``q_rel_hat = conj(q_ref_hat) * q_hat`` inherits the arbitrary signs of the two
+    network outputs: with the literal formula an exactly right pair of global predictions whose signs differ
+    from the labels' scores 2 instead of 0. Where ``<q_rel_hat, q_rel> >= 0`` the two formulas agree.
+
+    Args:
+        x_pred, x_ref_pred: ``(B, 3)`` predicted camera centres of the current and reference images.
+        q_pred, q_ref_pred: ``(B, 4)`` raw predicted quaternions (any length, any sign).
+        x_rel: ``(B, 3)`` ground-truth ``x - x_ref``; q_rel: ``(B, 4)`` ground-truth ``conj(q_ref) * q``.
+
+    Returns:
+        ``(L_Cx, L_Cq)``: two scalar tensors, batch means.
     """
     _check_pose(x_pred, q_pred, "x_pred", "q_pred")
     _check_pose(x_ref_pred, q_ref_pred, "x_ref_pred", "q_ref_pred")
     _check_pose(x_rel, q_rel, "x_rel", "q_rel")
     x_rel_hat, q_rel_hat = relative_pose(x_pred, qnormalize(q_pred), x_ref_pred, qnormalize(q_ref_pred))
     _check_same(x_rel_hat, x_rel, "x_pred", "x_rel")
-    return _l2(x_rel_hat, x_rel).mean(), _l2(q_rel_hat, q_rel).mean()
+    return _l2(x_rel_hat, x_rel).mean(), quat_distance(q_rel_hat, q_rel).mean()
 
 
 def relative_regression_loss(x_rel_pred: Tensor, q_rel_pred: Tensor, x_rel: Tensor,
                              q_rel: Tensor) -> tuple[Tensor, Tensor]:
     """RelRLoss components, eq. ``direc_rel_pos_loss`` and ``direc_rel_ort_loss``, on the RPRU's direct output.
 
-    ``L_Rx = mean ||x_rel - x_rel_pred||``, ``L_Rq = mean ||q_rel - q_rel_pred / ||q_rel_pred|| ||``.
+    ``L_Rx = mean ||x_rel - x_rel_pred||``,
+    ``L_Rq = mean min(||q_rel - q_rel_pred / ||q_rel_pred|| ||, ||q_rel + q_rel_pred / ||q_rel_pred|| ||)``.
 
-    Args: ``x_rel_pred, x_rel``: ``(B, 3)``; ``q_rel_pred`` ``(B, 4)`` raw; ``q_rel`` ``(B, 4)``.
+    Departure from the letter of eq. ``direc_rel_ort_loss`` (``||q_rel - q_rel_pred / ||q_rel_pred|| ||``): the
+    distance is sign-invariant (:func:`rgsiam.geometry.quat_distance`), as for ``L_Cq`` and MDLoss's ``d_q``.
+    The labels ``q_rel`` lie on ``w >= 0``; a relative rotation near 180 degrees (``w`` near 0, common for
+    Random pairs) has two labels of opposite sign for almost the same rotation, and the literal formula would
+    ask the RPRU to jump between them.
+
+    Args:
+        x_rel_pred: ``(B, 3)`` and q_rel_pred: ``(B, 4)`` raw: the RPRU's output.
+        x_rel: ``(B, 3)`` and q_rel: ``(B, 4)``: the ground-truth relative pose.
+
+    Returns:
+        ``(L_Rx, L_Rq)``: two scalar tensors, batch means.
     """
     _check_pose(x_rel_pred, q_rel_pred, "x_rel_pred", "q_rel_pred")
     _check_pose(x_rel, q_rel, "x_rel", "q_rel")
     _check_same(x_rel_pred, x_rel, "x_rel_pred", "x_rel")
-    return _l2(x_rel, x_rel_pred).mean(), _l2(q_rel, qnormalize(q_rel_pred)).mean()
+    return _l2(x_rel, x_rel_pred).mean(), quat_distance(q_rel, qnormalize(q_rel_pred)).mean()
 
 
 def metric_distance_loss(f: Tensor, f_ref: Tensor, x: Tensor, q: Tensor, x_ref: Tensor, q_ref: Tensor,
@@ -134,14 +170,20 @@ def metric_distance_loss(f: Tensor, f_ref: Tensor, x: Tensor, q: Tensor, x_ref: 
     ``d_x = ||x - x_ref||`` and ``d_q = ||q - q_ref||`` from the *ground-truth* poses. The margin adapts to the
     pair: images taken far apart must have features at least that far apart.
 
-    One departure from the letter of the equation: ``d_q = min(||q - q_ref||, ||q + q_ref||)``. ``q`` and ``-q``
+    One departure from the letter of the equation: ``d_q = min(||q - q_ref||, ||q + q_ref||)``
+    (:func:`rgsiam.geometry.quat_distance`, the same distance as in ``L_Cq`` and ``L_Rq``). ``q`` and ``-q``
     are the same rotation, and labels kept on the ``w >= 0`` hemisphere (DESIGN.md) put two almost equal
     orientations on opposite sides when ``w`` is near 0: the literal formula then gives them ``d_q`` near 2 (a
-    margin near 20 with alpha = 10) instead of near 0. On the cpu-size synthetic scenes this happens to 0.2 %
-    (indoor) and 0.7 % (outdoor) of Next pairs and to 21-29 % of Random pairs. Where both labels are on the same
-    side (``<q, q_ref> >= 0``) the two formulas agree.
+    margin near 20 with alpha = 10) instead of near 0. Where both labels are on the same side
+    (``<q, q_ref> >= 0``) the two formulas agree.
 
-    Args: ``f, f_ref``: ``(B, D)`` backbone features; ``x, x_ref`` ``(B, 3)``; ``q, q_ref`` ``(B, 4)``.
+    Args:
+        f, f_ref: ``(B, D)`` backbone features of the current and reference images.
+        x, x_ref: ``(B, 3)`` ground-truth camera centres; q, q_ref: ``(B, 4)`` ground-truth unit quaternions.
+        alpha: weight of ``d_q`` in the margin (10 in the paper).
+
+    Returns:
+        A scalar tensor.
     """
     _check_features(f, f_ref, "f", "f_ref")
     _check_pose(x, q, "x", "q")
@@ -217,7 +259,8 @@ class RGSiamLoss(nn.Module):
     """The comprehensive loss, eq. ``final_loss``:
 
     ``L = L_x exp(-s_x) + s_x + L_q exp(-s_q) + s_q + L_MD`` with ``L_x = L_Gx + L_Cx + L_Rx`` (eq. ``loss_pos``)
-    and ``L_q = L_Gq + L_Cq + L_Rq`` (eq. ``loss_ort``).
+    and ``L_q = L_Gq + L_Cq + L_Rq`` (eq. ``loss_ort``), each sum over the terms selected. ``L_Cq``, ``L_Rq``
+    and MDLoss's ``d_q`` are sign-invariant (see the module docstring and each function: a stated departure).
 
     ``terms`` picks the components of the paper's ablations: G (GlobalLoss), C (RelLoss), R (RelRLoss), M (the
     metric loss), e.g. ``"G"``, ``"G+C"``, ``"G+C+R"``, ``"G+M"``, ``"G+R"``, ``"G+C+R+M"``. ``metric`` chooses

@@ -10,6 +10,7 @@ from scipy.spatial.transform import Rotation
 
 from rgsiam.data import Cambridge, SevenScenes
 from rgsiam.data.sevenscenes import read_pose
+from rgsiam.geometry import quat_to_matrix, rotation_error_deg
 
 
 def _fmt(v):  # the real files: 9.9815768e-001
@@ -188,12 +189,42 @@ def test_cambridge_reads_real_format(cambridge):
     assert tr.seq == [2, 2, 3] and tr.frame == [1, 2, 7] and te.seq == [1, 1]
     assert torch.allclose(tr.x[:, 0], torch.tensor([0.0, 10.0, 20.0]))
     assert (tr.q[:, 0] >= 0).all() and torch.allclose(tr.q.norm(dim=1), torch.ones(3))
-    assert np.allclose(tr.q[0].numpy(), -q[0], atol=1e-5)
-    assert np.allclose(tr.q[1].numpy(), q[1] * np.sign(q[1][0]), atol=1e-5)
+    # q = conj(WPQR) (the file is world-to-camera, rgsiam camera-to-world), then put on w >= 0
+    conj = q * np.array([1.0, -1, -1, -1])
+    assert np.allclose(tr.q[0].numpy(), -conj[0], atol=1e-5)  # stored w < 0: conjugated, then flipped
+    assert np.allclose(tr.q[1].numpy(), conj[1] * np.sign(conj[1][0]), atol=1e-5)
+    # the orientation error between two frames is the same in either convention (conjugating both labels)
+    stored = Rotation.from_quat(q[:3][:, [1, 2, 3, 0]])
+    angle = np.degrees((stored[[0, 0, 1]] * stored[[1, 2, 2]].inv()).magnitude())
+    ours = rotation_error_deg(tr.q[[0, 0, 1]].double(), tr.q[[1, 2, 2]].double()).numpy()
+    assert np.allclose(ours, angle, atol=1e-3)
     assert tr[2]["image"].shape == (3, 6, 10)
     # max_position drops rows whose |XYZ| is larger (absurd SfM positions); here |(20, -3.5, 1.7)| = 20.4
     near = Cambridge(root, "ShopFacade", "train", max_position=15)
     assert near.paths == tr.paths[:2] and torch.equal(near.x, tr.x[:2])
+
+
+def test_cambridge_conjugates_a_hand_made_row_to_camera_to_world(cambridge):
+    """A row written by hand in Cambridge's convention: XYZ the camera centre C, WPQR the world-to-camera rotation
+    R_wc (x_cam = R_wc (X - C)). The loader must give the camera-to-world rotation R_wc^T (scipy's inverse)."""
+    root, _ = cambridge
+    r_wc = Rotation.from_euler("ZYX", [120.0, -20.0, 8.0], degrees=True)
+    wpqr = r_wc.as_quat()[[3, 0, 1, 2]]  # scipy is scalar-last
+    wpqr = wpqr * np.sign(wpqr[0])
+    C = np.array([12.5, -3.25, 1.75])
+    (root / "ShopFacade/dataset_train.txt").write_text(
+        HEADER + "seq4/frame00009.png " + " ".join(f"{v:.9f}" for v in (*C, *wpqr)) + "\n")
+    ds = Cambridge(root, "ShopFacade", "train")
+    assert ds.paths == ["seq4/frame00009.png"] and ds.seq == [4] and ds.frame == [9]
+    assert np.allclose(ds.x[0].numpy(), C, atol=1e-6)
+    expected = r_wc.inv().as_quat()[[3, 0, 1, 2]]
+    expected = expected * np.sign(expected[0])
+    assert np.allclose(ds.q[0].numpy(), expected, atol=1e-6)
+    R = quat_to_matrix(ds.q[0].double()).numpy()
+    assert np.allclose(R, r_wc.as_matrix().T, atol=1e-6)
+    # a world point seen by the camera maps back: X = C + R x_cam, with x_cam = R_wc (X - C)
+    X = np.array([20.0, 4.0, 3.0])
+    assert np.allclose(C + R @ (r_wc.as_matrix() @ (X - C)), X, atol=1e-5)
 
 
 @pytest.mark.parametrize("body,match", [

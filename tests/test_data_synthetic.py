@@ -9,7 +9,7 @@ import torch
 
 from rgsiam.data import PairDataset, SyntheticScene, small_transforms
 from rgsiam.data.scenes import camera_matrix
-from rgsiam.geometry import qconj, quat_to_matrix
+from rgsiam.geometry import matrix_to_quat, quat_to_matrix, rotation_error_deg
 
 SMALL = dict(width=32, height=24, frames=6)  # even smaller than "tiny", for the repeated renders
 
@@ -62,12 +62,31 @@ def test_tiny_outdoor_is_cambridge_layout():
     assert lines[3].startswith("seq1/frame00001.png ") and len(lines[3].split()) == 8
     ds = sc.dataset("test", root=root, transform=small_transforms(32, False))
     assert ds.seq[0] == 3 and ds.frame[0] == 1 and ds[0]["image"].shape == (3, 32, 32)
-    # WPQR is world-to-camera: its conjugate's matrix is the camera-to-world rotation whose z axis (the view
-    # direction) is close to horizontal for a pedestrian
-    fwd = quat_to_matrix(qconj(ds.q))[:, :, 2]
+    # the file's WPQR is world-to-camera and the loader conjugates it: q is camera-to-world, and its matrix's z
+    # axis (the view direction) is close to horizontal for a pedestrian
+    fwd = quat_to_matrix(ds.q)[:, :, 2]
     assert fwd[:, 2].abs().max() < 0.6
     extent = ds.x.max(0).values - ds.x.min(0).values
     assert extent[0] > 10  # a street tens of metres long
+
+
+@pytest.mark.parametrize("kind", ["outdoor", "indoor"])
+def test_round_trip_gives_the_renderers_camera_to_world_rotation(kind):
+    """Render pose -> file (Cambridge's world-to-camera WPQR outdoors, 7-Scenes' camera-to-world matrix indoors)
+    -> loader: q is the renderer's camera-to-world rotation for both layouts (one convention in rgsiam)."""
+    sc = SyntheticScene(kind, "tiny")
+    root = sc.ensure().parent
+    trajs = sc.trajectories()
+    for split in ("train", "test"):
+        ds = sc.dataset(split, root=root)
+        C = torch.cat([torch.from_numpy(trajs[s - 1][0][f - 1 if kind == "outdoor" else f])[None]
+                       for s, f in zip(ds.seq, ds.frame)]).float()
+        ypr = torch.cat([torch.from_numpy(trajs[s - 1][1][f - 1 if kind == "outdoor" else f])[None]
+                         for s, f in zip(ds.seq, ds.frame)])
+        R = torch.from_numpy(camera_matrix(ypr.numpy())).float()  # camera-to-world, as rendered
+        assert torch.allclose(ds.x, C, atol=1e-5)
+        assert rotation_error_deg(ds.q, matrix_to_quat(R)).max() < 1e-3  # 6 decimals in the file
+        assert torch.allclose(quat_to_matrix(ds.q), R, atol=1e-5)
 
 
 def test_determinism_reuse_and_parameters(tmp_path):

@@ -88,8 +88,10 @@ def test_relative_pose_with_itself_is_identity_and_composes_back():
     assert torch.allclose(q0, torch.tensor([1.0, 0, 0, 0], dtype=torch.float64).expand_as(q0), atol=1e-12)
     x_rel, q_rel = g.relative_pose(x, q, xr, qr)
     assert torch.allclose(x_rel, x - xr)  # eq. e:rel_pos
+    assert (q_rel[:, 0] >= 0).all()  # ground-truth relative rotations on the w >= 0 hemisphere (DESIGN.md)
     x2, q2 = g.compose_pose(xr, qr, x_rel, q_rel)
-    assert torch.allclose(x2, x) and torch.allclose(q2, q, atol=1e-12)
+    assert torch.allclose(x2, x) and torch.allclose(q2, g.qhemisphere(q), atol=1e-12)
+    assert (q[:, 0] < 0).any()  # the case above where q2 = -q before the flip is exercised
     # eq. e:rel_ort against scipy: R_rel = R_ref^T R
     r, rr = Rotation.from_quat(q[:, [1, 2, 3, 0]].numpy()), Rotation.from_quat(qr[:, [1, 2, 3, 0]].numpy())
     assert torch.allclose(g.quat_to_matrix(q_rel), torch.tensor((rr.inv() * r).as_matrix()), atol=1e-12)

@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from rgsiam import losses as L
-from rgsiam.geometry import qnormalize, relative_pose
+from rgsiam.geometry import qconj, qhemisphere, qmul, qnormalize, quat_distance, relative_pose, rotation_error_deg
 from rgsiam.model import PairOut, PoseOut
 
 S = 1 / math.sqrt(2)
@@ -56,6 +56,46 @@ def test_relative_pose_loss_is_zero_for_perfect_predictions():
     x_rel, q_rel = relative_pose(x, q, xr, qr)
     Lcx, Lcq = L.relative_pose_loss(x, q * 2.5, xr, qr * 0.3, x_rel, q_rel)
     assert Lcx.item() < 1e-6 and Lcq.item() < 1e-6
+
+
+def _zrot(deg):
+    a = math.radians(deg)
+    return torch.tensor([[math.cos(a / 2), 0.0, 0.0, math.sin(a / 2)]], dtype=torch.float64)
+
+
+def test_relative_rotation_terms_score_zero_for_a_correct_pair_across_w0():
+    """Current and reference labels on opposite sides of w = 0 (both stored with w >= 0): q at 179 deg about z,
+    q_ref at 181 deg (stored as its negative, w >= 0). A correct prediction, whatever the signs the network
+    outputs, scores 0 in L_Cq and L_Rq; the literal ||q_rel_hat - q_rel|| would score 2 for half of them."""
+    q, q_ref = qhemisphere(_zrot(179.0)), qhemisphere(_zrot(181.0))
+    assert q[0, 3] > 0 > q_ref[0, 3] and q[0, 0] > 0 and q_ref[0, 0] > 0  # opposite hemispheres in z
+    x, x_ref = torch.tensor([[1.0, 2, 3]], dtype=torch.float64), torch.tensor([[0.5, 2, 3]], dtype=torch.float64)
+    x_rel, q_rel = relative_pose(x, q, x_ref, q_ref)
+    assert q_rel[0, 0] >= 0 and rotation_error_deg(q_rel, _zrot(-2.0)).item() < 1e-6
+    literal = []
+    for s1 in (1.0, -1.0):
+        for s2 in (1.0, -1.0):  # network outputs of either sign and any length, for both twins
+            Lcx, Lcq = L.relative_pose_loss(x, s1 * 2.0 * q, x_ref, s2 * 0.5 * q_ref, x_rel, q_rel)
+            assert Lcx.item() < 1e-12 and Lcq.item() < 1e-6
+            Lrx, Lrq = L.relative_regression_loss(x_rel, s1 * 3.0 * q_rel, x_rel, q_rel)
+            assert Lrx.item() < 1e-12 and Lrq.item() < 1e-6
+            literal.append((qnormalize(s1 * q_rel) - q_rel).norm().item())
+    assert max(literal) == pytest.approx(2.0)  # what the letter of eq. direc_rel_ort_loss would give
+
+
+def test_relative_rotation_terms_use_quat_distance():
+    g = torch.Generator().manual_seed(3)
+    q_rel = qhemisphere(qnormalize(torch.randn(16, 4, generator=g)))
+    q_rel_pred = torch.randn(16, 4, generator=g)
+    x = torch.zeros(16, 3)
+    _, Lrq = L.relative_regression_loss(x, q_rel_pred, x, q_rel)
+    assert Lrq.item() == pytest.approx(quat_distance(q_rel, qnormalize(q_rel_pred)).mean().item(), rel=1e-6)
+    q, qr = torch.randn(16, 4, generator=g), torch.randn(16, 4, generator=g)
+    _, Lcq = L.relative_pose_loss(x, q, x, qr, x, q_rel)
+    q_hat = qmul(qconj(qnormalize(qr)), qnormalize(q))
+    expected = torch.minimum((q_hat - q_rel).norm(dim=1), (q_hat + q_rel).norm(dim=1)).mean()
+    assert Lcq.item() == pytest.approx(expected.item(), rel=1e-6)
+    assert ((q_hat * q_rel).sum(1) < 0).any()  # some rows need the sign flip
 
 
 def test_relative_regression_loss_by_hand():

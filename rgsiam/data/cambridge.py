@@ -3,7 +3,9 @@
 Layout: ``<root>/<scene>/dataset_train.txt`` and ``dataset_test.txt``: three header lines
 (``Visual Landmark Dataset V1``, ``ImageFile, Camera Position [X Y Z W P Q R]``, a blank line), then one row per
 image ``seq2/frame00001.png X Y Z W P Q R`` with the image path relative to the scene folder, ``XYZ`` the camera
-centre and ``WPQR`` the world-to-camera rotation quaternion from the SfM reconstruction.
+centre and ``WPQR`` the world-to-camera rotation quaternion from the SfM reconstruction (VisualSFM's convention:
+``x_cam = R(WPQR) (X_world - XYZ)``). The loader conjugates WPQR on read, so that ``q`` is camera-to-world, as for
+7-Scenes and every other dataset in rgsiam (DESIGN.md).
 Train/test counts: KingsCollege 1220/343, OldHospital 895/182, ShopFacade 231/103, StMarysChurch 1487/530,
 GreatCourt 1532/760, Street 3015/2923.
 """
@@ -16,7 +18,7 @@ from pathlib import Path
 
 import torch
 
-from ..geometry import qhemisphere
+from ..geometry import qconj, qhemisphere
 from .base import PoseDataset, check_dir, read_text
 
 SCENES = {"KingsCollege": (1220, 343), "OldHospital": (895, 182), "ShopFacade": (231, 103),
@@ -57,9 +59,10 @@ class Cambridge(PoseDataset):
     """One Cambridge Landmarks scene split. ``root`` holds the scene folders (``<root>/KingsCollege/...``),
     ``split`` is ``"train"`` or ``"test"``.
 
-    Returns, per image, exactly what the file stores: ``x`` = XYZ, the camera centre in the reconstruction's
-    world frame (metres), and ``q`` = WPQR, the **world-to-camera** rotation as a unit quaternion ``(w, x, y, z)``
-    forced onto ``w >= 0`` (use ``qconj(q)`` for camera-to-world). ``.paths`` keep the file's order; ``.seq`` is
+    Returns, per image: ``x`` = XYZ, the camera centre in the reconstruction's world frame (metres), and
+    ``q`` = ``conj(WPQR)`` normalised and put on ``w >= 0``: the **camera-to-world** rotation as a unit quaternion
+    ``(w, x, y, z)`` (the file stores world-to-camera), the same convention as :class:`SevenScenes`, so that
+    ``q_rel`` means one rotation for every dataset. ``.paths`` keep the file's order; ``.seq`` is
     the number in the first path component (``seq2`` -> 2; folders without a number are numbered by first
     appearance), ``.frame`` the number in the file name. ``max_position`` optionally drops rows whose ``|XYZ|``
     exceeds it (a common clean-up of absurd SfM positions; ``None`` keeps every row).
@@ -89,5 +92,6 @@ class Cambridge(PoseDataset):
             self.frame.append(int(f[-1]) if f else ln)
         v = torch.tensor([r[1] for r in rows], dtype=torch.float64)
         self.x = v[:, :3].float()
-        self.q = qhemisphere(v[:, 3:] / v[:, 3:].norm(dim=1, keepdim=True)).float()
+        wpqr = v[:, 3:] / v[:, 3:].norm(dim=1, keepdim=True)  # world-to-camera, as stored
+        self.q = qhemisphere(qconj(wpqr)).float()  # camera-to-world
         self._init_common(transform, cache)

@@ -9,7 +9,8 @@ several smooth sequences and writes it exactly like 7-Scenes::
                                           scene.json                      every parameter, the seed, timings
 
 ``SyntheticScene("outdoor", ...)`` writes a street scene like Cambridge Landmarks (``seqN/frameNNNNN.png``,
-``dataset_train.txt`` / ``dataset_test.txt`` with ``X Y Z W P Q R`` rows, WPQR world-to-camera).
+``dataset_train.txt`` / ``dataset_test.txt`` with ``X Y Z W P Q R`` rows, WPQR world-to-camera: Cambridge's own
+convention on disk, so that the Cambridge loader's conjugation gives back the renderer's camera-to-world rotation).
 The folder name carries a hash of every parameter, so different settings never collide; a scene is rendered
 into a temporary folder and renamed into place (two processes racing both end up with one valid scene).
 Rendering is deterministic: the same parameters and seed give byte-identical PNGs. Camera intrinsics follow
@@ -256,6 +257,7 @@ class SyntheticScene:
             else:
                 d = path / f"seq{s}"
                 d.mkdir()
+                # Cambridge stores world-to-camera (R^T); the loader conjugates it back to camera-to-world R
                 qw2c = matrix_to_quat(torch.from_numpy(Rm.transpose(0, 2, 1).copy())).numpy()
                 for i in range(len(C)):
                     rel = f"seq{s}/frame{i + 1:05d}.png"
