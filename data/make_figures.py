@@ -14,7 +14,7 @@ import torch  # noqa: E402
 from PIL import Image  # noqa: E402
 
 from rgsiam.data import SyntheticScene  # noqa: E402
-from rgsiam.geometry import qconj, quat_to_matrix, rotation_error_deg  # noqa: E402
+from rgsiam.geometry import quat_to_matrix, rotation_error_deg  # noqa: E402
 
 HERE = Path(__file__).resolve().parent
 
@@ -82,7 +82,7 @@ def _topdown(ax, scene, sets, scale):
             x = ds.x[idx]
             ax.plot(x[:, 0], x[:, 1], style, lw=0.8, label=f"{ds.split} seq {s}")
             q = ds.q[idx[::max(1, len(idx) // 12)]]
-            R = quat_to_matrix(q if scene.kind == "indoor" else qconj(q))
+            R = quat_to_matrix(q)  # camera-to-world for both layouts (the Cambridge loader conjugates WPQR)
             f = R[:, :, 2] * scale
             p = ds.x[idx[::max(1, len(idx) // 12)]]
             ax.quiver(p[:, 0], p[:, 1], f[:, 0], f[:, 1], angles="xy", scale_units="xy", scale=1, width=0.004)

@@ -335,9 +335,9 @@ def average_error_bars(configs: Mapping[str, object], paper: Mapping[str, object
 def draw_camera(ax, x, q, scale: float = 1.0, color: str = "k", aspect: float = 4 / 3, focal: float = 1.0,
                 axes: bool = True) -> list:
     """Draw a camera frustum on a 3-D axes ``ax``: centre ``x`` (3,), orientation ``q`` (4,) (w, x, y, z) taken as
-    camera-to-world (7-Scenes' convention; pass ``qconj(q)`` for Cambridge's world-to-camera ``q``). The camera
-    looks along its +z axis with +x right and +y down (pinhole convention); ``scale`` sets the frustum depth.
-    With ``axes`` the camera's x, y, z axes are drawn in red, green, blue. Returns the artists drawn."""
+    camera-to-world (rgsiam's convention for every dataset; the Cambridge loader conjugates the file's WPQR).
+    The camera looks along its +z axis with +x right and +y down (pinhole convention); ``scale`` sets the
+    frustum depth. With ``axes`` the camera's x, y, z axes are drawn in red, green, blue. Returns the artists."""
     x = to_numpy(x).reshape(-1)
     q = torch.as_tensor(q, dtype=torch.float64).reshape(-1)
     if x.shape != (3,) or q.shape != (4,):
