@@ -6,8 +6,9 @@ See ``data/README.md`` for obtaining the real datasets and for how the synthetic
 from .cambridge import Cambridge
 from .pairs import PairDataset
 from .sevenscenes import SevenScenes
+from .splits import default_validation, holdout_sequences
 from .synthetic import SyntheticScene, default_root
 from .transforms import denormalize, paper_transforms, small_transforms
 
 __all__ = ["SevenScenes", "Cambridge", "SyntheticScene", "PairDataset", "paper_transforms", "small_transforms",
-           "denormalize", "default_root"]
+           "denormalize", "default_root", "holdout_sequences", "default_validation"]
