@@ -28,7 +28,7 @@ from rgsiam.geometry import position_error, qnormalize, rotation_error_deg
 __all__ = [
     "PAPER_RESULTS", "PAPER_INCONSISTENCIES", "DEFAULT_THRESHOLDS", "predict", "pose_errors", "summarize",
     "evaluate", "format_pair", "format_mean_std", "results_table", "to_markdown", "paper_table", "paper_result",
-    "mean_pose_baseline",
+    "mean_pose_baseline", "LOOKALIKE_THRESHOLDS", "lookalike_frames", "lookalike_summary", "lookalike_evaluation",
 ]
 
 DEFAULT_THRESHOLDS = ((0.25, 2.0), (0.5, 5.0), (5.0, 10.0))  # (metres, degrees), both must hold
@@ -388,4 +388,108 @@ def paper_table(table: str, columns: Sequence[str] | None = None, pos_digits: in
     out = [["Scene", *columns]]
     for scene in data[columns[0]]:
         out.append([scene, *(format_pair(*data[c][scene], pos_digits, rot_digits) for c in columns)])
+    return out
+
+
+# ----------------------------------------------------------------------------------------------------------
+# Look-alike test frames: where MDLoss should help
+# ----------------------------------------------------------------------------------------------------------
+
+LOOKALIKE_THRESHOLDS = {"indoor": (1.0, 45.0), "outdoor": (10.0, 45.0)}
+"""``(metres, degrees)``: a test frame is a look-alike when its nearest training image (by descriptor) was taken
+farther than this in position *or* orientation. Indoors 1 m / 45 deg (7-Scenes rooms and the synthetic room are
+3-4 m across). Outdoors 10 m / 45 deg: the synthetic street (60 m x 12 m, walked at 1.3 m/s and filmed at 2 fps,
+0.65 m between frames, against 2.5 cm indoors) and the Cambridge scenes (35-140 m) are about ten times larger:
+the error of always answering the mean training position is 13.8 m outdoors against 1.25 m indoors, and
+retrieval by thumbnail misses by a median 6.4 m against 0.66 m (data/README.md). The same thresholds define
+``aliased_share`` in a synthetic scene's ``scene.json``."""
+
+
+def lookalike_frames(test_features, train_features, test_x, test_q, train_x, train_q,
+                     max_pos: float = 1.0, max_rot: float = 45.0) -> dict[str, torch.Tensor]:
+    """Mark the look-alike test frames: those whose nearest training image in descriptor space was taken far
+    away, more than ``max_pos`` metres or ``max_rot`` degrees from the test frame's true pose. A pose regressor
+    that recognises places by appearance is misled exactly there; the paper's MDLoss asks images taken far apart
+    to have distant features (eq. ``e:metric_distance_loss``), so these frames are where it should help.
+
+    The mask depends on the data only (images and true poses), not on a model's predictions: compute it once
+    per scene and reuse it for every run.
+
+    Args:
+        test_features: ``(M, D)`` and train_features: ``(N, D)`` descriptors, compared by Euclidean distance:
+            GIST (:func:`rgsiam.gist.image_gist`) or any feature tensor, e.g. backbone features.
+        test_x, test_q: ``(M, 3)``, ``(M, 4)`` true test poses; train_x, train_q: ``(N, 3)``, ``(N, 4)``.
+        max_pos, max_rot: the thresholds (:data:`LOOKALIKE_THRESHOLDS`).
+
+    Returns:
+        dict with ``mask`` ``(M,)`` bool, ``nearest`` ``(M,)`` index of the nearest training image, its
+        ``distance`` ``(M,)`` in descriptor space and its pose offsets ``pos`` ``(M,)`` m and ``rot`` ``(M,)`` deg.
+    """
+    from rgsiam.gist import nearest_neighbours
+
+    test_x, test_q = torch.as_tensor(test_x), torch.as_tensor(test_q)
+    train_x, train_q = torch.as_tensor(train_x), torch.as_tensor(train_q)
+    for name, f, x in (("test", test_features, test_x), ("train", train_features, train_x)):
+        if not isinstance(f, torch.Tensor) or f.ndim != 2 or f.shape[0] != x.shape[0]:
+            shape = tuple(f.shape) if isinstance(f, torch.Tensor) else type(f).__name__
+            raise ValueError(f"{name}_features must be ({x.shape[0]}, D), one row per {name} frame, got {shape}")
+    if max_pos < 0 or max_rot < 0:
+        raise ValueError(f"max_pos and max_rot must be >= 0, got {max_pos}, {max_rot}")
+    nearest, distance = nearest_neighbours(test_features, train_features)
+    pos = position_error(train_x[nearest], test_x)
+    rot = rotation_error_deg(train_q[nearest], test_q)
+    return {"mask": (pos > max_pos) | (rot > max_rot), "nearest": nearest, "distance": distance, "pos": pos,
+            "rot": rot}
+
+
+def lookalike_summary(pos, rot, mask, thresholds: Sequence[tuple[float, float]] = DEFAULT_THRESHOLDS,
+                      nan: str = "raise") -> dict:
+    """Medians over all test frames and over the look-alike ones.
+
+    Args:
+        pos, rot: ``(M,)`` per-frame errors of a model (metres, degrees; :func:`pose_errors`).
+        mask: ``(M,)`` bool look-alike mask (:func:`lookalike_frames`).
+
+    Returns:
+        ``dict(all=..., lookalike=..., n_lookalike, share)``: ``all`` and ``lookalike`` are :func:`summarize`
+        dicts (``lookalike`` is None when no frame is a look-alike), ``share`` the look-alike fraction.
+    """
+    pos, rot = torch.as_tensor(pos).reshape(-1), torch.as_tensor(rot).reshape(-1)
+    mask = torch.as_tensor(mask).reshape(-1)
+    if mask.dtype != torch.bool or mask.shape != pos.shape:
+        raise ValueError(f"mask must be a bool tensor of {pos.shape[0]} frames, got {mask.dtype} {tuple(mask.shape)}")
+    n = int(mask.sum())
+    return {"all": summarize(pos, rot, thresholds, nan), "n_lookalike": n, "share": n / max(1, mask.numel()),
+            "lookalike": summarize(pos[mask], rot[mask], thresholds, nan) if n else None}
+
+
+def lookalike_evaluation(pred: Mapping[str, torch.Tensor], train, test, kind: str = "indoor", features=None,
+                         **gist_kwargs) -> dict:
+    """:func:`lookalike_frames` and :func:`lookalike_summary` for a prediction dict on ``test``.
+
+    Args:
+        pred: :func:`predict` on ``test`` (its ``x``/``q`` must be ``test``'s poses, in order).
+        train, test: pose datasets with ``.x``, ``.q`` and ``.image(i)`` (the ``train`` split, or its training
+            part when a validation split is held out).
+        kind: ``"indoor"`` or ``"outdoor"``, for :data:`LOOKALIKE_THRESHOLDS`.
+        features: ``None`` for GIST of the untransformed images (``gist_kwargs`` go to
+            :func:`rgsiam.gist.image_gist`), or ``(test_features, train_features)``.
+
+    Returns:
+        :func:`lookalike_summary`'s dict plus ``frames``, the output of :func:`lookalike_frames`.
+    """
+    if kind not in LOOKALIKE_THRESHOLDS:
+        raise ValueError(f"kind must be one of {sorted(LOOKALIKE_THRESHOLDS)}, got {kind!r}")
+    px, tx = torch.as_tensor(pred["x"]).float(), torch.as_tensor(test.x).float()
+    if px.shape != tx.shape or not torch.allclose(px, tx):
+        raise ValueError("pred does not hold the poses of `test` in order: predict on the same test dataset")
+    if features is None:
+        from rgsiam.gist import image_gist
+
+        features = (image_gist(test, **gist_kwargs), image_gist(train, **gist_kwargs))
+    max_pos, max_rot = LOOKALIKE_THRESHOLDS[kind]
+    frames = lookalike_frames(features[0], features[1], test.x, test.q, train.x, train.q, max_pos, max_rot)
+    err = pose_errors(pred)
+    out = lookalike_summary(err["pos"], err["rot"], frames["mask"])
+    out["frames"] = frames
     return out

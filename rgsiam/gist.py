@@ -28,7 +28,7 @@ import torch.nn.functional as F
 from torch import Tensor
 
 __all__ = ["gist", "gist_distance", "dataset_gist", "pair_distances", "pair_similarity", "gabor_bank",
-           "prefilter", "IMAGENET_MEAN", "IMAGENET_STD"]
+           "prefilter", "IMAGENET_MEAN", "IMAGENET_STD", "image_gist", "nearest_neighbours"]
 
 IMAGENET_MEAN = (0.485, 0.456, 0.406)
 IMAGENET_STD = (0.229, 0.224, 0.225)
@@ -288,3 +288,51 @@ def pair_similarity(dataset, strategy: str | None = None, seed: int = 0, batch_s
     Arguments as :func:`pair_distances`."""
     return float(pair_distances(dataset, strategy, seed=seed, batch_size=batch_size, progress=progress,
                                 **kwargs).mean())
+
+
+# ----------------------------------------------------------------------------------------------------------
+# Retrieval: the nearest training image of each test image (for rgsiam.evaluate.lookalike_frames)
+# ----------------------------------------------------------------------------------------------------------
+
+
+def image_gist(dataset, batch_size: int = 64, progress: bool = False, **kwargs) -> Tensor:
+    """GIST descriptors ``(N, 512)`` of a pose dataset's *untransformed* images ``dataset.image(i)``
+    ``(3, H, W)`` in [0, 1], in order: no random crop, so a descriptor depends on the image alone (the right input
+    for retrieval). ``kwargs`` go to :func:`gist` (e.g. ``size=64`` for a quarter of the cost)."""
+    if len(dataset) == 0:
+        raise ValueError("image_gist: the dataset is empty")
+    if not hasattr(dataset, "image"):
+        raise ValueError(f"image_gist needs a dataset with .image(i) (SevenScenes, Cambridge, a SequenceSubset), "
+                         f"got {type(dataset).__name__}")
+    ids = range(len(dataset))
+    if progress:
+        from tqdm.auto import tqdm
+
+        ids = tqdm(ids, desc="gist", leave=False)
+    out, batch = [], []
+    for i in ids:
+        batch.append(dataset.image(i))
+        if len(batch) == batch_size or i == len(dataset) - 1:
+            out.append(gist(torch.stack(batch), **kwargs))
+            batch = []
+    return torch.cat(out)
+
+
+def nearest_neighbours(query: Tensor, database: Tensor, chunk: int = 1024) -> tuple[Tensor, Tensor]:
+    """Index ``(M,)`` and Euclidean distance ``(M,)`` of the nearest row of ``database`` ``(N, D)`` for each row of
+    ``query`` ``(M, D)`` (descriptors such as GIST, or backbone features). Ties go to the lowest index. Computed in
+    float64, ``chunk`` query rows at a time (memory ``chunk * N * 8`` bytes)."""
+    for t, n in ((query, "query"), (database, "database")):
+        if not isinstance(t, Tensor) or t.ndim != 2 or t.shape[0] == 0:
+            shape = tuple(t.shape) if isinstance(t, Tensor) else type(t).__name__
+            raise ValueError(f"{n} must be a non-empty (rows, D) tensor, got {shape}")
+    if query.shape[1] != database.shape[1]:
+        raise ValueError(f"query and database descriptors differ in length: {query.shape[1]} vs {database.shape[1]}")
+    db = database.detach().double()
+    idx, dist = [], []
+    for part in query.detach().double().split(max(1, int(chunk))):
+        d = torch.cdist(part, db, compute_mode="donot_use_mm_for_euclid_dist")
+        v, i = d.min(dim=1)
+        idx.append(i)
+        dist.append(v)
+    return torch.cat(idx), torch.cat(dist).float()

@@ -1,0 +1,111 @@
+"""Look-alike test frames (nearest training image by descriptor taken far away) and their medians, on hand-made
+cases where the look-alikes are known."""
+
+import math
+
+import pytest
+import torch
+
+from rgsiam.evaluate import LOOKALIKE_THRESHOLDS, lookalike_evaluation, lookalike_frames, lookalike_summary
+from rgsiam.geometry import axis_angle_to_quat
+from rgsiam.gist import image_gist, nearest_neighbours
+
+
+def _zq(deg):
+    return axis_angle_to_quat(torch.tensor([[0.0, 0.0, math.radians(deg)]]))[0]
+
+
+# four training frames: descriptors e0..e3, poses below
+TRAIN_F = torch.eye(4)
+TRAIN_X = torch.tensor([[0.0, 0, 0], [5.0, 0, 0], [0.9, 0, 0], [0.5, 0, 0]])
+TRAIN_Q = torch.stack([_zq(0), _zq(0), _zq(0), _zq(90)])
+# five test frames, each nearest (by descriptor) to the training frame named in the comment
+TEST_F = torch.tensor([[0.9, 0.1, 0, 0],   # -> 0, 0.2 m, 0 deg away: not a look-alike
+                       [0.1, 0.8, 0, 0],   # -> 1, 5 m away: look-alike (position)
+                       [0, 0, 1.0, 0.2],   # -> 2, 0.9 m, 10 deg away: not (both within)
+                       [0, 0, 0.1, 0.7],   # -> 3, 0.0 m but 90 deg away: look-alike (orientation)
+                       [0.2, 0, 0, 0.1]])  # -> 0, 3 m away: look-alike
+TEST_X = torch.tensor([[0.2, 0, 0], [0.0, 0, 0], [0.0, 0, 0], [0.5, 0, 0], [3.0, 0, 0]])
+TEST_Q = torch.stack([_zq(0), _zq(0), _zq(10), _zq(0), _zq(0)])
+
+
+def test_nearest_neighbours_by_hand():
+    idx, dist = nearest_neighbours(TEST_F, TRAIN_F, chunk=2)
+    assert idx.tolist() == [0, 1, 2, 3, 0]
+    assert dist[0].item() == pytest.approx(math.sqrt(0.01 + 0.01), rel=1e-6)
+    assert torch.equal(nearest_neighbours(TRAIN_F, TRAIN_F)[0], torch.arange(4))
+    with pytest.raises(ValueError, match="differ in length"):
+        nearest_neighbours(TEST_F, TRAIN_F[:, :3])
+    with pytest.raises(ValueError, match="non-empty"):
+        nearest_neighbours(torch.zeros(0, 4), TRAIN_F)
+
+
+def test_lookalike_frames_by_hand():
+    fr = lookalike_frames(TEST_F, TRAIN_F, TEST_X, TEST_Q, TRAIN_X, TRAIN_Q)  # indoor: 1 m / 45 deg
+    assert fr["mask"].tolist() == [False, True, False, True, True]
+    assert fr["nearest"].tolist() == [0, 1, 2, 3, 0]
+    assert torch.allclose(fr["pos"], torch.tensor([0.2, 5.0, 0.9, 0.0, 3.0]))
+    assert torch.allclose(fr["rot"], torch.tensor([0.0, 0.0, 10.0, 90.0, 0.0]), atol=1e-4)
+    # a looser position threshold keeps only the orientation look-alike and the 5 m one
+    loose = lookalike_frames(TEST_F, TRAIN_F, TEST_X, TEST_Q, TRAIN_X, TRAIN_Q, max_pos=4.0, max_rot=45.0)
+    assert loose["mask"].tolist() == [False, True, False, True, False]
+    with pytest.raises(ValueError, match=r"test_features must be \(5, D\)"):
+        lookalike_frames(TEST_F[:3], TRAIN_F, TEST_X, TEST_Q, TRAIN_X, TRAIN_Q)
+
+
+def test_lookalike_summary_medians():
+    pos = torch.tensor([0.1, 2.0, 0.3, 4.0, 6.0])
+    rot = torch.tensor([1.0, 30.0, 3.0, 50.0, 10.0])
+    mask = torch.tensor([False, True, False, True, True])
+    s = lookalike_summary(pos, rot, mask)
+    assert s["all"]["median_pos"] == pytest.approx(2.0) and s["all"]["median_rot"] == pytest.approx(10.0)
+    assert s["lookalike"]["median_pos"] == pytest.approx(4.0) and s["lookalike"]["median_rot"] == pytest.approx(30.0)
+    assert s["n_lookalike"] == 3 and s["share"] == pytest.approx(0.6) and s["lookalike"]["n"] == 3
+    none = lookalike_summary(pos, rot, torch.zeros(5, dtype=torch.bool))
+    assert none["lookalike"] is None and none["n_lookalike"] == 0
+    with pytest.raises(ValueError, match="bool tensor of 5 frames"):
+        lookalike_summary(pos, rot, torch.ones(5))
+
+
+class _Images:
+    """A pose dataset of hand-made images: vertical or horizontal stripes, at given poses."""
+
+    def __init__(self, kinds, x, q):
+        self.kinds, self.x, self.q = kinds, x, q
+
+    def __len__(self):
+        return len(self.kinds)
+
+    def image(self, i):
+        g = torch.Generator().manual_seed(i)
+        t = torch.arange(48.0)
+        stripes = 0.5 + 0.4 * torch.sin(t / 2.0)
+        img = stripes[None, :].expand(48, 48) if self.kinds[i] == "v" else stripes[:, None].expand(48, 48)
+        return (img + 0.02 * torch.randn(48, 48, generator=g)).clamp(0, 1)[None].expand(3, 48, 48).clone()
+
+
+def test_lookalike_evaluation_with_gist():
+    # training: vertical stripes at the origin, horizontal stripes 3 m away; test: horizontal stripes at the
+    # origin (its nearest training image by GIST is the one 3 m away: a look-alike), vertical at the origin
+    q0 = _zq(0)[None]
+    train = _Images(["v", "h"], torch.tensor([[0.0, 0, 0], [3.0, 0, 0]]), q0.repeat(2, 1))
+    test = _Images(["h", "v", "v"], torch.tensor([[0.0, 0, 0], [0.1, 0, 0], [0.0, 0.5, 0]]), q0.repeat(3, 1))
+    g_test, g_train = image_gist(test, batch_size=2, size=32), image_gist(train, batch_size=1, size=32)
+    assert g_test.shape == (3, 512) and g_train.shape == (2, 512)
+    pred = {"x": test.x, "q": test.q, "x_pred": test.x + torch.tensor([[0.5, 0, 0], [0.1, 0, 0], [0.2, 0, 0]]),
+            "q_pred": q0.repeat(3, 1)}
+    out = lookalike_evaluation(pred, train, test, kind="indoor", size=32)  # GIST computed inside
+    assert torch.allclose(out["frames"]["distance"], nearest_neighbours(g_test, g_train)[1], atol=1e-4)
+    assert out["frames"]["nearest"].tolist() == [1, 0, 0] and out["frames"]["mask"].tolist() == [True, False, False]
+    assert out["lookalike"]["median_pos"] == pytest.approx(0.5) and out["all"]["median_pos"] == pytest.approx(0.2)
+    # outdoors the 3 m look-alike is within 10 m: no look-alike
+    outdoor = lookalike_evaluation(pred, train, test, kind="outdoor", features=(g_test, g_train))
+    assert outdoor["lookalike"] is None and outdoor["frames"]["nearest"].tolist() == [1, 0, 0]
+    # a feature tensor instead of GIST gives the same machinery
+    feats = (torch.tensor([[0.0, 1], [1.0, 0], [1.0, 0]]), torch.tensor([[1.0, 0], [0.0, 1]]))
+    assert lookalike_evaluation(pred, train, test, features=feats)["frames"]["mask"].tolist() == [True, False, False]
+    with pytest.raises(ValueError, match="kind"):
+        lookalike_evaluation(pred, train, test, kind="street")
+    with pytest.raises(ValueError, match="same test dataset"):
+        lookalike_evaluation(dict(pred, x=pred["x"][:2]), train, test, features=feats)
+    assert LOOKALIKE_THRESHOLDS == {"indoor": (1.0, 45.0), "outdoor": (10.0, 45.0)}
