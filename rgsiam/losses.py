@@ -116,9 +116,12 @@ def relative_pose_loss(x_pred: Tensor, q_pred: Tensor, x_ref_pred: Tensor, q_ref
 
     Departure from the letter of eq. ``loss:relativeConstancy_ort`` (which reads ``||q_rel_hat - q_rel||``):
     the distance is sign-invariant (:func:`rgsiam.geometry.quat_distance`, the ``d_q`` of MDLoss). ``q`` and
-    ``-q`` are one rotation, and ``q_rel_hat = conj(q_ref_hat) * q_hat`` inherits the arbitrary signs of the two
-    network outputs: with the literal formula an exactly right pair of global predictions whose signs differ
-    from the labels' scores 2 instead of 0. Where ``<q_rel_hat, q_rel> >= 0`` the two formulas agree.
+    ``-q`` are one rotation. :func:`~rgsiam.geometry.relative_pose` puts ``q_rel_hat`` on ``w >= 0`` like the
+    label, which removes the arbitrary signs of the two network outputs, but near ``w = 0`` (relative rotations
+    near 180 degrees, common for Random pairs) a nearly right ``q_rel_hat`` and its label land on opposite
+    sides: the literal formula then gives nearly 2 instead of nearly 0, and jumps as the prediction crosses
+    ``w = 0``. The sign-invariant distance is continuous there. Where ``<q_rel_hat, q_rel> >= 0`` the two
+    formulas agree.
 
     Args:
         x_pred, x_ref_pred: ``(B, 3)`` predicted camera centres of the current and reference images.

@@ -66,7 +66,7 @@ def _zrot(deg):
 def test_relative_rotation_terms_score_zero_for_a_correct_pair_across_w0():
     """Current and reference labels on opposite sides of w = 0 (both stored with w >= 0): q at 179 deg about z,
     q_ref at 181 deg (stored as its negative, w >= 0). A correct prediction, whatever the signs the network
-    outputs, scores 0 in L_Cq and L_Rq; the literal ||q_rel_hat - q_rel|| would score 2 for half of them."""
+    outputs, scores 0 in L_Cq and L_Rq; the literal L_Rq would score 2 for half of them."""
     q, q_ref = qhemisphere(_zrot(179.0)), qhemisphere(_zrot(181.0))
     assert q[0, 3] > 0 > q_ref[0, 3] and q[0, 0] > 0 and q_ref[0, 0] > 0  # opposite hemispheres in z
     x, x_ref = torch.tensor([[1.0, 2, 3]], dtype=torch.float64), torch.tensor([[0.5, 2, 3]], dtype=torch.float64)
@@ -81,6 +81,20 @@ def test_relative_rotation_terms_score_zero_for_a_correct_pair_across_w0():
             assert Lrx.item() < 1e-12 and Lrq.item() < 1e-6
             literal.append((qnormalize(s1 * q_rel) - q_rel).norm().item())
     assert max(literal) == pytest.approx(2.0)  # what the letter of eq. direc_rel_ort_loss would give
+
+
+def test_relative_pose_loss_is_continuous_across_a_180_degree_relative_rotation():
+    """True relative rotation 179.9 deg about z (label w > 0), predicted 180.1 deg (w < 0 before the flip to
+    w >= 0): a 0.2 deg error. L_Cq is the chord of 0.2 deg; the literal ||q_rel_hat - q_rel|| would be near 2."""
+    q_ref, q = _zrot(-79.9), _zrot(100.0)
+    x = torch.zeros(1, 3, dtype=torch.float64)
+    _, q_rel = relative_pose(x, q, x, q_ref)
+    assert q_rel[0, 0] > 0 and rotation_error_deg(q_rel, _zrot(179.9)).item() < 1e-6
+    q_hat = _zrot(100.2)
+    _, q_rel_hat = relative_pose(x, q_hat, x, q_ref)
+    assert (q_rel_hat - q_rel).norm().item() > 1.99  # the two land on opposite sides of w = 0
+    _, Lcq = L.relative_pose_loss(x, q_hat, x, q_ref, x, q_rel)
+    assert Lcq.item() == pytest.approx(2 * math.sin(math.radians(0.2) / 4), rel=1e-6)
 
 
 def test_relative_rotation_terms_use_quat_distance():
