@@ -241,9 +241,9 @@ def matrix_to_quat(R: Tensor) -> Tensor:
 def relative_pose(x: Tensor, q: Tensor, x_ref: Tensor, q_ref: Tensor) -> tuple[Tensor, Tensor]:
     """Relative pose of ``(x, q)`` with respect to a reference ``(x_ref, q_ref)`` (eq. ``e:rel_pos``,
     ``e:rel_ort``). With camera-to-world ``q``, ``q_rel`` is the current camera's rotation in the reference
-    camera's frame. The relative position stays in world coordinates, as in the paper. ``q_rel`` is not moved to
-    the hemisphere: it is exactly the product of the equation, so that predicted and true relative rotations are
-    compared with the same formula.
+    camera's frame. The relative position stays in world coordinates, as in the paper. ``q_rel`` is put on the
+    hemisphere ``w >= 0``, like every ground-truth quaternion; the losses that compare relative rotations are
+    sign-invariant (docs/design.md), so the flip never changes a loss.
 
     Args:
         x: ``(..., 3)`` position of the current image.
@@ -256,11 +256,11 @@ def relative_pose(x: Tensor, q: Tensor, x_ref: Tensor, q_ref: Tensor) -> tuple[T
         ``x_rel`` ``(..., 3)`` and ``q_rel`` ``(..., 4)``.
     """
     _check_two_poses((x, q, x_ref, q_ref), ("x", "q", "x_ref", "q_ref"))
-    return x - x_ref, qmul(qconj(q_ref), q)  # e:rel_pos: x_rel = x - x_ref; e:rel_ort: q_rel = conj(q_ref) * q
+    return x - x_ref, qhemisphere(qmul(qconj(q_ref), q))  # e:rel_pos: x_rel = x - x_ref; e:rel_ort: q_rel = conj(q_ref) * q
 
 
 def compose_pose(x_ref: Tensor, q_ref: Tensor, x_rel: Tensor, q_rel: Tensor) -> tuple[Tensor, Tensor]:
-    """Inverse of :func:`relative_pose`: ``x = x_ref + x_rel``, ``q = q_ref * q_rel``.
+    """Inverse of :func:`relative_pose`: ``x = x_ref + x_rel``, ``q = q_ref * q_rel`` put on ``w >= 0``.
 
     Args:
         x_ref: ``(..., 3)``, q_ref: ``(..., 4)``: the reference pose.
@@ -270,7 +270,7 @@ def compose_pose(x_ref: Tensor, q_ref: Tensor, x_rel: Tensor, q_rel: Tensor) -> 
         ``x`` ``(..., 3)`` and ``q`` ``(..., 4)``.
     """
     _check_two_poses((x_ref, q_ref, x_rel, q_rel), ("x_ref", "q_ref", "x_rel", "q_rel"))
-    return x_ref + x_rel, qmul(q_ref, q_rel)
+    return x_ref + x_rel, qhemisphere(qmul(q_ref, q_rel))
 
 
 def position_error(x_pred: Tensor, x: Tensor) -> Tensor:

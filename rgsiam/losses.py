@@ -2,8 +2,14 @@
 
 Equation labels refer to the paper's LaTeX source. Conventions (docs/design.md):
 
-* Quaternions are scalar first ``(w, x, y, z)``. *Predicted* quaternions are raw network outputs and are
-  normalised here; ground-truth ones are unit and on the hemisphere ``w >= 0``.
+* Quaternions are scalar first ``(w, x, y, z)``, camera-to-world for every dataset. *Predicted* quaternions are
+  raw network outputs and are normalised here; ground-truth ones (``q`` and ``q_rel``) are unit and on the
+  hemisphere ``w >= 0``.
+* Departures from the letter of the paper, each stated where it is made: the orientation terms that compare two
+  quaternions of *relative* rotations or of a pair of labels (``L_Cq``, ``L_Rq`` and MDLoss's ``d_q``) use the
+  sign-invariant distance :func:`rgsiam.geometry.quat_distance`, ``min(||a - b||, ||a + b||)``, one definition for
+  all three. ``L_Gq`` stays literal: its labels are continuous on ``w >= 0`` except at ``w = 0``, and the
+  network learns that hemisphere. Reading ``L_Gx``/``L_Gq`` over both twins: see :class:`RGSiamLoss`.
 * Every per-sample L2 norm loss is averaged over the batch. The metric distance loss (eq.
   ``e:metric_distance_loss``) and the Siamese loss (eq. ``siamese``) keep the paper's ``1/(2N)`` sum; the
   triplet loss (eq. ``triplet``) is the paper's plain sum over the batch.
@@ -18,6 +24,7 @@ from typing import Any, Mapping
 import torch
 from torch import Tensor, nn
 
+from .config import METRICS, TERMS, parse_terms  # the valid choices, defined once (config is a leaf)
 from .geometry import _check_last, _check_same, qnormalize, quat_distance, relative_pose
 
 __all__ = [
@@ -33,10 +40,6 @@ __all__ = [
     "TERMS",
     "METRICS",
 ]
-
-TERMS = ("G", "C", "R", "M")  # GlobalLoss, RelLoss, RelRLoss, metric loss (MDLoss or a baseline)
-METRICS = ("md", "siamese", "triplet")
-
 
 def _l2(a: Tensor, b: Tensor) -> Tensor:
     """Per-sample Euclidean distance ``(B,)`` between ``(B, D)`` tensors."""
@@ -58,9 +61,15 @@ def _check_pose(x: Tensor, q: Tensor, nx: str, nq: str) -> None:
 def global_loss(x_pred: Tensor, q_pred: Tensor, x: Tensor, q: Tensor) -> tuple[Tensor, Tensor]:
     """GlobalLoss components, eq. ``global_pos_loss`` and ``global_ort_loss``.
 
-    ``L_Gx = mean ||x - x_pred||``, ``L_Gq = mean ||q - q_pred / ||q_pred|| ||``.
+    ``L_Gx = mean ||x - x_pred||``, ``L_Gq = mean ||q - q_pred / ||q_pred|| ||``, literally as in the paper
+    (not sign-invariant: the network regresses the labels' hemisphere ``w >= 0``).
 
-    Args: ``x_pred, x``: ``(B, 3)``; ``q_pred`` ``(B, 4)`` raw; ``q`` ``(B, 4)`` unit. Returns two scalars.
+    Args:
+        x_pred, x: ``(B, 3)`` predicted and true camera centres.
+        q_pred: ``(B, 4)`` raw predicted quaternions; q: ``(B, 4)`` unit camera-to-world labels, ``w >= 0``.
+
+    Returns:
+        ``(L_Gx, L_Gq)``: two scalar tensors, batch means.
     """
     _check_pose(x_pred, q_pred, "x_pred", "q_pred")
     _check_pose(x, q, "x", "q")
@@ -100,30 +109,57 @@ def relative_pose_loss(x_pred: Tensor, q_pred: Tensor, x_ref_pred: Tensor, q_ref
 
     The predicted relative pose is computed from the two *predicted global* poses with eq. ``e:rel_pos`` /
     ``e:rel_ort`` (predicted quaternions normalised first, as the paper requires), then
-    ``L_Cx = mean ||x_rel_hat - x_rel||`` and ``L_Cq = mean ||q_rel_hat - q_rel||``.
+    ``L_Cx = mean ||x_rel_hat - x_rel||`` and ``L_Cq = mean min(||q_rel_hat - q_rel||, ||q_rel_hat + q_rel||)``.
 
-    Args: ``x_pred, x_ref_pred, x_rel``: ``(B, 3)``; ``q_pred, q_ref_pred`` ``(B, 4)`` raw; ``q_rel`` ``(B, 4)``.
+    Departure from the letter of eq. ``loss:relativeConstancy_ort`` (which reads ``||q_rel_hat - q_rel||``):
+    the distance is sign-invariant (:func:`rgsiam.geometry.quat_distance`, the ``d_q`` of MDLoss). ``q`` and
+    ``-q`` are one rotation. :func:`~rgsiam.geometry.relative_pose` puts ``q_rel_hat`` on ``w >= 0`` like the
+    label, which removes the arbitrary signs of the two network outputs, but near ``w = 0`` (relative rotations
+    near 180 degrees, common for Random pairs) a nearly right ``q_rel_hat`` and its label land on opposite
+    sides: the literal formula then gives nearly 2 instead of nearly 0, and jumps as the prediction crosses
+    ``w = 0``. The sign-invariant distance is continuous there. Where ``<q_rel_hat, q_rel> >= 0`` the two
+    formulas agree.
+
+    Args:
+        x_pred, x_ref_pred: ``(B, 3)`` predicted camera centres of the current and reference images.
+        q_pred, q_ref_pred: ``(B, 4)`` raw predicted quaternions (any length, any sign).
+        x_rel: ``(B, 3)`` ground-truth ``x - x_ref``; q_rel: ``(B, 4)`` ground-truth ``conj(q_ref) * q``.
+
+    Returns:
+        ``(L_Cx, L_Cq)``: two scalar tensors, batch means.
     """
     _check_pose(x_pred, q_pred, "x_pred", "q_pred")
     _check_pose(x_ref_pred, q_ref_pred, "x_ref_pred", "q_ref_pred")
     _check_pose(x_rel, q_rel, "x_rel", "q_rel")
     x_rel_hat, q_rel_hat = relative_pose(x_pred, qnormalize(q_pred), x_ref_pred, qnormalize(q_ref_pred))
     _check_same(x_rel_hat, x_rel, "x_pred", "x_rel")
-    return _l2(x_rel_hat, x_rel).mean(), _l2(q_rel_hat, q_rel).mean()
+    return _l2(x_rel_hat, x_rel).mean(), quat_distance(q_rel_hat, q_rel).mean()
 
 
 def relative_regression_loss(x_rel_pred: Tensor, q_rel_pred: Tensor, x_rel: Tensor,
                              q_rel: Tensor) -> tuple[Tensor, Tensor]:
     """RelRLoss components, eq. ``direc_rel_pos_loss`` and ``direc_rel_ort_loss``, on the RPRU's direct output.
 
-    ``L_Rx = mean ||x_rel - x_rel_pred||``, ``L_Rq = mean ||q_rel - q_rel_pred / ||q_rel_pred|| ||``.
+    ``L_Rx = mean ||x_rel - x_rel_pred||``,
+    ``L_Rq = mean min(||q_rel - q_rel_pred / ||q_rel_pred|| ||, ||q_rel + q_rel_pred / ||q_rel_pred|| ||)``.
 
-    Args: ``x_rel_pred, x_rel``: ``(B, 3)``; ``q_rel_pred`` ``(B, 4)`` raw; ``q_rel`` ``(B, 4)``.
+    Departure from the letter of eq. ``direc_rel_ort_loss`` (``||q_rel - q_rel_pred / ||q_rel_pred|| ||``): the
+    distance is sign-invariant (:func:`rgsiam.geometry.quat_distance`), as for ``L_Cq`` and MDLoss's ``d_q``.
+    The labels ``q_rel`` lie on ``w >= 0``; a relative rotation near 180 degrees (``w`` near 0, common for
+    Random pairs) has two labels of opposite sign for almost the same rotation, and the literal formula would
+    ask the RPRU to jump between them.
+
+    Args:
+        x_rel_pred: ``(B, 3)`` and q_rel_pred: ``(B, 4)`` raw: the RPRU's output.
+        x_rel: ``(B, 3)`` and q_rel: ``(B, 4)``: the ground-truth relative pose.
+
+    Returns:
+        ``(L_Rx, L_Rq)``: two scalar tensors, batch means.
     """
     _check_pose(x_rel_pred, q_rel_pred, "x_rel_pred", "q_rel_pred")
     _check_pose(x_rel, q_rel, "x_rel", "q_rel")
     _check_same(x_rel_pred, x_rel, "x_rel_pred", "x_rel")
-    return _l2(x_rel, x_rel_pred).mean(), _l2(q_rel, qnormalize(q_rel_pred)).mean()
+    return _l2(x_rel, x_rel_pred).mean(), quat_distance(q_rel, qnormalize(q_rel_pred)).mean()
 
 
 def metric_distance_loss(f: Tensor, f_ref: Tensor, x: Tensor, q: Tensor, x_ref: Tensor, q_ref: Tensor,
@@ -134,14 +170,20 @@ def metric_distance_loss(f: Tensor, f_ref: Tensor, x: Tensor, q: Tensor, x_ref: 
     ``d_x = ||x - x_ref||`` and ``d_q = ||q - q_ref||`` from the *ground-truth* poses. The margin adapts to the
     pair: images taken far apart must have features at least that far apart.
 
-    One departure from the letter of the equation: ``d_q = min(||q - q_ref||, ||q + q_ref||)``. ``q`` and ``-q``
+    One departure from the letter of the equation: ``d_q = min(||q - q_ref||, ||q + q_ref||)``
+    (:func:`rgsiam.geometry.quat_distance`, the same distance as in ``L_Cq`` and ``L_Rq``). ``q`` and ``-q``
     are the same rotation, and labels kept on the ``w >= 0`` hemisphere (docs/design.md) put two almost equal
     orientations on opposite sides when ``w`` is near 0: the literal formula then gives them ``d_q`` near 2 (a
-    margin near 20 with alpha = 10) instead of near 0. On the cpu-size synthetic scenes this happens to 0.2 %
-    (indoor) and 0.7 % (outdoor) of Next pairs and to 21-29 % of Random pairs. Where both labels are on the same
-    side (``<q, q_ref> >= 0``) the two formulas agree.
+    margin near 20 with alpha = 10) instead of near 0. Where both labels are on the same side
+    (``<q, q_ref> >= 0``) the two formulas agree.
 
-    Args: ``f, f_ref``: ``(B, D)`` backbone features; ``x, x_ref`` ``(B, 3)``; ``q, q_ref`` ``(B, 4)``.
+    Args:
+        f, f_ref: ``(B, D)`` backbone features of the current and reference images.
+        x, x_ref: ``(B, 3)`` ground-truth camera centres; q, q_ref: ``(B, 4)`` ground-truth unit quaternions.
+        alpha: weight of ``d_q`` in the margin (10 in the paper).
+
+    Returns:
+        A scalar tensor.
     """
     _check_features(f, f_ref, "f", "f_ref")
     _check_pose(x, q, "x", "q")
@@ -200,24 +242,12 @@ def _check_features(a: Tensor, b: Tensor, na: str, nb: str) -> None:
 # ----------------------------------------------------------------------------------------------------------
 
 
-def parse_terms(terms: str) -> tuple[str, ...]:
-    """``"G+C+R+M"`` -> ``("G", "C", "R", "M")`` in canonical order; raise ``ValueError`` on anything else."""
-    if not isinstance(terms, str) or not terms.strip():
-        raise ValueError(f"terms must be a string such as 'G+C+R+M', got {terms!r}")
-    parts = [p.strip().upper() for p in terms.split("+")]
-    bad = [p for p in parts if p not in TERMS]
-    if bad or len(set(parts)) != len(parts):
-        raise ValueError(f"terms {terms!r}: each of {'/'.join(TERMS)} at most once, joined with '+'")
-    if not set(parts) & {"G", "C", "R"}:
-        raise ValueError(f"terms {terms!r} has no pose term: include at least one of G, C, R")
-    return tuple(t for t in TERMS if t in parts)
-
-
 class RGSiamLoss(nn.Module):
     """The comprehensive loss, eq. ``final_loss``:
 
     ``L = L_x exp(-s_x) + s_x + L_q exp(-s_q) + s_q + L_MD`` with ``L_x = L_Gx + L_Cx + L_Rx`` (eq. ``loss_pos``)
-    and ``L_q = L_Gq + L_Cq + L_Rq`` (eq. ``loss_ort``).
+    and ``L_q = L_Gq + L_Cq + L_Rq`` (eq. ``loss_ort``), each sum over the terms selected. ``L_Cq``, ``L_Rq``
+    and MDLoss's ``d_q`` are sign-invariant (see the module docstring and each function: a stated departure).
 
     ``terms`` picks the components of the paper's ablations: G (GlobalLoss), C (RelLoss), R (RelRLoss), M (the
     metric loss), e.g. ``"G"``, ``"G+C"``, ``"G+C+R"``, ``"G+M"``, ``"G+R"``, ``"G+C+R+M"``. ``metric`` chooses
@@ -230,7 +260,8 @@ class RGSiamLoss(nn.Module):
 
     ``forward(out, batch) -> (total, parts)``: ``out`` is a ``PairOut`` (or, for ``terms="G"`` only, a single
     stream ``PoseOut``); ``batch`` a mapping with ``x``, ``q``, and for pairs ``x_ref``, ``q_ref``, ``x_rel``,
-    ``q_rel``. ``parts`` holds every component as a float, for logging.
+    ``q_rel``. ``parts`` holds every component as a detached 0-dim tensor (no host sync; the trainer turns
+    them into floats on logging steps only).
     """
 
     def __init__(self, terms: str = "G+C+R+M", metric: str = "md", alpha: float = 10.0, margin: float = 1e-3,
@@ -277,9 +308,9 @@ class RGSiamLoss(nn.Module):
         if "R" in self.terms:
             comps["L_Rx"], comps["L_Rq"] = relative_regression_loss(
                 out.x_rel, out.q_rel, batch["x_rel"], batch["q_rel"])
-        L_x = sum(v for k, v in comps.items() if k.endswith("x"))
-        L_q = sum(v for k, v in comps.items() if k.endswith("q"))
-        total = self.weighting(L_x, L_q)
+        L_x = sum(v for k, v in comps.items() if k.endswith("x"))  # eq. loss_pos: L_x = L_Gx + L_Cx + L_Rx
+        L_q = sum(v for k, v in comps.items() if k.endswith("q"))  # eq. loss_ort: L_q = L_Gq + L_Cq + L_Rq
+        total = self.weighting(L_x, L_q)  # eq. final_loss: L_x e^-s_x + s_x + L_q e^-s_q + s_q (+ L_MD below)
         if "M" in self.terms:
             if self.metric == "md":
                 L_m = metric_distance_loss(out.cur.feat, out.ref.feat, batch["x"], batch["q"],

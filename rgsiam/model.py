@@ -34,9 +34,10 @@ from typing import NamedTuple, Optional
 import torch
 from torch import Tensor, nn
 
+from .config import BACKBONES  # the valid choices, defined once (config is a leaf)
+
 __all__ = ["PoseOut", "PairOut", "SiameseNet", "PoseRegressionUnit", "CompactCNN", "build_backbone", "BACKBONES", "count_parameters"]
 
-BACKBONES = ("resnet50", "resnet34", "resnet18", "compact")
 
 
 class PoseOut(NamedTuple):
