@@ -92,16 +92,19 @@ def build_backbone(name: str = "resnet50", pretrained: bool = False,
     """Backbone module mapping images (B, 3, H, W) to features (B, D), and D.
 
     ``pretrained=True`` asks torchvision for ImageNet weights (downloaded once into ``$TORCH_HOME``); offline
-    this raises a ``RuntimeError`` saying where to get the file. ``weights_path`` loads a local state dict
+    this raises a ``RuntimeError`` saying where to get the file. For ``"compact"`` it loads the weights shipped
+    in ``rgsiam/weights`` (pretrained on the rendered family, :mod:`rgsiam.pretrain`), checksum verified. ``weights_path`` loads a local state dict
     instead (a torchvision ResNet state dict; its ``fc.*`` classifier entries are ignored).
     """
     if name not in BACKBONES:
         raise ValueError(f"backbone must be one of {BACKBONES}, got {name!r}")
     if name == "compact":
-        if pretrained:
-            raise ValueError("the compact backbone has no ImageNet weights; use pretrained=False")
         net = CompactCNN()
         dim = net.out_dim
+        if pretrained and weights_path is None:  # the shipped weights, pretrained on rendered scenes
+            from .weights import load_shipped
+
+            net.load_state_dict(load_shipped("compact"))
     else:
         import torchvision
 

@@ -1,0 +1,164 @@
+"""Frozen early stages of the compact backbone and a per-crop cache of their outputs: the cheap fine-tuning regime.
+
+A pretrained backbone's first blocks compute generic filters that fine-tuning barely changes. Freezing them
+(weights *and* BatchNorm statistics) makes their output a fixed function of the input crop, so it can be
+computed once per crop and reused every epoch: a training step then runs only the remaining blocks, the GPRU and
+the RPRU. The random crop of the paper's recipe (resize, random crop) becomes a draw among a fixed set of
+``crops`` crops per image, chosen once from a seed.
+
+>>> stem = FrozenStem(model.backbone, n_blocks=3)                     # doctest: +SKIP
+>>> cache = CropFeatureCache(train_base, stem, crops=8, size=64, resize=72, seed=0)
+>>> out = pair_forward(model, stem, cache.sample(idx, g), cache.sample(ref_idx, g))   # a PairOut
+
+Nothing changes in the model's structure or state dict: :class:`FrozenStem` only marks the first blocks of
+``backbone.features`` as frozen, so ``model(img)`` (evaluation, checkpoints) works as for any ``SiameseNet``.
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+from torch import Tensor, nn
+
+from .data.transforms import IMAGENET_MEAN, IMAGENET_STD
+from .model import CompactCNN, PairOut, PoseOut, SiameseNet
+
+__all__ = ["FrozenStem", "CropFeatureCache", "resized_bank", "crop_images", "pair_forward"]
+
+_LAYERS_PER_BLOCK = 3  # Conv -> BatchNorm -> ReLU
+
+
+class FrozenStem:
+    """The first ``n_blocks`` blocks of a :class:`CompactCNN`, frozen in place (no gradients, BatchNorm in eval).
+
+    Args:
+        backbone: the model's ``CompactCNN`` (its parameters are modified: ``requires_grad=False``).
+        n_blocks: how many of its blocks to freeze, 0 .. number of blocks (0: nothing frozen).
+
+    ``stem(img)`` ``(B, 3, H, W)`` -> the frozen blocks' output ``(B, C, H / 2^n, W / 2^n)`` (no graph);
+    ``trunk(f)`` -> the feature ``(B, D)`` of the remaining blocks and the pooling; ``train(model)`` puts
+    ``model`` in training mode but keeps the frozen BatchNorm layers in eval mode (call it instead of
+    ``model.train()``).
+    """
+
+    def __init__(self, backbone: nn.Module, n_blocks: int):
+        if not isinstance(backbone, CompactCNN):
+            raise TypeError(f"FrozenStem needs the compact backbone (CompactCNN), got {type(backbone).__name__}")
+        n_all = len(backbone.features) // _LAYERS_PER_BLOCK
+        if not 0 <= n_blocks <= n_all:
+            raise ValueError(f"n_blocks must be in 0..{n_all}, got {n_blocks}")
+        self.backbone, self.n_blocks = backbone, int(n_blocks)
+        k = self.n_blocks * _LAYERS_PER_BLOCK
+        self.frozen, self.rest = backbone.features[:k], backbone.features[k:]
+        for p in self.frozen.parameters():
+            p.requires_grad_(False)
+        self.frozen.eval()
+
+    def train(self, model: nn.Module) -> nn.Module:
+        model.train()
+        self.frozen.eval()
+        return model
+
+    @torch.no_grad()
+    def stem(self, img: Tensor) -> Tensor:
+        was = self.frozen.training
+        self.frozen.eval()
+        try:
+            return self.frozen(img)
+        finally:
+            self.frozen.train(was)
+
+    def trunk(self, f: Tensor) -> Tensor:
+        return self.backbone.pool(self.rest(f)).flatten(1)
+
+
+def resized_bank(dataset, resize: int) -> Tensor:
+    """Every image of a pose dataset (``dataset.image(i)``), shorter side resized to ``resize`` as in
+    :func:`rgsiam.data.small_transforms` (bilinear, antialiased), stored as uint8 ``(N, 3, H', W')``."""
+    if len(dataset) == 0:
+        raise ValueError("resized_bank: the dataset is empty")
+    out = None
+    for i in range(len(dataset)):
+        img = dataset.image(i)
+        h, w = img.shape[1:]
+        s = resize / min(h, w)
+        size = (round(h * s), round(w * s))
+        r = F.interpolate(img[None], size=size, mode="bilinear", antialias=True, align_corners=False)[0]
+        if out is None:
+            out = torch.empty(len(dataset), 3, *size, dtype=torch.uint8)
+        out[i] = (r * 255).round().clamp(0, 255).to(torch.uint8)
+    return out
+
+
+def crop_images(bank: Tensor, idx: Tensor, top: Tensor, left: Tensor, size: int) -> Tensor:
+    """Crops ``(B, 3, size, size)`` of ``bank[idx]`` at ``(top, left)`` (each ``(B,)``), as float in [0, 1]
+    with the ImageNet normalisation of the paper's recipe."""
+    rows = top[:, None] + torch.arange(size)  # (B, size)
+    cols = left[:, None] + torch.arange(size)
+    img = bank[idx[:, None, None, None], torch.arange(3)[None, :, None, None], rows[:, None, :, None],
+               cols[:, None, None, :]].float() / 255.0
+    mean = torch.tensor(IMAGENET_MEAN).view(1, 3, 1, 1)
+    std = torch.tensor(IMAGENET_STD).view(1, 3, 1, 1)
+    return (img - mean) / std
+
+
+class CropFeatureCache:
+    """The frozen stem's output for ``crops`` fixed random crops of every image of ``dataset``.
+
+    Args:
+        dataset: a pose dataset (``SevenScenes``, ``Cambridge``, ...): its ``image(i)`` is read once.
+        stem: the :class:`FrozenStem` whose output is cached.
+        crops: crops per image (drawn uniformly among every ``size`` x ``size`` position, from ``seed``).
+        size, resize: crop side and shorter side before cropping (the ``image_size``/``resize`` of the config).
+        dtype: storage type (float16 halves the memory; the trunk gets float32).
+
+    ``feats`` ``(N, crops, C, h, w)``; ``sample(idx, generator)`` -> ``(B, C, h, w)`` float32, one crop drawn
+    per index. Building it runs the stem once over ``N * crops`` crops.
+    """
+
+    def __init__(self, dataset, stem: FrozenStem, crops: int = 8, size: int = 64, resize: int = 72, seed: int = 0,
+                 dtype: torch.dtype = torch.float16, batch: int = 256, progress: bool = False):
+        if crops < 1:
+            raise ValueError(f"crops must be >= 1, got {crops}")
+        bank = resized_bank(dataset, resize)
+        n, _, H, W = bank.shape
+        if size > min(H, W):
+            raise ValueError(f"crop size {size} exceeds the resized image {H}x{W}")
+        g = torch.Generator().manual_seed(int(seed))
+        self.top = torch.randint(0, H - size + 1, (n, crops), generator=g)
+        self.left = torch.randint(0, W - size + 1, (n, crops), generator=g)
+        self.crops, self.size = crops, size
+        flat_idx = torch.arange(n).repeat_interleave(crops)
+        chunks = range(0, n * crops, batch)
+        if progress:
+            from tqdm.auto import tqdm
+
+            chunks = tqdm(chunks, desc="cache stem features", leave=False)
+        out = []
+        for s in chunks:
+            sl = slice(s, s + batch)
+            img = crop_images(bank, flat_idx[sl], self.top.flatten()[sl], self.left.flatten()[sl], size)
+            out.append(stem.stem(img).to(dtype))
+        f = torch.cat(out)
+        self.feats = f.view(n, crops, *f.shape[1:])
+
+    def __len__(self) -> int:
+        return self.feats.shape[0]
+
+    def sample(self, idx: Tensor, generator: torch.Generator) -> Tensor:
+        k = torch.randint(0, self.crops, (len(idx),), generator=generator)
+        return self.feats[idx, k].float()
+
+
+def pair_forward(model: SiameseNet, stem: FrozenStem, f: Tensor, f_ref: Tensor) -> PairOut:
+    """``model(img, img_ref)`` from the frozen stem's outputs ``f``, ``f_ref`` (e.g. from a
+    :class:`CropFeatureCache`): one trunk call on the concatenated pair, the GPRU on both streams, the RPRU on
+    ``[feat, feat_ref]``. Same outputs as :meth:`SiameseNet.forward` on the images the features came from."""
+    if f.shape != f_ref.shape:
+        raise ValueError(f"pair features must have the same shape, got {tuple(f.shape)} and {tuple(f_ref.shape)}")
+    feat = stem.trunk(torch.cat((f, f_ref))).float()
+    x, q = model.gpru(feat)
+    fa, fb = feat.chunk(2)
+    (xa, xb), (qa, qb) = x.chunk(2), q.chunk(2)
+    x_rel, q_rel = model.rpru(torch.cat((fa, fb), dim=1))
+    return PairOut(PoseOut(xa, qa, fa), PoseOut(xb, qb, fb), x_rel, q_rel)

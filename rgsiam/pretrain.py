@@ -1,0 +1,246 @@
+"""Pretraining the compact backbone on the rendered family (:mod:`rgsiam.data.family`): the course's ImageNet.
+
+The paper fine-tunes an ImageNet-initialised ResNet50. Nothing can be downloaded here, so the compact CNN is
+first trained on a family of rendered rooms and streets that share no layout and no camera path with the
+evaluation scenes, and its backbone weights ship with the package (:mod:`rgsiam.weights`).
+
+Objective: multi-scene pose regression (``objective="pose"``). One backbone, one linear head per family member
+predicting that member's camera pose (position normalised per member to zero mean and unit RMS radius, so
+rooms and streets weigh alike; orientation as a unit quaternion, sign-invariant). Why this one:
+
+* it is the task the backbone is fine-tuned for (absolute pose from one image) on different worlds, so the
+  features it learns are the ones fine-tuning needs: where in a room the camera is and where it looks, from
+  walls, floor, furniture and posters seen under perspective;
+* the per-member heads keep it from memorising one layout: only the backbone is shared, and it is shipped
+  without the heads;
+* the alternative, relative pose between two views of one sequence (``objective="relative"``: a shared head on
+  the pair's features predicts the translation in the reference camera's frame and the relative rotation) is
+  scene-agnostic but is mostly solvable from low-level image motion between nearby frames, which an absolute
+  localiser does not need. Both are implemented; benchmarks/regime_sweep.py compares them by the validation
+  error of G fine-tuned from each.
+
+Deterministic: the crops, batches and initial weights come from ``seed`` alone; on one thread the weights are
+bit-identical between runs (tests/test_pretrain.py).
+
+CLI: ``python -m rgsiam pretrain [--out PATH] [--threads N] [--steps N] ...`` (:func:`main`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from pathlib import Path
+
+import torch
+from torch import Tensor, nn
+
+from .features import crop_images, resized_bank
+from .geometry import qconj, qhemisphere, qmul, qnormalize, qrotate, quat_distance
+from .model import CompactCNN
+
+__all__ = ["pretrain", "main", "FamilyBank", "save_weights", "DEFAULT_OUT"]
+
+DEFAULT_OUT = Path(__file__).resolve().parent / "weights" / "compact_pretrained.pt"
+OBJECTIVES = ("pose", "relative")
+
+
+class FamilyBank:
+    """Every frame of the family members (both splits of each), resized once and kept as uint8 (the widest
+    are cut to the narrowest width, centred, so rooms and streets stack into one tensor).
+
+    ``bank`` ``(N, 3, H, W)``, ``member`` ``(N,)`` member id, ``seq`` ``(N,)`` global sequence id, ``x_norm``
+    ``(N, 3)`` positions normalised per member (zero mean, unit RMS radius), ``scale`` ``(M,)`` each member's
+    radius in metres, ``q`` ``(N, 4)`` camera-to-world quaternions."""
+
+    def __init__(self, members, resize: int = 72, root=None, progress: bool = False):
+        banks, xs, qs, mem, seqs, scales, names = [], [], [], [], [], [], []
+        it = members
+        if progress:
+            from tqdm.auto import tqdm
+
+            it = tqdm(members, desc="render/load family", leave=False)
+        for m, scene in enumerate(it):
+            parts = [scene.dataset(s, root=root) for s in ("train", "test")]
+            x = torch.cat([p.x for p in parts])
+            c = x.mean(0)
+            r = (x - c).norm(dim=1).pow(2).mean().sqrt().clamp(min=1e-3)
+            for p in parts:
+                banks.append(resized_bank(p, resize))
+                xs.append((p.x - c) / r)
+                qs.append(p.q)
+                mem += [m] * len(p)
+                seqs += [m * 1000 + int(s) for s in p.seq]
+            scales.append(float(r))
+            names.append(scene.name)
+        w = min(b.shape[3] for b in banks)  # streets are wider than rooms: keep the centre w columns of each
+        banks = [b[..., (b.shape[3] - w) // 2:(b.shape[3] - w) // 2 + w] for b in banks]
+        self.bank, self.x_norm, self.q = torch.cat(banks), torch.cat(xs), torch.cat(qs)
+        self.member, self.seq = torch.tensor(mem), torch.tensor(seqs)
+        self.scale, self.names = torch.tensor(scales), names
+
+    def __len__(self) -> int:
+        return len(self.member)
+
+
+class _PretrainNet(nn.Module):
+    """Backbone plus the objective's heads: one ``Linear(D, 7)`` per member (pose) or a shared MLP on the pair."""
+
+    def __init__(self, n_members: int, objective: str):
+        super().__init__()
+        self.backbone = CompactCNN()
+        d = self.backbone.out_dim
+        if objective == "pose":
+            self.heads = nn.ModuleList(nn.Linear(d, 7) for _ in range(n_members))
+        else:
+            self.heads = nn.ModuleList([nn.Sequential(nn.Linear(2 * d, 256), nn.ReLU(inplace=True), nn.Linear(256, 7))])
+
+    def pose(self, feat: Tensor, member: Tensor) -> Tensor:
+        w = torch.stack([h.weight for h in self.heads])[member]  # (B, 7, D)
+        b = torch.stack([h.bias for h in self.heads])[member]
+        return torch.einsum("bkd,bd->bk", w, feat) + b
+
+
+def _pose_loss(pred: Tensor, x: Tensor, q: Tensor, beta: float) -> Tensor:
+    """``mean ||x_hat - x|| + beta * mean d(q_hat, q)`` with the sign-invariant quaternion distance."""
+    return (pred[:, :3] - x).norm(dim=1).mean() + beta * quat_distance(qnormalize(pred[:, 3:]), q).mean()
+
+
+def _pair_partner(data: FamilyBank, idx: Tensor, max_gap: int, g: torch.Generator) -> Tensor:
+    """A frame at most ``max_gap`` frames from each ``idx`` in the same sequence (frames are stored in order)."""
+    off = torch.randint(1, max_gap + 1, (len(idx),), generator=g) * (torch.randint(0, 2, (len(idx),), generator=g) * 2 - 1)
+    j = (idx + off).clamp(0, len(data) - 1)
+    bad = data.seq[j] != data.seq[idx]
+    j[bad] = (idx[bad] - off[bad]).clamp(0, len(data) - 1)
+    return torch.where(data.seq[j] == data.seq[idx], j, idx)
+
+
+def _step_loss(net: _PretrainNet, data: FamilyBank, idx: Tensor, objective: str, size: int, beta: float,
+               max_gap: int, g: torch.Generator) -> Tensor:
+    H, W = data.bank.shape[2:]
+    if objective == "relative":
+        idx = torch.cat((idx, _pair_partner(data, idx, max_gap, g)))
+    top = torch.randint(0, H - size + 1, (len(idx),), generator=g)
+    left = torch.randint(0, W - size + 1, (len(idx),), generator=g)
+    feat = net.backbone(crop_images(data.bank, idx, top, left, size))
+    if objective == "pose":
+        return _pose_loss(net.pose(feat, data.member[idx]), data.x_norm[idx], data.q[idx], beta)
+    a, r = idx.chunk(2)
+    fa, fr = feat.chunk(2)
+    q_r = data.q[r]
+    x_rel = qrotate(qconj(q_r), data.x_norm[a] - data.x_norm[r])  # in the reference camera's frame
+    q_rel = qhemisphere(qmul(qconj(q_r), data.q[a]))
+    return _pose_loss(net.heads[0](torch.cat((fa, fr), 1)), x_rel, q_rel, beta)
+
+
+def pretrain(members=None, steps: int = 1500, batch_size: int = 64, lr: float = 1e-3, weight_decay: float = 1e-5,
+             objective: str = "pose", image_size: int = 64, resize: int = 72, beta: float = 1.0, max_gap: int = 10,
+             seed: int = 0, root=None, data: FamilyBank | None = None, progress: bool = True) -> dict:
+    """Train a :class:`CompactCNN` on the family; returns ``dict(state_dict, losses, seconds, members, ...)``.
+
+    Args:
+        members: family scenes (default :func:`rgsiam.data.family.family` with its defaults); ignored when
+            ``data`` (a prebuilt :class:`FamilyBank`) is given.
+        steps, batch_size, lr, weight_decay: Adam with a cosine decay of ``lr`` to 0 over ``steps`` steps.
+        objective: "pose" (per-member pose heads) or "relative" (pairs at most ``max_gap`` frames apart).
+        image_size, resize: random crops of ``image_size`` from frames resized to shorter side ``resize``.
+        beta: weight of the orientation distance against the normalised position error.
+        seed: initial weights, crops and batches.
+
+    ``state_dict`` is the backbone's alone (a ``CompactCNN`` state dict, BatchNorm statistics included).
+    """
+    if objective not in OBJECTIVES:
+        raise ValueError(f"objective must be one of {OBJECTIVES}, got {objective!r}")
+    if steps < 1 or batch_size < 2:
+        raise ValueError(f"need steps >= 1 and batch_size >= 2, got {steps}, {batch_size}")
+    if data is None:
+        from .data.family import family
+
+        data = FamilyBank(members if members is not None else family(), resize, root=root, progress=progress)
+    torch.manual_seed(seed)
+    net = _PretrainNet(len(data.names), objective)
+    opt = torch.optim.Adam(net.parameters(), lr=lr, weight_decay=weight_decay)
+    sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda s: 0.5 * (1 + math.cos(math.pi * s / steps)))
+    g = torch.Generator().manual_seed(seed + 1)
+    bar = range(steps)
+    if progress:
+        from tqdm.auto import tqdm
+
+        bar = tqdm(bar, desc=f"pretrain {objective}", unit="step", dynamic_ncols=True)
+    losses, t0 = [], time.perf_counter()
+    net.train()
+    for step in bar:
+        idx = torch.randint(0, len(data), (batch_size // (2 if objective == "relative" else 1),), generator=g)
+        loss = _step_loss(net, data, idx, objective, image_size, beta, max_gap, g)
+        if not torch.isfinite(loss):
+            raise FloatingPointError(f"pretraining loss became {float(loss)} at step {step}")
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+        sched.step()
+        losses.append(float(loss.detach()))
+        if progress and step % 20 == 0:
+            bar.set_postfix(loss=f"{sum(losses[-20:]) / len(losses[-20:]):.3f}")
+    state = {k: v.detach().clone() for k, v in net.backbone.state_dict().items()}
+    return dict(state_dict=state, losses=losses, seconds=time.perf_counter() - t0, members=list(data.names),
+                objective=objective, steps=steps, batch_size=batch_size, lr=lr, seed=seed)
+
+
+def save_weights(result: dict, path, recipe: str) -> Path:
+    """Write the backbone state dict to ``path`` and ``path.with_suffix('.json')`` with its sha256, the
+    ``recipe`` (the exact command), the family members and the final loss."""
+    from .weights import sha256_of
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    torch.save(result["state_dict"], path)
+    n = min(50, len(result["losses"]))
+    meta = dict(sha256=sha256_of(path), recipe=recipe, backbone="compact", objective=result["objective"],
+                steps=result["steps"], batch_size=result["batch_size"], lr=result["lr"], seed=result["seed"],
+                members=result["members"], final_loss=round(sum(result["losses"][-n:]) / n, 4),
+                torch=torch.__version__, threads=torch.get_num_threads(), seconds=round(result["seconds"], 1))
+    path.with_suffix(".json").write_text(json.dumps(meta, indent=1) + "\n")
+    return path
+
+
+def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
+    p = parser or argparse.ArgumentParser(prog="python -m rgsiam pretrain", description=__doc__.splitlines()[0])
+    p.add_argument("--out", default=str(DEFAULT_OUT), help="weights file (a .json with its checksum goes beside it)")
+    p.add_argument("--threads", type=int, default=None, help="torch threads (1 gives bit-identical weights)")
+    p.add_argument("--steps", type=int, default=1500)
+    p.add_argument("--batch-size", type=int, default=64)
+    p.add_argument("--lr", type=float, default=1e-3)
+    p.add_argument("--objective", choices=OBJECTIVES, default="pose")
+    p.add_argument("--indoor", type=int, default=6, help="indoor family members")
+    p.add_argument("--outdoor", type=int, default=2, help="outdoor family members")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--root", default=None, help="where family scenes are rendered (default: the synthetic root)")
+    p.add_argument("--no-progress", action="store_true")
+    return p
+
+
+def main(argv=None) -> Path:
+    """``python -m rgsiam pretrain``: pretrain and write the weights with their recipe and checksum."""
+    args = build_parser().parse_args(argv)
+    return run(args, argv)
+
+
+def run(args: argparse.Namespace, argv=None) -> Path:
+    """Run the pretraining an argparse ``Namespace`` of :func:`build_parser` describes (for the CLI)."""
+    from .data.family import family
+
+    if args.threads is not None:
+        torch.set_num_threads(args.threads)
+    res = pretrain(family(args.indoor, args.outdoor), steps=args.steps, batch_size=args.batch_size, lr=args.lr,
+                   objective=args.objective, seed=args.seed, root=args.root, progress=not args.no_progress)
+    argv = sys.argv[1:] if argv is None else list(argv)
+    recipe = "python -m rgsiam pretrain " + " ".join(a for a in argv)
+    out = save_weights(res, args.out, recipe.strip())
+    print(f"wrote {out} ({res['seconds']:.0f} s, final loss {sum(res['losses'][-50:]) / min(50, len(res['losses'])):.3f})")
+    return out
+
+
+if __name__ == "__main__":
+    main()

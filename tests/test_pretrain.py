@@ -1,0 +1,144 @@
+"""Pretraining family, pretraining, the shipped weights and their checksum, frozen stem and feature cache."""
+
+import json
+import shutil
+
+import numpy as np
+import pytest
+import torch
+
+from rgsiam import weights as W
+from rgsiam.data import SyntheticScene
+from rgsiam.data.family import FamilyScene, family
+from rgsiam.features import CropFeatureCache, FrozenStem, crop_images, pair_forward, resized_bank
+from rgsiam.model import CompactCNN, SiameseNet
+from rgsiam.pretrain import FamilyBank, pretrain, save_weights
+
+SMALL = dict(width=48, height=36, frames=6, sequences=2, texture_size=64)
+
+
+@pytest.fixture(scope="module")
+def small_family(tmp_path_factory):
+    root = tmp_path_factory.mktemp("family")
+    members = [FamilyScene("indoor", 0, **SMALL), FamilyScene("outdoor", 1, **dict(SMALL, height=27))]
+    for m in members:
+        m.ensure(root)
+    return root, members
+
+
+def test_family_members_are_deterministic_and_distinct(small_family, tmp_path):
+    root, (indoor, outdoor) = small_family
+    again = FamilyScene("indoor", 0, **SMALL).ensure(tmp_path)
+    a, b = root / indoor.name / "seq-01", again / "seq-01"
+    assert sorted(p.name for p in a.iterdir()) == sorted(p.name for p in b.iterdir())
+    assert all((a / p.name).read_bytes() == (b / p.name).read_bytes() for p in a.iterdir())
+    # other members and the evaluation scenes have other layouts and other camera paths
+    other = FamilyScene("indoor", 1, **SMALL)
+    (C0, _), (C1, _) = indoor.trajectories()[0], other.trajectories()[0]
+    assert indoor._world[0].lo.shape != other._world[0].lo.shape or not torch.equal(indoor._world[0].lo, other._world[0].lo)
+    ev = SyntheticScene("indoor", "cpu", **SMALL, test_sequences=[2])
+    (Ce, _) = ev.trajectories()[0]
+    assert not np.allclose(C0, Ce) and not np.allclose(C0, C1)
+    assert not torch.equal(indoor._world[0].lo[:2], ev._world[0].lo[:2])
+    assert indoor.name.startswith("family-indoor-000-") and outdoor.name.startswith("family-outdoor-001-")
+    assert json.loads((root / indoor.name / "scene.json").read_text())["generator"] == "rgsiam.data.family"
+    assert len(family(3, 1)) == 4
+    with pytest.raises(ValueError, match="index"):
+        FamilyScene("indoor", -1)
+
+
+def test_pretrain_two_steps_bit_identical(small_family):
+    root, members = small_family
+    torch.set_num_threads(1)
+    data = FamilyBank(members, resize=36, root=root)
+    runs = [pretrain(data=data, steps=2, batch_size=8, image_size=32, resize=36, progress=False) for _ in range(2)]
+    a, b = (r["state_dict"] for r in runs)
+    assert a.keys() == CompactCNN().state_dict().keys()
+    assert all(torch.equal(a[k], b[k]) for k in a)
+    assert runs[0]["losses"] == runs[1]["losses"] and len(runs[0]["losses"]) == 2
+    moved = pretrain(data=data, steps=2, batch_size=8, image_size=32, resize=36, progress=False, seed=1)
+    assert not torch.equal(moved["state_dict"]["features.0.weight"], a["features.0.weight"])
+    rel = pretrain(data=data, steps=2, batch_size=8, image_size=32, resize=36, progress=False, objective="relative")
+    assert np.isfinite(rel["losses"]).all()
+
+
+def test_shipped_weights_checksum_and_recipe():
+    path = W.shipped_path("compact")
+    meta = json.loads(path.with_suffix(".json").read_text())
+    assert W.sha256_of(path) == meta["sha256"]
+    assert meta["recipe"].startswith("python -m rgsiam pretrain")
+    assert path.stat().st_size <= 8 * 2**20
+    assert set(W.load_shipped("compact")) == set(CompactCNN().state_dict())
+
+
+def test_pretrained_compact_loads_exactly_the_shipped_tensors():
+    state = W.load_shipped("compact")
+    net = SiameseNet(backbone="compact", pretrained=True)
+    got = net.backbone.state_dict()
+    assert got.keys() == state.keys() and all(torch.equal(got[k], state[k]) for k in state)
+    fresh = SiameseNet(backbone="compact", pretrained=False).backbone.state_dict()
+    assert not torch.equal(fresh["features.0.weight"], state["features.0.weight"])
+
+
+def test_corrupted_weights_give_a_clear_error(tmp_path, monkeypatch):
+    src = W.shipped_path("compact")
+    for ext in (".pt", ".json"):
+        shutil.copy(src.with_suffix(ext), tmp_path / f"compact_pretrained{ext}")
+    bad = tmp_path / "compact_pretrained.pt"
+    data = bytearray(bad.read_bytes())
+    data[len(data) // 2] ^= 0xFF
+    bad.write_bytes(bytes(data))
+    with pytest.raises(W.WeightsChecksumError, match="corrupt or was replaced"):
+        W.load_shipped(path=bad)
+    monkeypatch.setattr(W, "HERE", tmp_path)
+    with pytest.raises(W.WeightsChecksumError, match="sha256"):
+        SiameseNet(backbone="compact", pretrained=True)
+    (tmp_path / "compact_pretrained.json").unlink()
+    with pytest.raises(W.WeightsChecksumError, match="cannot read the checksum"):
+        W.load_shipped(path=bad)
+
+
+def test_save_weights_round_trip(tmp_path):
+    res = dict(state_dict=CompactCNN().state_dict(), losses=[1.0, 0.5], objective="pose", steps=2, batch_size=8,
+               lr=1e-3, seed=0, members=["m"], seconds=0.1)
+    path = save_weights(res, tmp_path / "w.pt", "python -m rgsiam pretrain --steps 2")
+    state = W.load_shipped(path=path)
+    assert all(torch.equal(state[k], res["state_dict"][k]) for k in state)
+
+
+def test_frozen_stem_and_pair_forward_match_the_model():
+    torch.manual_seed(0)
+    model = SiameseNet(backbone="compact", hidden=32)
+    stem = FrozenStem(model.backbone, 2)
+    assert all(not p.requires_grad for p in model.backbone.features[:6].parameters())
+    assert all(p.requires_grad for p in model.backbone.features[6:].parameters())
+    stem.train(model)
+    assert model.training and not model.backbone.features[1].training and model.backbone.features[7].training
+    model.eval()
+    a, b = torch.randn(3, 3, 32, 32), torch.randn(3, 3, 32, 32)
+    want, got = model(a, b), pair_forward(model, stem, stem.stem(a), stem.stem(b))
+    for w, g in zip((want.cur.x, want.ref.q, want.cur.feat, want.x_rel, want.q_rel),
+                    (got.cur.x, got.ref.q, got.cur.feat, got.x_rel, got.q_rel)):
+        torch.testing.assert_close(g, w, rtol=1e-5, atol=1e-6)
+    with pytest.raises(ValueError, match="n_blocks"):
+        FrozenStem(model.backbone, 5)
+
+
+def test_crop_feature_cache_holds_the_stem_output_of_its_crops(small_family):
+    root, members = small_family
+    ds = members[0].dataset("train", root=root)
+    torch.manual_seed(0)
+    net = CompactCNN()
+    stem = FrozenStem(net, 1)
+    cache = CropFeatureCache(ds, stem, crops=3, size=32, resize=36, seed=4, dtype=torch.float32)
+    bank = resized_bank(ds, 36)
+    assert bank.shape == (len(ds), 3, 36, 48) and cache.feats.shape == (len(ds), 3, 32, 16, 16)
+    i, k = 2, 1
+    top, left = int(cache.top[i, k]), int(cache.left[i, k])
+    img = crop_images(bank, torch.tensor([i]), torch.tensor([top]), torch.tensor([left]), 32)
+    mean, std = torch.tensor([0.485, 0.456, 0.406]).view(3, 1, 1), torch.tensor([0.229, 0.224, 0.225]).view(3, 1, 1)
+    by_hand = (bank[i, :, top:top + 32, left:left + 32].float() / 255 - mean) / std
+    torch.testing.assert_close(img[0], by_hand)
+    torch.testing.assert_close(cache.feats[i, k], stem.stem(img)[0])
+    g = torch.Generator().manual_seed(0)
+    assert cache.sample(torch.tensor([0, 1]), g).shape == (2, 32, 16, 16)
