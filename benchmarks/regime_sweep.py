@@ -161,7 +161,7 @@ def train(a):
     res["alpha_star"] = alpha_star(model, stem, cache, train_eval, pairs, cfg.alpha) if cache is not None else None
     res["total_seconds"] = round(time.perf_counter() - t0, 1)
     res["total_cpu_seconds"] = round(time.process_time() - c0, 1)
-    return res, hist
+    return res, hist, model
 
 
 @torch.no_grad()
@@ -196,14 +196,18 @@ def main(argv=None):
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--out", default=str(ROOT / "benchmarks" / "regime_runs"))
     ap.add_argument("--quiet", action="store_true")
+    ap.add_argument("--save", default=None, help="write the final model's state dict here")
     a = ap.parse_args(argv)
     torch.set_num_threads(a.threads)
     a.load_start = list(os.getloadavg())
     if a.crops and not a.freeze:
         ap.error("--crops needs --freeze >= 1 (only a frozen stem's output can be cached)")
-    res, hist = train(a)
+    res, hist, model = train(a)
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
+    if a.save:
+        Path(a.save).parent.mkdir(parents=True, exist_ok=True)
+        torch.save(model.state_dict(), a.save)
     (out / f"{a.name}.json").write_text(json.dumps(res, indent=1) + "\n")
     print(json.dumps({k: res[k] for k in ("train_seconds", "train_cpu_seconds", "total_seconds", "total_cpu_seconds", "train", "val", "hinge_any_share")}
                      | ({"test": res["test"]} if "test" in res else {}) | {"curve": [(c["epoch"], round(c["val_pos"], 3)) for c in res["curve"]]}))
