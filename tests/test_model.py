@@ -124,8 +124,8 @@ def test_pretrained_offline_gives_clear_message(monkeypatch, tmp_path):
     monkeypatch.setattr(torch.hub, "download_url_to_file", no_network)
     with pytest.raises(RuntimeError, match=r"resnet18.*(Download|download).*weights_path"):
         SiameseNet("resnet18", pretrained=True)
-    with pytest.raises(ValueError, match="compact"):
-        SiameseNet("compact", pretrained=True)
+    # the compact backbone's pretrained weights ship with the package: no network needed
+    SiameseNet("compact", pretrained=True)
 
 
 def test_bad_inputs():
