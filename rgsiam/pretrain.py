@@ -16,8 +16,8 @@ rooms and streets weigh alike; orientation as a unit quaternion, sign-invariant)
 * the alternative, relative pose between two views of one sequence (``objective="relative"``: a shared head on
   the pair's features predicts the translation in the reference camera's frame and the relative rotation) is
   scene-agnostic but is mostly solvable from low-level image motion between nearby frames, which an absolute
-  localiser does not need. Both are implemented; benchmarks/regime_sweep.py compares them by the validation
-  error of G fine-tuned from each.
+  localiser does not need. Both are implemented, so that the choice can be tested: pretrain with
+  ``--objective relative --out <file>`` and fine-tune from it with ``benchmarks/regime_sweep.py --init <file>``.
 
 Deterministic: the crops, batches and initial weights come from ``seed`` alone; on one thread the weights are
 bit-identical between runs (tests/test_pretrain.py).
