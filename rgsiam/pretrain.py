@@ -236,6 +236,8 @@ def run(args: argparse.Namespace, argv=None) -> Path:
     res = pretrain(family(args.indoor, args.outdoor), steps=args.steps, batch_size=args.batch_size, lr=args.lr,
                    objective=args.objective, seed=args.seed, root=args.root, progress=not args.no_progress)
     argv = sys.argv[1:] if argv is None else list(argv)
+    if argv[:1] == ["pretrain"]:  # called from `python -m rgsiam pretrain ...`
+        argv = argv[1:]
     recipe = "python -m rgsiam pretrain " + " ".join(a for a in argv)
     out = save_weights(res, args.out, recipe.strip())
     print(f"wrote {out} ({res['seconds']:.0f} s, final loss {sum(res['losses'][-50:]) / min(50, len(res['losses'])):.3f})")
