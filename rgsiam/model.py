@@ -100,8 +100,10 @@ def build_backbone(name: str = "resnet50", pretrained: bool = False,
 
     Args:
         name: one of :data:`BACKBONES`.
-        pretrained: ask torchvision for ImageNet weights (downloaded once into ``$TORCH_HOME``); offline this
-            raises a ``RuntimeError`` saying where to get the file.
+        pretrained: for a ResNet, ask torchvision for ImageNet weights (downloaded once into ``$TORCH_HOME``);
+            offline this raises a ``RuntimeError`` saying where to get the file. For ``"compact"``, load the
+            weights shipped in ``rgsiam/weights`` (pretrained on the rendered family by :mod:`rgsiam.pretrain`),
+            checksum verified; nothing is downloaded.
         weights_path: a local state dict to load instead (a torchvision ResNet state dict, optionally under a
             ``state_dict`` key; ``module.`` prefixes are stripped and ``fc.*`` classifier entries ignored).
 
@@ -111,10 +113,12 @@ def build_backbone(name: str = "resnet50", pretrained: bool = False,
     if name not in BACKBONES:
         raise ValueError(f"backbone must be one of {BACKBONES}, got {name!r}")
     if name == "compact":
-        if pretrained:
-            raise ValueError("the compact backbone has no ImageNet weights; use pretrained=False")
         net = CompactCNN()
         dim = net.out_dim
+        if pretrained and weights_path is None:  # the shipped weights, pretrained on rendered scenes
+            from .weights import load_shipped
+
+            net.load_state_dict(load_shipped("compact"))
     else:
         import torchvision
 
