@@ -177,36 +177,43 @@ def gist(images: Tensor, size: int = 128, orientations: tuple[int, ...] = ORIENT
     plan = [(ids, transposed, R.to(x.device), Gs.to(x.device))
             for ids, transposed, R, Gs in _plan(n, orientations, _PRUNE_TOL)]
     P = _block_weights(size, blocks).to(x.device)  # (blocks, size)
-    inner = slice(boundary, boundary + size)
+    buffers: dict = {}
     nf = sum(orientations)
-    out, buffers = [], {}
-    for part in x.split(chunk):
-        b = part.shape[0]
-        spec = torch.fft.fft2(_pad_symmetric(prefilter(part, fc), boundary, boundary))  # (b, ky, kx) complex
-        spec_t = None
-        v = torch.empty(b, nf, blocks, blocks, device=x.device)
-        for gi, (ids, transposed, R, Gs) in enumerate(plan):
-            if transposed and spec_t is None:
-                spec_t = spec.transpose(-1, -2).contiguous()  # (b, kx, ky)
-            S = spec_t if transposed else spec
-            nk, k = R.shape
-            # the filter's non-zero lines of the spectrum only, times the filter: (b, F, k, n)
-            Y = S.index_select(1, R.reshape(-1)).view(b, nk, k, n)
-            Y = torch.view_as_complex(torch.view_as_real(Y) * Gs)
-            Z = torch.fft.ifft(Y, dim=-1)[..., inner]  # first pass, cropped: (b, F, k, size)
-            # second pass along the pruned axis: the kept lines in a zero buffer (reused: the same places are
-            # overwritten every time, the others stay zero)
-            if (gi, b) not in buffers:
-                buffers[(gi, b)] = Z.new_zeros(b, nk, size, n)
-            full = buffers[(gi, b)]
-            full.scatter_(-1, R[None, :, None, :].expand(b, nk, size, k), Z.transpose(-1, -2))
-            r = torch.view_as_real(torch.fft.ifft(full, dim=-1)[..., inner])
-            mag = torch.addcmul(r[..., 0] * r[..., 0], r[..., 1], r[..., 1]).sqrt_()  # |response|
-            blk = P @ mag @ P.T  # (b, F, block of the first axis, block of the second)
-            # transposed: axes (y, x), i.e. (row, column); otherwise (x, y)
-            v[:, ids] = blk if not transposed else blk.transpose(-1, -2)
-        out.append(v.reshape(b, -1))  # per filter, blocks column-major (row block fastest), as MATLAB's
+    out = [_gist_chunk(part, plan, P, nf, fc, boundary, buffers) for part in x.split(chunk)]
     return torch.cat(out)
+
+
+def _gist_chunk(part: Tensor, plan: list, P: Tensor, nf: int, fc: float, boundary: int, buffers: dict) -> Tensor:
+    """GIST of one chunk ``(b, size, size)`` of grey squares: whiten, pad, then per group of Gabor filters filter
+    the kept spectrum lines in two 1-D inverse FFT passes and average ``|response|`` over the block grid ``P``
+    ``(blocks, size)``. ``nf`` filters in all; ``buffers`` keeps the zero-filled second-pass buffers between
+    chunks. Returns ``(b, nf * blocks^2)``, per filter the blocks column-major (row block fastest), as MATLAB's."""
+    b, size, blocks = part.shape[0], part.shape[-1], P.shape[0]
+    n, inner = size + 2 * boundary, slice(boundary, boundary + size)
+    spec = torch.fft.fft2(_pad_symmetric(prefilter(part, fc), boundary, boundary))  # (b, ky, kx) complex
+    spec_t = None
+    v = torch.empty(b, nf, blocks, blocks, device=part.device)
+    for gi, (ids, transposed, R, Gs) in enumerate(plan):
+        if transposed and spec_t is None:
+            spec_t = spec.transpose(-1, -2).contiguous()  # (b, kx, ky)
+        S = spec_t if transposed else spec
+        nk, k = R.shape
+        # the filter's non-zero lines of the spectrum only, times the filter: (b, F, k, n)
+        Y = S.index_select(1, R.reshape(-1)).view(b, nk, k, n)
+        Y = torch.view_as_complex(torch.view_as_real(Y) * Gs)
+        Z = torch.fft.ifft(Y, dim=-1)[..., inner]  # first pass, cropped: (b, F, k, size)
+        # second pass along the pruned axis: the kept lines in a zero buffer (reused: the same places are
+        # overwritten every time, the others stay zero)
+        if (gi, b) not in buffers:
+            buffers[(gi, b)] = Z.new_zeros(b, nk, size, n)
+        full = buffers[(gi, b)]
+        full.scatter_(-1, R[None, :, None, :].expand(b, nk, size, k), Z.transpose(-1, -2))
+        r = torch.view_as_real(torch.fft.ifft(full, dim=-1)[..., inner])
+        mag = torch.addcmul(r[..., 0] * r[..., 0], r[..., 1], r[..., 1]).sqrt_()  # |response|
+        blk = P @ mag @ P.T  # (b, F, block of the first axis, block of the second)
+        # transposed: axes (y, x), i.e. (row, column); otherwise (x, y)
+        v[:, ids] = blk if not transposed else blk.transpose(-1, -2)
+    return v.reshape(b, -1)
 
 
 _PRUNE_TOL = 1e-6  # spectrum lines where a filter stays below this fraction of its peak are skipped

@@ -46,8 +46,32 @@ def _cardboard(size, seed):
 def build_indoor(p: dict, aliasing: str, seed: int):
     """Room ``p["room"]`` = (W, D, H) metres with a table, cabinets, a sideboard, posters, boxes, a rug."""
     _check_aliasing(aliasing)
-    S, ts = p["texture_size"], 0  # textures do not depend on the seed (the same room, other captures)
     W, D, H = p["room"]
+    at, T, walls, posters, fronts, floor_boxes = _indoor_textures(p["texture_size"], aliasing)
+    b = BoxBuilder()
+    wall_scale = 1.2
+    b.add("room", (0, 0, 0), (W, D, H), T["plaster"], wall_scale, faces={
+        "-y": (T[walls[0]], wall_scale, 1.0), "+y": (T[walls[1]], wall_scale, 1.0),
+        "-x": (T[walls[2]], wall_scale, 1.0), "+x": (T[walls[3]], wall_scale, 1.0),
+        "-z": (T["floor"], 1.5, 1.0), "+z": (T["ceiling"], 2.0, 1.0)}, shell=True)
+    cx, cy = W / 2, D / 2
+    _add_indoor_objects(b, _indoor_objects(W, D, H, T, posters, fronts, floor_boxes, aliasing), W, D, aliasing)
+    light = Lighting(ambient=0.45, lights=torch.tensor([[W * 0.3, cy, H - 0.2, 0.55], [W * 0.7, cy, H - 0.2, 0.55]]),
+                     radius=2.5, fog=p.get("fog", 0.0))
+    m, o, g = p["wall_margin"], p["orbit_margin"], p["look_spread"]
+    # the camera walks around the table (kept out of the table's footprint grown by ``orbit_margin``) and looks
+    # at a gaze target near the table, like the hand-held sweeps around a desk of 7-Scenes
+    keep_out = (np.array([cx - 0.6 - o, cy - 0.4 - o, -1.0]), np.array([cx + 0.6 + o, cy + 0.4 + o, 9.0]))
+    free = (np.array([m, m, p["eye_height"][0]]), np.array([W - m, D - m, p["eye_height"][1]]), keep_out)
+    look = (np.array([cx - 0.6 - g, cy - 0.4 - g, p["look_height"][0]]),
+            np.array([cx + 0.6 + g, cy + 0.4 + g, p["look_height"][1]]))
+    return b.build(), at, light, free, look
+
+
+def _indoor_textures(S: int, aliasing: str):
+    """The room's texture atlas ``(at, T)`` and, per aliasing level, the wall, poster, cabinet-front and floor-box
+    texture names. Textures do not depend on the seed (the same room, other captures)."""
+    ts = 0
     at = TextureAtlas(S)
     T = {
         "wood": at.add("wood", wood(S, ts + 1)),
@@ -77,13 +101,13 @@ def build_indoor(p: dict, aliasing: str, seed: int):
     same = aliasing in ("medium", "high")
     fronts = ["tiles", "tiles"] if same else ["tiles", "camera"]
     floor_boxes = ["cardboard", "cardboard"] if same else ["cardboard", "gravel"]
-    b = BoxBuilder()
-    wall_scale = 1.2
-    b.add("room", (0, 0, 0), (W, D, H), T["plaster"], wall_scale, faces={
-        "-y": (T[walls[0]], wall_scale, 1.0), "+y": (T[walls[1]], wall_scale, 1.0),
-        "-x": (T[walls[2]], wall_scale, 1.0), "+x": (T[walls[3]], wall_scale, 1.0),
-        "-z": (T["floor"], 1.5, 1.0), "+z": (T["ceiling"], 2.0, 1.0)}, shell=True)
-    objs = []  # (name, lo, hi, tex, scale, faces, twin) ; twin: add a 180-degree copy when aliasing == "high"
+    return at, T, walls, posters, fronts, floor_boxes
+
+
+def _indoor_objects(W, D, H, T, posters, fronts, floor_boxes, aliasing) -> list:
+    """The furniture as ``(name, lo, hi, tex, scale, faces, twin)`` rows; ``twin``: add a 180-degree copy when
+    aliasing is "high"."""
+    objs = []
 
     def obj(name, lo, hi, tex, scale=1.0, faces=None, twin=False):
         objs.append((name, lo, hi, tex, scale, faces, twin))
@@ -115,30 +139,47 @@ def build_indoor(p: dict, aliasing: str, seed: int):
     if aliasing == "high":  # the one landmark that breaks the symmetry
         obj("landmark", (W - 1.2, 0.0, 1.3), (W - 0.9, th, 1.7), T["wood_dark"], 1.0,
             faces={"+y": (T["rocket"], 0.0, 1.0)})
+    return objs
+
+
+def _add_indoor_objects(b, objs: list, W: float, D: float, aliasing: str) -> None:
+    """Add the furniture rows to the box builder, each twin rotated 180 degrees about the room's centre."""
     swap = {"-x": "+x", "+x": "-x", "-y": "+y", "+y": "-y", "-z": "-z", "+z": "+z"}
     for name, lo, hi, tex, scale, faces, twin in objs:
         b.add(name, lo, hi, tex, scale, faces=faces)
         if twin and aliasing == "high":
             b.add(name + "_twin", (W - hi[0], D - hi[1], lo[2]), (W - lo[0], D - lo[1], hi[2]), tex, scale,
                   faces={swap[k]: v for k, v in (faces or {}).items()})
-    light = Lighting(ambient=0.45, lights=torch.tensor([[W * 0.3, cy, H - 0.2, 0.55], [W * 0.7, cy, H - 0.2, 0.55]]),
-                     radius=2.5, fog=p.get("fog", 0.0))
-    m, o, g = p["wall_margin"], p["orbit_margin"], p["look_spread"]
-    # the camera walks around the table (kept out of the table's footprint grown by ``orbit_margin``) and looks
-    # at a gaze target near the table, like the hand-held sweeps around a desk of 7-Scenes
-    keep_out = (np.array([cx - 0.6 - o, cy - 0.4 - o, -1.0]), np.array([cx + 0.6 + o, cy + 0.4 + o, 9.0]))
-    free = (np.array([m, m, p["eye_height"][0]]), np.array([W - m, D - m, p["eye_height"][1]]), keep_out)
-    look = (np.array([cx - 0.6 - g, cy - 0.4 - g, p["look_height"][0]]),
-            np.array([cx + 0.6 + g, cy + 0.4 + g, p["look_height"][1]]))
-    return b.build(), at, light, free, look
 
 
 def build_outdoor(p: dict, aliasing: str, seed: int):
     """A street along ``x`` from 0 to ``p["street_length"]``, building fronts at ``y = +-p["half_width"]``."""
     _check_aliasing(aliasing)
-    S, ts = p["texture_size"], 0  # textures do not depend on the seed; building sizes do
     L, hw = p["street_length"], p["half_width"]
-    rng = np.random.RandomState(seed + 17)
+    rng = np.random.RandomState(seed + 17)  # building sizes depend on the seed; textures do not
+    at, T, design_tex, signs = _outdoor_textures(p["texture_size"])
+    b = BoxBuilder()
+    b.add("ground", (-40, -40, -0.1), (L + 40, 40, 0.0), T["asphalt"], 3.0)
+    for side in (-1, 1):
+        y0, y1 = sorted((side * (hw - 2.0), side * hw))
+        b.add(f"sidewalk{side:+d}", (-5, y0, 0.0), (L + 5, y1, 0.15), T["pavement"], 2.0)
+    _add_buildings(b, rng, L, hw, aliasing, design_tex, signs, T)
+    # distinct street ends: a tall "church" at x < 0 and a park with a low wall at x > L
+    church_wall, church_module = design_tex(0)
+    b.add("church", (-25, -12, 0), (-8, 12, 24), church_wall, 3.0,
+          faces={"+x": (church_module, (6.0, 8.0), (0.9, 0.9, 1.0))})
+    b.add("park_wall", (L + 12, -20, 0), (L + 13, 20, 1.2), design_tex(3)[0], 2.0)
+    b.add("park", (L + 6, -20, 0.0), (L + 12, 20, 0.02), T["grass"], 2.0)
+    b.add("rocket_sign", (L + 11.9, -2, 1.2), (L + 12, 2, 4.2), T["roof"], 1.0, faces={"-x": (T["rocket"], 0.0, 1.0)})
+    light = Lighting(ambient=0.5, sun=torch.tensor([0.4, -0.6, 0.7]), sun_intensity=0.6, fog=p.get("fog", 120.0))
+    free = (np.array([3.0, -(hw - 1.5), p["eye_height"][0]]), np.array([L - 3.0, hw - 1.5, p["eye_height"][1]]))
+    return b.build(), at, light, free, None
+
+
+def _outdoor_textures(S: int):
+    """The street's atlas ``(at, T)``, ``design_tex(i)`` (facade design ``i``'s wall and window-module
+    textures, added to the atlas on first use) and the sign photographs."""
+    ts = 0
     at = TextureAtlas(S)
     T = {"asphalt": at.add("asphalt", photo("gravel", S, tint=(0.45, 0.45, 0.48))),
          "pavement": at.add("pavement", tiles(S, 4, ts + 3, c1=(0.7, 0.68, 0.64), c2=(0.6, 0.58, 0.55))),
@@ -164,11 +205,13 @@ def build_outdoor(p: dict, aliasing: str, seed: int):
 
     for s in signs:
         T[s] = at.add(s, photo(s, S))
-    b = BoxBuilder()
-    b.add("ground", (-40, -40, -0.1), (L + 40, 40, 0.0), T["asphalt"], 3.0)
-    for side in (-1, 1):
-        y0, y1 = sorted((side * (hw - 2.0), side * hw))
-        b.add(f"sidewalk{side:+d}", (-5, y0, 0.0), (L + 5, y1, 0.15), T["pavement"], 2.0)
+    return at, T, design_tex, signs
+
+
+def _add_buildings(b, rng, L: float, hw: float, aliasing: str, design_tex, signs: list, T: dict) -> None:
+    """Both rows of buildings along the street: sizes drawn from ``rng``, facade designs and signs repeated as
+    the aliasing level says ("high": one design everywhere; "medium": two; "low": one duplicate; "none": all
+    distinct)."""
     k = 0
     for side in (-1, 1):
         x = -5.0
@@ -195,16 +238,6 @@ def build_outdoor(p: dict, aliasing: str, seed: int):
                       faces={front: (T[sign], 0.0, 1.0)})
             x += w
             k += 1
-    # distinct street ends: a tall "church" at x < 0 and a park with a low wall at x > L
-    church_wall, church_module = design_tex(0)
-    b.add("church", (-25, -12, 0), (-8, 12, 24), church_wall, 3.0,
-          faces={"+x": (church_module, (6.0, 8.0), (0.9, 0.9, 1.0))})
-    b.add("park_wall", (L + 12, -20, 0), (L + 13, 20, 1.2), design_tex(3)[0], 2.0)
-    b.add("park", (L + 6, -20, 0.0), (L + 12, 20, 0.02), T["grass"], 2.0)
-    b.add("rocket_sign", (L + 11.9, -2, 1.2), (L + 12, 2, 4.2), T["roof"], 1.0, faces={"-x": (T["rocket"], 0.0, 1.0)})
-    light = Lighting(ambient=0.5, sun=torch.tensor([0.4, -0.6, 0.7]), sun_intensity=0.6, fog=p.get("fog", 120.0))
-    free = (np.array([3.0, -(hw - 1.5), p["eye_height"][0]]), np.array([L - 3.0, hw - 1.5, p["eye_height"][1]]))
-    return b.build(), at, light, free, None
 
 
 def _ar(rng, n, std, rho, dim=1):
