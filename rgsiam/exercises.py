@@ -334,7 +334,7 @@ def _check_02_1(answer: Any) -> Optional[str]:
 
 
 @register("02.2", "02_datasets_and_pairs", "value",
-          "A Cambridge row stores W P Q R = 0.5 0.5 0.5 0.5: the camera-to-world quaternion (w, x, y, z)?")
+          "A Cambridge row stores W P Q R = 0.5 0.5 0.5 0.5 (world-to-camera): the q (w, x, y, z) Cambridge returns?")
 def _check_02_2(answer: Any) -> Optional[str]:
     import torch
 
@@ -624,7 +624,7 @@ def _check_05_3(answer: Any) -> Optional[str]:
 
 
 @register("05.4", "05_relative_pose_loss", "implement",
-          "Write relative_pose(x, q, x_ref, q_ref) -> (x_rel, q_rel): eqs. e:rel_pos and e:rel_ort.")
+          "Write relative_pose(x, q, x_ref, q_ref) -> (x_rel, q_rel): eqs. e:rel_pos and e:rel_ort, q_rel on w >= 0.")
 def _check_05_4(fn: Any) -> Optional[str]:
     import torch
 
@@ -633,7 +633,7 @@ def _check_05_4(fn: Any) -> Optional[str]:
     if not callable(fn):
         return "the answer is a function: def relative_pose(x, q, x_ref, q_ref): ... returning (x_rel, q_rel)"
     q, q_ref = _rand_quats(7, 57), _rand_quats(7, 58)
-    q_ref[-1] = -q[-1]  # antipodal pair: q_rel is -identity, not moved to the hemisphere
+    q_ref[-1] = -q[-1]  # antipodal pair: the product is -identity, which the hemisphere w >= 0 makes identity
     g = torch.Generator().manual_seed(57)
     x, x_ref = torch.randn(len(q), 3, generator=g, dtype=torch.float64), torch.randn(len(q), 3, generator=g, dtype=torch.float64)
     rx, rq = G.relative_pose(x, q, x_ref, q_ref)
@@ -650,14 +650,18 @@ def _check_05_4(fn: Any) -> Optional[str]:
             return "that is conj(q) * q_ref, the inverse: eq. e:rel_ort conjugates the reference"
         if torch.allclose(oq, G.qmul(q_ref, q), atol=1e-9):
             return "the conjugate of q_ref is missing: eq. e:rel_ort is conj(q_ref) * q"
-        if torch.allclose(oq, G.qhemisphere(rq), atol=1e-9):
-            return "q_rel was moved to the hemisphere w >= 0: keep the product exactly as eq. e:rel_ort gives it"
+        if torch.allclose(oq, G.qmul(G.qconj(q_ref), q), atol=1e-9):
+            return "the right product, but put q_rel on the hemisphere w >= 0 (G.qhemisphere), like every label"
         return "q_rel is wrong: eq. e:rel_ort is the Hamilton product conj(q_ref) * q"
     return _gradcheck(lambda a, b, c, d: torch.cat(fn(a, b, c, d), -1), (x[:3], q[:3], x_ref[:3], q_ref[:3]))
 
 
+_SIGN_HINT = ("q and -q are one rotation, and q_rel_hat, q_rel can lie on opposite sides of w = 0 (rotations near "
+              "180°): take min(||q_rel_hat - q_rel||, ||q_rel_hat + q_rel||) (G.quat_distance)")
+
+
 @register("05.5", "05_relative_pose_loss", "implement",
-          "Write rel_loss(x_pred, q_pred, x_ref_pred, q_ref_pred, x_rel, q_rel) -> (L_Cx, L_Cq) (RelLoss).")
+          "Write rel_loss(x_pred, q_pred, x_ref_pred, q_ref_pred, x_rel, q_rel) -> (L_Cx, L_Cq) (RelLoss, sign-invariant).")
 def _check_05_5(fn: Any) -> Optional[str]:
     import torch
 
@@ -688,7 +692,11 @@ def _check_05_5(fn: Any) -> Optional[str]:
         un = G.qnormalize
         if torch.allclose(lq, (G.qmul(un(qp), G.qconj(un(qrp))) - q_rel).norm(dim=-1).mean(), atol=1e-8):
             return "q_pred * conj(q_ref_pred) is the wrong order: eq. e:rel_ort is conj(q_ref) * q"
-        return "L_Cq is wrong: the mean of ||conj(q_ref_hat) q_hat - q_rel|| with normalised predictions"
+        _, literal = G.relative_pose(xp, un(qp), xrp, un(qrp))
+        if torch.allclose(lq, (literal - q_rel).norm(dim=-1).mean(), atol=1e-8):
+            return _SIGN_HINT
+        return ("L_Cq is wrong: the mean of min(||q_rel_hat - q_rel||, ||q_rel_hat + q_rel||), q_rel_hat = "
+                "conj(q_ref_hat) q_hat of the normalised predictions")
     return _gradcheck(lambda a, b, c, d: torch.stack(fn(a, b, c, d, x_rel[:3], q_rel[:3])),
                       (xp[:3], qp[:3], xrp[:3], qrp[:3]))
 

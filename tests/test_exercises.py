@@ -224,7 +224,7 @@ def test_global_loss_accepts(capsys):
     (lambda x, q, xr, qr: (x - xr, G.qmul(qr, q)), "conjugate of q_ref is missing"),
     (lambda x, q, xr, qr: (x - xr, G.qmul(G.qconj(q), qr)), "inverse"),
     (lambda x, q, xr, qr: (xr - x, G.qmul(G.qconj(qr), q)), "wrong sign"),
-    (lambda x, q, xr, qr: (x - xr, G.qhemisphere(G.qmul(G.qconj(qr), q))), "hemisphere"),
+    (lambda x, q, xr, qr: (x - xr, G.qmul(G.qconj(qr), q)), "hemisphere"),  # the product kept off w >= 0
     (lambda x, q, xr, qr: (torch.zeros_like(x), torch.zeros_like(q)), "x_rel is wrong"),
 ])
 def test_relative_pose_rejects(capsys, fn, word):
@@ -249,6 +249,8 @@ def _rel(xp, qp, xrp, qrp, norm=True, order=False):
      "wrong order"),
     (lambda xp, qp, xrp, qrp, xr, qr: (_l2(xp - xrp, xr).sum(), _l2(_rel(xp, qp, xrp, qrp), qr).sum()), "summed"),
     (lambda xp, qp, xrp, qrp, xr, qr: (torch.zeros((), dtype=xp.dtype),) * 2, "L_Cx is wrong"),
+    (lambda xp, qp, xrp, qrp, xr, qr: (_l2(xp - xrp, xr).mean(),
+                                       _l2(G.qhemisphere(_rel(xp, qp, xrp, qrp)), qr).mean()), "q and -q"),
 ])
 def test_rel_loss_rejects(capsys, fn, word):
     ok, line = _line(capsys, "05.5", fn)
