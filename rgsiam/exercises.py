@@ -346,12 +346,12 @@ def _check_02_2(answer: Any) -> Optional[str]:
     if torch.allclose(a, ref, atol=1e-6):
         return None
     if torch.allclose(a, stored, atol=1e-6):
-        return "Cambridge stores the world-to-camera rotation: invert it (for a unit quaternion, the conjugate)"
+        return "that is the file's WPQR (world-to-camera): the loader conjugates it on read (camera-to-world)"
     if torch.allclose(a, -ref, atol=1e-6):
         return "the same rotation, but on the wrong hemisphere (w < 0): the datasets keep w >= 0"
     if torch.allclose(a, -stored, atol=1e-6):
         return "negating all four components gives the same rotation again: only the vector part changes sign"
-    return "invert the stored world-to-camera rotation; keep (w, x, y, z) order"
+    return "the loader returns the conjugate of the stored world-to-camera WPQR; keep (w, x, y, z) order"
 
 
 @register("02.3", "02_datasets_and_pairs", "value",
@@ -1303,7 +1303,7 @@ def _check_10_1(answer: Any) -> Optional[str]:
           "In the paper's tab:dataset_details, which dataset has its average Next / Random ratio closer to 1: "
           "'7-Scenes' or 'Cambridge'?")
 def _check_10_2(answer: Any) -> Optional[str]:
-    from .ablate import _PAPER_SCENES
+    from .suite import PAPER_SCENES
     from .evaluate import PAPER_RESULTS
 
     a = _late_text(answer)
@@ -1312,7 +1312,7 @@ def _check_10_2(answer: Any) -> Optional[str]:
     d = PAPER_RESULTS["tab:dataset_details"]
 
     def ratio(kind):
-        names = _PAPER_SCENES[kind]
+        names = PAPER_SCENES[kind]
         return sum(d["Next"][s] for s in names) / sum(d["Random"][s] for s in names)
 
     closer = "cambridge" if abs(1 - ratio("outdoor")) < abs(1 - ratio("indoor")) else "7scenes"
