@@ -1303,8 +1303,8 @@ def _check_10_1(answer: Any) -> Optional[str]:
           "In the paper's tab:dataset_details, which dataset has its average Next / Random ratio closer to 1: "
           "'7-Scenes' or 'Cambridge'?")
 def _check_10_2(answer: Any) -> Optional[str]:
-    from .suite import PAPER_SCENES
     from .evaluate import PAPER_RESULTS
+    from .suite import PAPER_SCENES
 
     a = _late_text(answer)
     if a not in ("7-scenes", "7scenes", "cambridge"):
