@@ -861,6 +861,7 @@ def _check_06_3(fn: Any) -> Optional[str]:
         x_pred = x_rel + 0.2 * torch.randn(5, 3, generator=g, dtype=torch.float64)
         q_pred = scale * (q_rel + 0.3 * torch.randn(5, 4, generator=g, dtype=torch.float64))  # raw, not unit
         x_pred[0], q_pred[0] = x_rel[0], scale * q_rel[0]  # an exact prediction: zero distances
+        q_pred[1] = -scale * q_rel[1]  # the same rotation with the other sign: zero in the sign-invariant L_Rq
         out = fn(x_pred, q_pred, x_rel, q_rel)
         if not isinstance(out, (tuple, list)) or len(out) != 2:
             return "return a pair (L_Rx, L_Rq)"
@@ -879,11 +880,13 @@ def _check_06_3(fn: Any) -> Optional[str]:
         if not torch.allclose(lq, rq, rtol=1e-6, atol=1e-9):
             return _late_first_match(float(lq), [
                 (0.0, "L_Rq is 0: compute ||q_rel - q_rel_pred / ||q_rel_pred|| || for each pair"),
+                (float(dq.mean()), "q and -q are one rotation: take the smaller of the distances to q_rel and "
+                                   "-q_rel for each pair (pair 1 is predicted with the other sign)"),
                 (float((q_rel - q_pred).norm(dim=1).mean()),
                  "normalise the predicted quaternion first: the RPRU outputs a raw 4-vector, not a unit quaternion"),
                 (float(dq.sum()), "L_Rq is summed over the batch; the module averages it (mean over pairs)"),
                 (float(dq.pow(2).mean()), "L_Rq uses the L2 norm itself, not its square"),
-            ]) or "L_Rq differs from mean_n ||q_rel - q_rel_pred/||q_rel_pred|| ||_2 on a random batch"
+            ]) or "L_Rq differs from mean_n min(||q_rel -+ q_rel_pred/||q_rel_pred|| ||_2) on a random batch"
     g = _late_gen(2)
     x_rel, q_rel = torch.randn(4, 3, generator=g, dtype=torch.float64), _late_unit_quats(4, g)
     x_pred = x_rel + torch.randn(4, 3, generator=g, dtype=torch.float64)

@@ -120,7 +120,13 @@ def _rr_zeros(xp, qp, x, q):
 
 
 def _rr_sqrt(xp, qp, x, q):  # right values, but NaN gradient where the prediction is exact
-    return ((x - xp) ** 2).sum(1).sqrt().mean(), ((q - G.qnormalize(qp)) ** 2).sum(1).sqrt().mean()
+    u = G.qnormalize(qp)
+    dq = torch.minimum(((q - u) ** 2).sum(1).sqrt(), ((q + u) ** 2).sum(1).sqrt())
+    return ((x - xp) ** 2).sum(1).sqrt().mean(), dq.mean()
+
+
+def _rr_literal(xp, qp, x, q):  # the letter of eq. direc_rel_ort_loss: not sign-invariant
+    return (x - xp).norm(dim=1).mean(), (q - G.qnormalize(qp)).norm(dim=1).mean()
 
 
 def _rr_numpy(xp, qp, x, q):  # right values through numpy: no gradient
@@ -131,6 +137,7 @@ def _rr_numpy(xp, qp, x, q):  # right values through numpy: no gradient
 @pytest.mark.parametrize("fn, words", [
     (_rr_unnormalised, ["normalise"]), (_rr_sum, ["summed"]), (_rr_squared, ["square"]),
     (_rr_swapped, ["swapped"]), (_rr_zeros, ["0"]), (_rr_sqrt, ["sqrt"]), (_rr_numpy, ["gradient"]),
+    (_rr_literal, ["-q_rel"]),
 ])
 def test_06_3_rejects_wrong_relative_regression_losses(capsys, fn, words):
     _wrong(capsys, "06.3", fn, *words)
