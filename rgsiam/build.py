@@ -1,6 +1,11 @@
-"""Everything a run is built from, made from its Config: datasets, network, loss and optimiser."""
+"""Everything a run is built from, made from its Config: datasets (train / validation / test), network, loss,
+optimiser and learning-rate schedule."""
 
 from __future__ import annotations
+
+import math
+from functools import partial
+from typing import Any, NamedTuple
 
 import torch
 from torch import nn
@@ -9,11 +14,40 @@ from .config import Config
 from .losses import RGSiamLoss
 from .model import SiameseNet
 
-__all__ = ["build_datasets", "build_model", "build_loss", "build_optimizer"]
+__all__ = ["Splits", "build_splits", "build_datasets", "validation_sequences", "build_model", "build_loss",
+           "build_optimizer", "build_scheduler"]
+
+
+class Splits(NamedTuple):
+    """The datasets of a run: ``train`` (the training part, train transform), ``val`` (the validation part, test
+    transform; ``None`` without validation), ``test`` (the official test split) and ``train_eval`` (the training
+    part again, with the test transform: the final model's training error). ``val_sequences`` names the
+    held-out training sequences (``()`` without validation)."""
+
+    train: Any
+    val: Any
+    test: Any
+    train_eval: Any
+    val_sequences: tuple[int, ...]
 
 
 def build_datasets(cfg: Config):
-    """``(train, test)`` base datasets (SevenScenes or Cambridge layout) with the preset's transforms.
+    """``(train, val, test)``: the training part of the official train split (train transform), the validation
+    part (its held-out sequences ``cfg.val_sequences``, test transform; ``None`` without validation) and the
+    official test split (test transform). See :func:`build_splits`."""
+    s = build_splits(cfg)
+    return s.train, s.val, s.test
+
+
+def build_splits(cfg: Config) -> Splits:
+    """The run's :class:`Splits`, with the preset's transforms.
+
+    The official ``train`` split is loaded twice (train and test transform; no image is read before it is
+    asked for) and the same whole sequences are held out of both (``rgsiam.data.holdout_sequences``), so the
+    training PairDataset sees no validation frame and validation never sees a training augmentation.
+    ``cfg.val_sequences``: ``None`` = ``rgsiam.data.default_validation`` (nothing for a scene with a single
+    training sequence), ``()`` = no validation. ``ValueError`` (one line) for a sequence that is not a training
+    sequence (a test sequence is named as such).
 
     ``synthetic`` renders the scene under ``cfg.root`` (default ``rgsiam.data.default_root()``) when missing;
     7-Scenes and Cambridge need ``cfg.root``, the folder holding the scene folders (``FileNotFoundError``
@@ -25,12 +59,31 @@ def build_datasets(cfg: Config):
     if cfg.data == "synthetic":
         scene = D.SyntheticScene(kind=cfg.scene, size=cfg.scene_size, **cfg.scene_params)
         scene.ensure(cfg.root)
-        return (scene.dataset("train", transform=t_train, cache=cfg.cache),
-                scene.dataset("test", transform=t_test, cache=cfg.cache))
-    check_root(cfg)
-    cls = D.SevenScenes if cfg.data == "7scenes" else D.Cambridge
-    return (cls(cfg.root, cfg.scene, "train", transform=t_train, cache=cfg.cache),
-            cls(cfg.root, cfg.scene, "test", transform=t_test, cache=cfg.cache))
+        load = lambda split, t: scene.dataset(split, transform=t, cache=cfg.cache)  # noqa: E731
+    else:
+        check_root(cfg)
+        cls = D.SevenScenes if cfg.data == "7scenes" else D.Cambridge
+        load = lambda split, t: cls(cfg.root, cfg.scene, split, transform=t, cache=cfg.cache)  # noqa: E731
+    train, train_eval, test = load("train", t_train), load("train", t_test), load("test", t_test)
+    seqs = validation_sequences(cfg, train)
+    if not seqs:
+        return Splits(train, None, test, train_eval, ())
+    train_part, _ = D.holdout_sequences(train, seqs)
+    eval_part, val_part = D.holdout_sequences(train_eval, seqs)
+    return Splits(train_part, val_part, test, eval_part, seqs)
+
+
+def validation_sequences(cfg: Config, train) -> tuple[int, ...]:
+    """The training sequences ``cfg.val_sequences`` holds out of ``train``: the dataset's default for ``None``
+    (``()`` when it has a single training sequence), ``()`` for no validation, else the named ones."""
+    if cfg.val_sequences is not None:
+        return tuple(cfg.val_sequences)
+    from . import data as D
+
+    try:
+        return tuple(D.default_validation(train))
+    except ValueError:  # a single training sequence: nothing to hold out
+        return ()
 
 
 def check_root(cfg: Config) -> None:
@@ -73,3 +126,23 @@ def build_optimizer(cfg: Config, model: nn.Module, loss_fn: nn.Module) -> torch.
     ]
     dev = next(model.parameters()).device.type
     return torch.optim.Adam(groups, lr=cfg.lr, betas=tuple(cfg.betas), fused=dev in ("cpu", "cuda"))
+
+
+def build_scheduler(cfg: Config, optimizer: torch.optim.Optimizer, total_steps: int):
+    """The learning-rate schedule of ``cfg.schedule``, stepped once per optimiser step; ``None`` for "constant".
+
+    "cosine": ``lr_k = lr * (1 + cos(pi * k / total_steps)) / 2`` for optimiser step k = 0, 1, ..., from ``lr``
+    to 0 at ``total_steps`` (``cfg.epochs`` epochs; ``max_steps`` stops a run early without compressing the
+    schedule, so a cut run is the beginning of the full one). Ending at lr 0 makes the final model stable:
+    the weights barely move between its last evaluations. Build it before loading the optimiser's state, so
+    that a resumed optimiser keeps its decayed lr.
+    """
+    if cfg.schedule == "constant":
+        return None
+    if total_steps < 1:
+        raise ValueError(f"a cosine schedule needs at least one step, got total_steps={total_steps}")
+    return torch.optim.lr_scheduler.LambdaLR(optimizer, partial(_cosine, total=total_steps))
+
+
+def _cosine(k: int, total: int) -> float:
+    return 0.5 * (1.0 + math.cos(math.pi * min(k, total) / total))

@@ -12,16 +12,24 @@ Presets
 -------
 ``paper``  the paper's Setup (sec:experiment): ImageNet-initialised ResNet50, resize 256 then 224 crops, Adam
            (beta1 0.9, beta2 0.999), weight decay 1e-5, lr 1e-5, batch 32, s_x = 0, s_q = -3, alpha = 10, dropout
-           0.2, "next" reference images and all four loss terms. The paper trains "until converged"; 300 epochs is
-           our cap, not the paper's number.
+           0.2, "next" reference images and all four loss terms, at a constant lr (the Setup names no schedule).
+           The paper trains "until converged"; 300 epochs is our cap, not the paper's number.
 ``cpu``    the same losses, optimiser, betas, weight decay, s_x/s_q, alpha, dropout and pairs on the synthetic
-           "cpu" scene with the compact CNN trained from scratch at 64x64 (crops of 72), lr 1e-3, 8 epochs.
-``tiny``   the same again on the "tiny" scene at 32x32 (crops of 36), lr 1e-3, 4 epochs: the notebooks and tests
-           call it, so ``fit`` takes seconds. It shows the mechanics, not accuracy.
+           "cpu" scene with the compact CNN trained from scratch at 64x64 (crops of 72), lr 1e-3 decayed to 0 by
+           a cosine over 30 epochs, validated on training sequence 5 every 5 epochs.
+``tiny``   the same again on the "tiny" scene at 32x32 (crops of 36), cosine from lr 1e-3 over 4 epochs,
+           validated on training sequence 2: the notebooks and tests call it, so ``fit`` takes seconds. It shows
+           the mechanics, not accuracy.
 
-The cpu/tiny networks start from random weights (nothing is downloaded) and get a few hundred steps, where the
-paper's lr of 1e-5 (fine-tuning an ImageNet ResNet50) barely moves them: the learning-rate sweep behind lr 1e-3
-and the preset lengths is ``benchmarks/lr_sweep.py``, its tables ``benchmarks/lr_sweep.md``.
+Every preset holds out the dataset's default validation sequence (``val_sequences=None``,
+:func:`rgsiam.data.default_validation`): ``best.pt`` and every choice of setting are made on it, the test split
+is evaluated once, at the end. The cpu/tiny networks start from random weights: the shipped family-pretrained
+compact backbone (``pretrained=True``, ``rgsiam.pretrain``) reaches no lower validation error than random
+weights at the same budget, and the cpu run's validation error is flat from about epoch 15 to 30 under the
+cosine schedule, which ends at lr 0 so the final model does not move between its last evaluations: the runs
+behind both choices are in ``benchmarks/regime_sweep.md``. The learning-rate sweep behind lr 1e-3 (the paper's
+1e-5 fine-tunes an ImageNet ResNet50 and barely moves a network from random weights) is
+``benchmarks/lr_sweep.md``.
 """
 
 from __future__ import annotations
@@ -48,6 +56,7 @@ METRICS = ("md", "siamese", "triplet")
 TERMS = ("G", "C", "R", "M")  # GlobalLoss, RelLoss, RelRLoss, metric loss (MDLoss or a baseline)
 PAIRS = ("next", "random")
 AMP = ("auto", "bf16", "off")
+SCHEDULES = ("constant", "cosine")
 
 # Fields that may differ between a checkpoint and the config that resumes it: how long to train, how often to
 # log, where the data lives and how it is loaded, on which device. Everything else (architecture, losses,
@@ -79,14 +88,18 @@ class Config:
     are rendered, default ``rgsiam.data.default_root()``), ``scene`` ("indoor" | "outdoor" for synthetic, a
     scene name such as "chess" otherwise), ``scene_size`` ("tiny" | "cpu"), ``scene_params`` (overrides of the
     synthetic scene, e.g. ``{"frames": 200}``), ``image_size`` (square crop side), ``resize`` (shorter side
-    before cropping), ``pairs`` (reference selection "next" | "random"), ``cache``, ``num_workers``.
+    before cropping), ``pairs`` (reference selection "next" | "random"), ``val_sequences`` (training sequences
+    held out for validation: ``None`` = the dataset's default, none when the scene has a single training
+    sequence; ``()`` = no validation; e.g. ``(5,)``), ``cache``, ``num_workers``.
     Model: ``backbone`` (one of :data:`BACKBONES`), ``pretrained``, ``weights_path`` (a local torchvision state
     dict), ``hidden`` (GPRU/RPRU width), ``dropout``.
     Loss (eq. final_loss): ``terms`` ("G", "G+C", ..., "G+C+R+M"), ``metric`` (one of :data:`METRICS`),
     ``alpha`` (MDLoss), ``margin`` (Siamese/triplet), ``s_x``, ``s_q`` (initial learned weights).
     Optimiser (Adam): ``lr``, ``weight_decay`` (network weights only), ``betas``, ``batch_size`` (pairs/step).
-    Schedule: ``epochs``, ``max_steps`` (optional cap), ``eval_every`` (epochs between test evaluations; 0 = at
-    the end only), ``log_every`` (steps between history entries), ``seed``.
+    Schedule: ``schedule`` ("constant" lr, or "cosine": lr decays from ``lr`` to 0 over ``epochs`` epochs, per
+    optimiser step), ``epochs``, ``max_steps`` (optional cap; it cuts a cosine run short without compressing
+    its schedule), ``eval_every`` (epochs between validation evaluations; 0 = at the end only), ``log_every``
+    (steps between history entries), ``seed``.
     Runtime: ``device`` ("auto" = CUDA, then MPS, then CPU), ``amp`` ("auto" | "bf16" | "off"),
     ``channels_last`` (None = auto), chosen by ``rgsiam.runtime``.
 
@@ -104,6 +117,7 @@ class Config:
     image_size: int = 32
     resize: int = 36
     pairs: str = "next"
+    val_sequences: Optional[tuple[int, ...]] = None
     cache: bool = True
     num_workers: int = 0
     # model
@@ -125,6 +139,7 @@ class Config:
     betas: tuple[float, float] = (0.9, 0.999)
     batch_size: int = 16
     # schedule
+    schedule: str = "constant"
     epochs: int = 10
     max_steps: Optional[int] = None
     eval_every: int = 0
@@ -154,6 +169,8 @@ class Config:
         """Plain JSON types only (a checkpoint stores this and loads with ``weights_only=True``)."""
         d = asdict(self)
         d["betas"] = list(self.betas)
+        if self.val_sequences is not None:
+            d["val_sequences"] = list(self.val_sequences)
         return d
 
     def replace(self, **changes: Any) -> Config:
@@ -187,7 +204,7 @@ class Config:
     def validate(self) -> None:
         """``ValueError`` for a choice outside its list or a number outside its range; canonical ``terms``."""
         for name, allowed in (("data", DATA), ("backbone", BACKBONES), ("metric", METRICS), ("pairs", PAIRS),
-                              ("amp", AMP), ("scene_size", SCENE_SIZES)):
+                              ("amp", AMP), ("scene_size", SCENE_SIZES), ("schedule", SCHEDULES)):
             _one_of(name, getattr(self, name), allowed)
         if self.data == "synthetic":
             _one_of("scene", self.scene, SYNTHETIC_SCENES)
@@ -235,6 +252,11 @@ def _coerce(name: str, hint, value):
         return int(value)
     if base is float and number and math.isfinite(value):
         return float(value)
+    if typing.get_args(hint)[1:] == (Ellipsis,):  # tuple[int, ...]: sorted, without repeats
+        if isinstance(value, (tuple, list)) and all(isinstance(v, numbers.Integral) and not isinstance(v, bool)
+                                                    for v in value):
+            return tuple(sorted(set(int(v) for v in value)))
+        raise ValueError(f"{name} must be a list of sequence numbers such as [5], [] or None; got {value!r}")
     if base is tuple and isinstance(value, (tuple, list)) and len(value) == 2 and all(
             isinstance(v, numbers.Real) and not isinstance(v, bool) for v in value):
         return tuple(float(v) for v in value)
@@ -271,15 +293,16 @@ def atomic_write_text(path, text: str) -> None:
 _PAPER_OPT = dict(weight_decay=1e-5, betas=(0.9, 0.999), s_x=0.0, s_q=-3.0, alpha=10.0, margin=1e-3,
                   dropout=0.2, hidden=1024, pairs="next", terms="G+C+R+M", metric="md")
 PRESETS: dict[str, dict[str, Any]] = {
-    "paper": dict(_PAPER_OPT, data="7scenes", scene="chess", backbone="resnet50", pretrained=True,
-                  image_size=224, resize=256, lr=1e-5, batch_size=32, epochs=300, eval_every=10, log_every=20,
+    "paper": dict(_PAPER_OPT, data="7scenes", scene="chess", backbone="resnet50", pretrained=True, val_sequences=None,
+                  image_size=224, resize=256, lr=1e-5, schedule="constant", batch_size=32, epochs=300, eval_every=10,
+                  log_every=20,
                   num_workers=4, cache=False, scene_size="cpu"),
     "cpu": dict(_PAPER_OPT, data="synthetic", scene="indoor", scene_size="cpu", backbone="compact",
-                pretrained=False, image_size=64, resize=72, lr=1e-3, batch_size=32, epochs=8, eval_every=4,
-                log_every=5, num_workers=0, cache=True),
+                pretrained=False, image_size=64, resize=72, lr=1e-3, schedule="cosine", batch_size=32, epochs=30,
+                eval_every=5, log_every=5, num_workers=0, cache=True, val_sequences=None),
     "tiny": dict(_PAPER_OPT, data="synthetic", scene="indoor", scene_size="tiny", backbone="compact",
-                 pretrained=False, image_size=32, resize=36, lr=1e-3, batch_size=16, epochs=4, eval_every=2,
-                 log_every=1, num_workers=0, cache=True),
+                 pretrained=False, image_size=32, resize=36, lr=1e-3, schedule="cosine", batch_size=16, epochs=4,
+                 eval_every=2, log_every=1, num_workers=0, cache=True, val_sequences=None),
 }
 
 

@@ -10,9 +10,14 @@ A step (the *Training phase*): a batch of B pairs goes through the backbone as o
 the triplet loss), both GPRUs and the RPRU run, ``RGSiamLoss`` (eq. final_loss) gives the total, and Adam
 updates the network *and* the learned weights s_x, s_q. Testing uses one stream (``rgsiam.evaluate``).
 
+Splits (``rgsiam.build.build_splits``): the network trains on the official train split less the validation
+sequences ``cfg.val_sequences``; the periodic evaluations (every ``eval_every`` epochs, and at the end) run on
+that validation part and choose ``best.pt``; the test split is evaluated once, on the final model, after
+training. Nothing is ever selected on test.
+
 Files in ``out_dir`` (rank 0 only): ``config.json``, ``history.json``, ``metrics.json``, ``last.pt`` (after every
-epoch, at the end, and on Ctrl-C) and ``best.pt`` (lowest median position error on the test split: 7-Scenes and
-Cambridge have no validation split, so report the final model, ``metrics``, not the best one).
+epoch, at the end, and on Ctrl-C) and ``best.pt`` (the evaluation with the lowest validation median position
+error; a run without validation writes no ``best.pt``: report its final model, ``metrics``).
 
 ``resume=True`` restores model, optimiser, s_x/s_q, counters and RNG states and skips the batches of the current
 epoch already seen: on the CPU with ``num_workers=0`` the resumed run reproduces the uninterrupted one exactly.
@@ -35,7 +40,7 @@ import torch
 from torch import nn
 
 from . import distributed as dist
-from .build import build_datasets, build_loss, build_model, build_optimizer
+from .build import build_datasets, build_loss, build_model, build_optimizer, build_scheduler, build_splits
 from .checkpoint import CHECKPOINT_FORMAT, CheckpointError, check_compatible, load_checkpoint, read_checkpoint
 from .checkpoint import save_checkpoint
 from .config import Config, atomic_write_text
@@ -74,17 +79,20 @@ class _Run:
     loss_fn: RGSiamLoss | None = None
     optimizer: torch.optim.Optimizer | None = None
     step_fn: nn.Module | None = None  # TrainStep, in DDP with several ranks
-    pairs: Any = None  # the training PairDataset
-    test_set: Any = None
+    scheduler: Any = None  # LambdaLR for "cosine", None for "constant"
+    pairs: Any = None  # the training PairDataset (on the training part only)
+    splits: Any = None  # rgsiam.build.Splits: train, val, test, train_eval
     steps_per_epoch: int = 0
+    lr: float = 0.0  # the lr of the last optimiser step
     # saved in every checkpoint
     epoch: int = 0
     step: int = 0
     epoch_step: int = 0  # steps done in the current epoch
-    best: float = math.inf  # lowest median position error of an evaluation so far
+    best: float = math.inf  # lowest validation median position error so far
     train_seconds: float = 0.0
     history: dict = field(default_factory=lambda: {"steps": [], "evals": []})
-    evaluation: dict | None = None  # the last full rgsiam.evaluate.evaluate result (rank 0)
+    final: dict | None = None  # the final model's metrics, once computed (a resumed finished run reuses them)
+    evaluation: dict | None = None  # the final full test-split rgsiam.evaluate.evaluate result (rank 0)
     rng_after_step: tuple | None = None  # RNG state right after the last completed step (for Ctrl-C)
 
     @property
@@ -100,7 +108,7 @@ class _Run:
 
 
 def fit(cfg: Config, out_dir=None, resume: bool = False, progress: bool = True) -> dict:
-    """Train ``SiameseNet`` with ``RGSiamLoss`` as configured by ``cfg``; evaluate on the test split.
+    """Train ``SiameseNet`` with ``RGSiamLoss`` as configured by ``cfg``; validate; evaluate on test once.
 
     Args:
         cfg: a :class:`rgsiam.config.Config` (e.g. ``Config.preset("tiny")``).
@@ -113,10 +121,13 @@ def fit(cfg: Config, out_dir=None, resume: bool = False, progress: bool = True) 
     Returns:
         ``dict(model, history, metrics, out_dir, loss_fn, config, evaluation)``: the trained model (eval mode,
         unwrapped); ``history = {"steps": [per logged step: step, epoch, lr, total, L_* parts, s_x, s_q,
-        seconds], "evals": [per evaluation: step, epoch, median_pos, median_rot, mean_pos, mean_rot, ...]}``;
-        ``metrics``, the final model's test-split summary (``rgsiam.evaluate.summarize`` plus
-        ``train_seconds``, ``steps``, ``epochs``); ``evaluation``, the final ``rgsiam.evaluate.evaluate`` result
-        with the per-image predictions (``None`` on ranks > 0 and when a finished run was resumed).
+        seconds], "evals": [per validation evaluation: step, epoch, split ("val"), median_pos, median_rot,
+        mean_pos, mean_rot, ...]}`` (no evaluations without validation); ``metrics``, the final model's
+        test-split summary (``rgsiam.evaluate.summarize``) plus ``train_seconds``, ``steps``, ``epochs``,
+        ``val_sequences``, ``val`` and ``train`` (the final model's summaries on the validation part, ``None``
+        without validation, and on the training part, both with the test transform: train / val / test and the
+        overfitting gap); ``evaluation``, the final test-split ``rgsiam.evaluate.evaluate`` result with the
+        per-image predictions (``None`` on ranks > 0 and when a finished run was resumed).
 
     Raises :class:`NonFiniteLossError` when the loss becomes NaN/inf (before that step changes any weight; the
     last checkpoint on disk stays the last good one).
@@ -144,28 +155,34 @@ def _build(run: _Run, resume: bool) -> None:
         ckpt = read_checkpoint(run.last_path)
         check_compatible(Config.from_dict(ckpt["config"]), cfg, run.last_path)
     seed_everything(cfg.seed)
-    train_base, run.test_set = build_datasets(cfg)
+    run.splits = build_splits(cfg)
     run.model, run.loss_fn = build_model(cfg), build_loss(cfg)
     from .data import PairDataset
 
-    run.pairs = PairDataset(train_base, strategy=cfg.pairs, seed=cfg.seed, with_negative=run.loss_fn.needs_negative)
+    run.pairs = PairDataset(run.splits.train, strategy=cfg.pairs, seed=cfg.seed,
+                            with_negative=run.loss_fn.needs_negative)
     if len(run.pairs) == 0:
         raise ValueError("the training split is empty")
+    run.steps_per_epoch = math.ceil(math.ceil(len(run.pairs) / run.world) / cfg.batch_size)
     if ckpt is not None:
         run.model.load_state_dict(ckpt["model"])
         run.loss_fn.load_state_dict(ckpt["loss_fn"])
         for k in ("epoch", "step", "epoch_step", "best", "train_seconds", "history"):
             setattr(run, k, ckpt[k])
+        run.final = ckpt.get("final")
     _place(run)
     run.optimizer = build_optimizer(cfg, run.model, run.loss_fn)
-    if ckpt is not None:
+    run.scheduler = build_scheduler(cfg, run.optimizer, run.steps_per_epoch * cfg.epochs)
+    run.lr = run.optimizer.param_groups[0]["lr"]
+    if ckpt is not None:  # after the scheduler is built: the optimiser keeps its decayed lr
         run.optimizer.load_state_dict(ckpt["optimizer"])
+        if run.scheduler is not None:
+            run.scheduler.load_state_dict(ckpt["scheduler"])
         set_rng_state(ckpt["rng"])
     run.step_fn = _wrap(run)
     if run.main and run.out is not None:
         run.out.mkdir(parents=True, exist_ok=True)
         cfg.to_json(run.out / "config.json")
-    run.steps_per_epoch = math.ceil(math.ceil(len(run.pairs) / run.world) / cfg.batch_size)
 
 
 def _place(run: _Run) -> None:
@@ -242,7 +259,10 @@ def _train_step(run: _Run, batch: dict) -> dict:
         raise _non_finite(run, total, parts)
     run.optimizer.zero_grad(set_to_none=True)
     total.backward()
+    run.lr = run.optimizer.param_groups[0]["lr"]
     run.optimizer.step()
+    if run.scheduler is not None:
+        run.scheduler.step()
     run.step += 1
     run.epoch_step += 1
     run.rng_after_step = rng_raw() if run.out is not None else None  # Ctrl-C saves this
@@ -263,7 +283,7 @@ def _log(run: _Run, parts: dict) -> dict | None:
     """Every ``log_every`` steps on rank 0: the history entry, the only place the parts become floats."""
     if run.step % run.cfg.log_every != 0 or not run.main:
         return None
-    entry = {"step": run.step, "epoch": run.epoch, "lr": run.cfg.lr, **{k: float(v) for k, v in parts.items()},
+    entry = {"step": run.step, "epoch": run.epoch, "lr": run.lr, **{k: float(v) for k, v in parts.items()},
              "seconds": round(run.train_seconds, 3)}
     run.history["steps"].append(entry)
     return entry
@@ -291,39 +311,47 @@ def _show(bar, entry: dict | None) -> None:
 
 
 def _end_epoch(run: _Run) -> None:
-    """After a complete epoch: count it, evaluate every ``eval_every`` epochs (not after the last), checkpoint."""
+    """After a complete epoch: count it, validate every ``eval_every`` epochs (not after the last: ``_finish``
+    does), checkpoint."""
     cfg = run.cfg
     run.epoch, run.epoch_step = run.epoch + 1, 0
     if cfg.eval_every and run.epoch % cfg.eval_every == 0 and run.epoch < cfg.epochs and not run.stop_reached():
-        _evaluate(run)
+        _validate(run)
     _save_last(run)
 
 
-def _evaluate(run: _Run) -> dict:
-    """Evaluate on the test split on rank 0 (keeping ``best.pt``), and give every rank the summary. A resumed run
-    that had already evaluated this step reuses the recorded summary."""
-    evals, summary = run.history["evals"], None
-    if run.main and evals and evals[-1]["step"] == run.step:
-        summary = {k: v for k, v in evals[-1].items() if k not in ("step", "epoch")}
-    elif run.main:
-        from . import evaluate as E
+def _summary(run: _Run, dataset) -> tuple[dict, dict]:
+    """``(evaluation, summary)`` of the model on ``dataset`` (rank 0): the full ``rgsiam.evaluate.evaluate``
+    result and its JSON-friendly part. Under ``fork_rng``: evaluating must not move the RNG streams of
+    training (a resumed run replays them)."""
+    from . import evaluate as E
 
-        # fork_rng: evaluating must not move the RNG streams of training (a resumed run replays them)
-        with torch.random.fork_rng(devices=[]):
-            run.evaluation = E.evaluate(run.model, run.test_set, batch_size=max(64, run.cfg.batch_size),
-                                        device=run.device, nan="inf")
-        summary = {k: v for k, v in run.evaluation.items()  # its JSON-friendly part
-                   if not isinstance(v, (torch.Tensor, dict)) or k == "within"}
-        evals.append({"step": run.step, "epoch": run.epoch, **summary})
-        if run.out is not None and summary["median_pos"] < run.best:
-            run.best = summary["median_pos"]
-            _save(run, run.out / "best.pt")
-    return dist.broadcast(summary, run.world)
+    with torch.random.fork_rng(devices=[]):
+        ev = E.evaluate(run.model, dataset, batch_size=max(64, run.cfg.batch_size), device=run.device, nan="inf")
+    return ev, {k: v for k, v in ev.items() if not isinstance(v, (torch.Tensor, dict)) or k == "within"}
+
+
+def _validate(run: _Run) -> dict | None:
+    """Evaluate on the validation part on rank 0, record it in ``history["evals"]`` and keep ``best.pt`` (the
+    lowest validation median position error). ``None`` without validation. A resumed run that had already
+    validated this step reuses the recorded summary."""
+    evals = run.history["evals"]
+    if not run.main or run.splits.val is None:
+        return None
+    if evals and evals[-1]["step"] == run.step:
+        return {k: v for k, v in evals[-1].items() if k not in ("step", "epoch", "split")}
+    _, summary = _summary(run, run.splits.val)
+    evals.append({"step": run.step, "epoch": run.epoch, "split": "val", **summary})
+    if run.out is not None and summary["median_pos"] < run.best:
+        run.best = summary["median_pos"]
+        _save(run, run.out / "best.pt")
+    return summary
 
 
 def _save(run: _Run, path: Path, **extra) -> None:
     save_checkpoint(path, run.model, run.optimizer, run.loss_fn, run.cfg, epoch=run.epoch, step=run.step,
                     epoch_step=run.epoch_step, best=run.best, train_seconds=run.train_seconds, history=run.history,
+                    scheduler=run.scheduler.state_dict() if run.scheduler is not None else None, final=run.final,
                     **extra)
 
 
@@ -335,8 +363,15 @@ def _save_last(run: _Run, **extra) -> None:
 
 
 def _finish(run: _Run) -> dict:
-    """The final evaluation, last.pt, history.json and metrics.json; the model in eval mode."""
-    metrics = dict(_evaluate(run), train_seconds=round(run.train_seconds, 2), steps=run.step, epochs=run.epoch)
+    """The final model: validated (recorded, may become ``best.pt``), then evaluated once on the test split and
+    on the training part; last.pt, history.json and metrics.json; the model in eval mode."""
+    val = _validate(run)
+    if run.main and (run.final is None or run.final["steps"] != run.step):
+        run.evaluation, test = _summary(run, run.splits.test)
+        _, train = _summary(run, run.splits.train_eval)
+        run.final = dict(test, train_seconds=round(run.train_seconds, 2), steps=run.step, epochs=run.epoch,
+                         val_sequences=list(run.splits.val_sequences), val=val, train=train)
+    metrics = dist.broadcast(run.final, run.world)
     _save_last(run)
     if run.main and run.out is not None:
         atomic_write_text(run.out / "metrics.json", json.dumps(metrics, indent=1) + "\n")
