@@ -33,15 +33,18 @@ def test_fit_returns_model_history_metrics(short_run):
     assert len(steps) == r["metrics"]["steps"] > 0
     for k in ("step", "epoch", "total", "L_Gx", "L_Gq", "L_Cx", "L_Rq", "L_metric", "s_x", "s_q", "lr"):
         assert k in steps[0], k
-    assert [e["epoch"] for e in evals] == [1, 2]
+    assert [e["epoch"] for e in evals] == [1, 2] and {e["split"] for e in evals} == {"val"}
     m = r["metrics"]
     assert math.isfinite(m["median_pos"]) and math.isfinite(m["median_rot"]) and m["train_seconds"] > 0
+    # train / val / test of the final model: the last validation is the final model's, all three on 40 frames
+    assert m["val_sequences"] == [2] and m["val"]["median_pos"] == evals[-1]["median_pos"]
+    assert m["n"] == m["val"]["n"] == m["train"]["n"] == 40 and m["train"]["median_pos"] != m["median_pos"]
     # the learned weights are trained with the network
     assert steps[-1]["s_x"] != 0.0 and steps[-1]["s_q"] != -3.0
     assert not r["model"].training
     files = {p.name for p in r["out_dir"].iterdir()}
     assert files == {"config.json", "history.json", "metrics.json", "last.pt", "best.pt"}
-    # best.pt is the evaluation with the lowest median position error (its state and its recorded value)
+    # best.pt is the validation evaluation with the lowest median position error (its state and its value)
     best_eval = min(evals, key=lambda e: e["median_pos"])
     state = torch.load(r["out_dir"] / "best.pt", weights_only=True)
     assert state["step"] == best_eval["step"] and state["best"] == best_eval["median_pos"]
@@ -91,18 +94,24 @@ def test_checkpoint_that_could_run_code_is_refused(tmp_path):
         train.load_checkpoint(path)
 
 
-def test_resume_reproduces_uninterrupted_losses(tmp_path):
-    """Stop after 3 steps (mid-epoch), resume, and get exactly the losses of one uninterrupted run."""
-    cfg = tiny(epochs=2, pairs="random", eval_every=1)
+@pytest.mark.parametrize("schedule", ["constant", "cosine"])
+def test_resume_reproduces_uninterrupted_losses(tmp_path, schedule):
+    """Stop after 4 steps (mid-epoch), resume, and get exactly the losses (and lrs) of one uninterrupted run."""
+    cfg = tiny(epochs=3, pairs="random", eval_every=1, schedule=schedule)
     full = train.fit(cfg, out_dir=tmp_path / "full", progress=False)
     n = full["metrics"]["steps"]
     assert n >= 6
-    train.fit(cfg.replace(max_steps=3), out_dir=tmp_path / "cut", progress=False)
+    train.fit(cfg.replace(max_steps=4), out_dir=tmp_path / "cut", progress=False)
     resumed = train.fit(cfg, out_dir=tmp_path / "cut", resume=True, progress=False)
-    a = [(s["step"], s["total"], s["L_metric"], s["s_q"]) for s in full["history"]["steps"]]
-    b = [(s["step"], s["total"], s["L_metric"], s["s_q"]) for s in resumed["history"]["steps"]]
+    a = [(s["step"], s["lr"], s["total"], s["L_metric"], s["s_q"]) for s in full["history"]["steps"]]
+    b = [(s["step"], s["lr"], s["total"], s["L_metric"], s["s_q"]) for s in resumed["history"]["steps"]]
     assert a == b  # bit-identical on the CPU
-    assert resumed["metrics"]["median_pos"] == full["metrics"]["median_pos"]
+    lrs = [s["lr"] for s in full["history"]["steps"]]
+    if schedule == "cosine":  # lr_k = lr (1 + cos(pi k / total)) / 2 for the k-th optimiser step, k = 0 .. n-1
+        assert lrs == pytest.approx([cfg.lr * (1 + math.cos(math.pi * k / n)) / 2 for k in range(n)], rel=1e-12)
+    else:
+        assert lrs == [cfg.lr] * n
+    assert resumed["metrics"] == full["metrics"] | {"train_seconds": resumed["metrics"]["train_seconds"]}
     for (k, v), w in zip(full["model"].state_dict().items(), resumed["model"].state_dict().values()):
         assert torch.equal(v, w), k
 

@@ -1,0 +1,152 @@
+"""Validation in rgsiam.train.fit: held-out training sequences choose best.pt, the test split is evaluated once.
+
+The tiny scene trains on sequences 1 and 2 and tests on 3; its default validation sequence is 2.
+"""
+
+import pytest
+import torch
+
+from rgsiam import build, train
+from rgsiam import evaluate as E
+from rgsiam.checkpoint import CheckpointError
+from rgsiam.config import Config
+
+
+def tiny(**kw):
+    kw.setdefault("device", "cpu")
+    return Config.preset("tiny", **kw)
+
+
+def _split_of(dataset) -> str:
+    """"val" / "train" for a SequenceSubset, "test" for the official test split."""
+    return getattr(dataset, "split", "?")
+
+
+def test_splits_hold_out_whole_sequences_with_the_test_transform():
+    s = build.build_splits(tiny())
+    assert s.val_sequences == (2,) and set(s.train.seq) == {1} and set(s.val.seq) == {2}
+    assert set(s.train_eval.seq) == {1} and s.train_eval.indices == s.train.indices
+    assert set(s.test.seq) == {3} and _split_of(s.test) == "test"
+    # validation and the training error use the test transform (deterministic centre crop), training does not
+    assert torch.equal(s.val[0]["image"], s.val[0]["image"]) and torch.equal(s.train_eval[0]["image"],
+                                                                            s.train_eval[0]["image"])
+    assert s.train.base.transform is not s.val.base.transform and s.val.base is s.train_eval.base
+    none = build.build_splits(tiny(val_sequences=()))
+    assert none.val is None and none.val_sequences == () and set(none.train.seq) == {1, 2}
+
+
+def test_default_validation_is_empty_for_a_single_training_sequence():
+    class OneSequence:
+        split, seq, scene = "train", [4, 4, 4], "heads"
+
+        def __len__(self):
+            return 3
+
+    assert build.validation_sequences(tiny(), OneSequence()) == ()
+    assert build.validation_sequences(tiny(val_sequences=[4]), OneSequence()) == (4,)
+
+
+@pytest.mark.parametrize("pairs", ["next", "random"])
+def test_no_training_pair_crosses_into_validation(monkeypatch, pairs):
+    """The training PairDataset is built on the training part: every image, reference and negative of every
+    epoch is a frame of a training sequence."""
+    import rgsiam.data as D
+
+    built = []
+
+    class Spy(D.PairDataset):
+        def __init__(self, *a, **kw):
+            super().__init__(*a, **kw)
+            built.append(self)
+
+    monkeypatch.setattr(D, "PairDataset", Spy)
+    train.fit(tiny(max_steps=1, eval_every=0, pairs=pairs, metric="triplet"), progress=False)
+    (p,) = built
+    base = p.base.base  # the whole official train split under the SequenceSubset
+    for epoch in range(3):
+        p.set_epoch(epoch)
+        used = set(p.base.indices) | {p.base.indices[int(r)] for r in p.ref_index}
+        used |= {p.base.indices[int(n)] for n in p.neg_index}
+        assert {base.seq[i] for i in used} == {1}
+
+
+def test_best_is_chosen_on_validation_and_test_is_evaluated_once(tmp_path, monkeypatch):
+    """Validation medians 0.9, 0.2, 0.5 at epochs 1, 2, 3 (made up over the real evaluation): best.pt is epoch 2.
+    The test split is evaluated exactly once, on the final model, after the last optimiser step."""
+    calls, fake_val = [], iter([0.9, 0.2, 0.5])
+    real = E.evaluate
+    steps = {"n": 0}
+    orig_forward = train.RGSiamLoss.forward
+
+    def counting_forward(self, *a):
+        steps["n"] += 1
+        return orig_forward(self, *a)
+
+    def spy(model, dataset, **kw):
+        ev = real(model, dataset, **kw)
+        calls.append((_split_of(dataset), steps["n"]))
+        if _split_of(dataset) == "val":
+            ev["median_pos"] = next(fake_val)
+        elif _split_of(dataset) == "test":
+            ev["median_pos"] = 0.0  # a test error better than any validation: it must choose nothing
+        return ev
+
+    monkeypatch.setattr(E, "evaluate", spy)
+    monkeypatch.setattr(train.RGSiamLoss, "forward", counting_forward)
+    r = train.fit(tiny(epochs=3, eval_every=1), out_dir=tmp_path, progress=False)
+    evals = r["history"]["evals"]
+    assert [e["median_pos"] for e in evals] == [0.9, 0.2, 0.5] and {e["split"] for e in evals} == {"val"}
+    best = torch.load(tmp_path / "best.pt", weights_only=True)
+    assert best["step"] == evals[1]["step"] and best["best"] == 0.2 and best["epoch"] == 2
+    n = r["metrics"]["steps"]
+    assert [c for c in calls if c[0] == "test"] == [("test", n)]
+    assert calls[-2:] == [("test", n), ("train", n)] and r["metrics"]["median_pos"] == 0.0
+    assert r["metrics"]["val"]["median_pos"] == 0.5  # the final model, not the best one
+    # resuming the finished run evaluates nothing again and reports the same metrics
+    calls.clear()
+    again = train.fit(tiny(epochs=3, eval_every=1), out_dir=tmp_path, resume=True, progress=False)
+    assert calls == [] and again["metrics"] == r["metrics"] and again["evaluation"] is None
+
+
+def test_without_validation_there_is_no_best_and_no_periodic_evaluation(tmp_path, monkeypatch):
+    calls = []
+    real = E.evaluate
+    monkeypatch.setattr(E, "evaluate", lambda model, ds, **kw: calls.append(_split_of(ds)) or real(model, ds, **kw))
+    r = train.fit(tiny(epochs=2, eval_every=1, val_sequences=()), out_dir=tmp_path, progress=False)
+    assert r["history"]["evals"] == [] and not (tmp_path / "best.pt").exists()
+    assert calls == ["test", "train"] and r["metrics"]["val"] is None and r["metrics"]["val_sequences"] == []
+    assert r["metrics"]["train"]["n"] == 80  # both training sequences
+
+
+@pytest.mark.parametrize("seqs, message", [
+    ((3,), r"validation sequence\(s\) \[3\] not in the training split .*\[3\] is a test sequence"),
+    ((7,), r"validation sequence\(s\) \[7\] not in the training split .*training sequences are \[1, 2\]"),
+    ((1, 2), r"holding out every training sequence \[1, 2\] leaves nothing to train on"),
+])
+def test_bad_validation_sequences_give_one_line(seqs, message):
+    with pytest.raises(ValueError, match=message) as err:
+        train.fit(tiny(val_sequences=seqs), progress=False)
+    assert "\n" not in str(err.value)
+
+
+def test_resume_refuses_other_validation_sequences(tmp_path):
+    train.fit(tiny(max_steps=2, eval_every=0), out_dir=tmp_path, progress=False)
+    with pytest.raises(CheckpointError, match=r"val_sequences: checkpoint None, this run \[\]"):
+        train.fit(tiny(max_steps=3, eval_every=0, val_sequences=()), out_dir=tmp_path, resume=True, progress=False)
+    with pytest.raises(CheckpointError, match="schedule: checkpoint 'cosine', this run 'constant'"):
+        train.fit(tiny(max_steps=3, eval_every=0, schedule="constant"), out_dir=tmp_path, resume=True,
+                  progress=False)
+
+
+def test_config_val_sequences_round_trip_and_errors():
+    import json
+
+    for v in (None, (), (5,), (2, 5)):
+        c = Config(val_sequences=v)
+        assert Config.from_dict(json.loads(json.dumps(c.to_dict()))) == c
+    assert Config(val_sequences=[5, 2, 5]).val_sequences == (2, 5)
+    for bad in ("5", 5, [1.5], [True]):
+        with pytest.raises(ValueError, match="val_sequences must be a list of sequence numbers"):
+            Config(val_sequences=bad)
+    with pytest.raises(ValueError, match="schedule must be one of constant, cosine"):
+        Config(schedule="step")
