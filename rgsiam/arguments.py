@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from .config import METRICS, PRESETS
+from .config import METRICS, PRESETS, SCHEDULES
 
 __all__ = ["build_parser"]
 
@@ -62,7 +62,12 @@ def _add_train(sub) -> None:
     t.add_argument("--pairs", choices=["next", "random"], help="reference image selection")
     t.add_argument("--epochs", type=_positive)
     t.add_argument("--max-steps", dest="max_steps", type=_positive, help="stop after this many optimiser steps")
-    t.add_argument("--eval-every", dest="eval_every", type=int, help="epochs between test evaluations (0: end only)")
+    t.add_argument("--eval-every", dest="eval_every", type=int,
+                   help="epochs between validation evaluations (0: at the end only)")
+    t.add_argument("--val-sequences", dest="val_sequences", type=int, nargs="*", metavar="SEQ",
+                   help="training sequences held out for validation (default: the dataset's, e.g. 5 for the cpu "
+                        "scene; none given: no validation)")
+    t.add_argument("--schedule", choices=list(SCHEDULES), help="learning rate: constant, or cosine decay to 0")
     t.add_argument("--lr", type=float)
     t.add_argument("--batch-size", dest="batch_size", type=_positive, help="pairs per step (per process)")
     t.add_argument("--seed", type=int)
@@ -78,12 +83,26 @@ def _add_train(sub) -> None:
 
 
 def _add_evaluate(sub) -> None:
-    e = _add(sub, "evaluate", "evaluate a checkpoint on its test split (median errors, thresholds)")
-    e.add_argument("--checkpoint", required=True, help="a last.pt or best.pt written by train")
+    e = _add(sub, "evaluate", "evaluate a run's final model (its last.pt) on its test split (median errors, "
+                              "thresholds)")
+    e.add_argument("--checkpoint", required=True, help="a run folder (its last.pt, the final model) or a checkpoint "
+                   "file written by train")
+    e.add_argument("--best", action="store_true", help="with a run folder: evaluate its best.pt, the model selected "
+                   "on the validation split, instead of the final one")
+    e.add_argument("--split", choices=["test", "val", "train"], default="test",
+                   help="test (default), the validation part, or the training part (both with the test transform)")
     e.add_argument("--root", help="dataset folder, if it moved since training")
     e.add_argument("--device", help="auto, cpu, cuda, mps")
     e.add_argument("--json", help="also write the summary to this file")
     e.add_argument("--no-progress", action="store_true")
+
+
+def _add_pretrain(sub) -> None:
+    from .pretrain import build_parser as pretrain_parser
+
+    p = _add(sub, "pretrain", "pretrain the compact backbone on the family of rendered scenes (rgsiam.pretrain) "
+                              "and write its weights with their recipe and checksum")
+    pretrain_parser(p)
 
 
 def _add_similarity(sub) -> None:
@@ -140,9 +159,10 @@ def build_parser() -> argparse.ArgumentParser:
     """The ``rgsiam`` parser: one subparser per command, each with ``func`` set to its ``cmd_*`` function."""
     p = _Parser(prog="rgsiam", description="Relative Geometry-Aware Siamese network for 6DOF camera "
                 "relocalization: generate synthetic scenes, train, evaluate, benchmark, run the ablations.")
-    sub = p.add_subparsers(dest="command", metavar="{demo,generate,train,evaluate,similarity,bench,ablate}",
+    sub = p.add_subparsers(dest="command", metavar="{demo,generate,train,evaluate,pretrain,similarity,bench,ablate}",
                            parser_class=_Parser)
     sub.required = True
-    for add in (_add_demo, _add_generate, _add_train, _add_evaluate, _add_similarity, _add_bench, _add_ablate):
+    for add in (_add_demo, _add_generate, _add_train, _add_evaluate, _add_pretrain, _add_similarity, _add_bench,
+                _add_ablate):
         add(sub)
     return p

@@ -131,7 +131,7 @@ def bench_loader(cfg: Config, max_batches: int = 20) -> dict:
     from rgsiam.data import PairDataset
     from rgsiam.train import build_datasets
 
-    train, _ = build_datasets(cfg)
+    train = build_datasets(cfg)[0]
     pairs = PairDataset(train, strategy=cfg.pairs, seed=cfg.seed)
     out = {}
     for name in ("cold", "warm"):

@@ -1,4 +1,4 @@
-"""Command line: ``python -m rgsiam {demo, generate, train, evaluate, similarity, bench, ablate} ...``.
+"""Command line: ``python -m rgsiam {demo, generate, train, evaluate, pretrain, similarity, bench, ablate} ...``.
 
 Every subcommand has ``--help``. Expected failures (bad arguments, missing data, a mismatching checkpoint, a
 diverged run) print one line ``rgsiam <command>: error: ...`` and exit with status 2 (``RGSIAM_DEBUG=1`` shows
@@ -61,16 +61,19 @@ def cmd_demo(a) -> int:
           f"({cfg.scene_size}), terms {cfg.terms}, {cfg.epochs} epochs -> {out}")
     run = fit(cfg, out_dir=out / "run", resume=a.resume, progress=not a.no_progress)
     m = run["metrics"]
-    from .train import build_datasets
+    from .build import build_splits
 
-    train_ds, test = build_datasets(cfg)
+    splits = build_splits(cfg)
+    test = splits.test
     ev = run["evaluation"] or E.evaluate(run["model"], test)  # None only when a finished run was resumed
+    train_ds = splits.train
     rows = {f"synthetic {cfg.scene}": {"G+C+R+M (ours)": (m["median_pos"], m["median_rot"]),
                                        "mean-pose baseline": E.mean_pose_baseline(train_ds, test)}}
     table = E.to_markdown(E.results_table(rows, average=False))
     print()
     print(table)
-    print(f"\nmean errors {m['mean_pos']:.3f} m, {m['mean_rot']:.2f}°; within 0.25 m/2°: "
+    print(f"\n{_splits_line(m)}")
+    print(f"mean errors {m['mean_pos']:.3f} m, {m['mean_rot']:.2f}°; within 0.25 m/2°: "
           f"{100 * m['within'].get('0.25m/2deg', 0):.1f}%, within 0.5 m/5°: {100 * m['within'].get('0.5m/5deg', 0):.1f}%")
     figs = {
         "trajectory.png": plots.trajectory_topdown(ev["pred"]),
@@ -111,7 +114,8 @@ def config_from_args(a) -> Config:
     missing --root is refused by ``rgsiam.build.check_root``, as for every other way of starting a run)."""
     over = {}
     for key in ("data", "root", "scene", "terms", "metric", "pairs", "epochs", "device", "amp", "seed",
-                "lr", "batch_size", "max_steps", "num_workers", "scene_size", "weights_path", "eval_every"):
+                "lr", "batch_size", "max_steps", "num_workers", "scene_size", "weights_path", "eval_every",
+                "val_sequences", "schedule"):
         v = getattr(a, key, None)
         if v is not None:
             over[key] = v
@@ -123,6 +127,13 @@ def config_from_args(a) -> Config:
     if a.preset == "paper" and data == "synthetic" and "scene_size" not in over:
         over["scene_size"] = "cpu"
     return Config.preset(a.preset, **over)
+
+
+def _splits_line(m: dict) -> str:
+    """``final model, median position / orientation error: train ..., val ..., test ...`` from fit's metrics."""
+    parts = [f"{name} {s['median_pos']:.3f} m, {s['median_rot']:.2f}°" for name, s in
+             (("train", m.get("train")), ("val", m.get("val")), ("test", m)) if s is not None]
+    return "final model, median errors: " + "; ".join(parts)
 
 
 def _default_out(cfg: Config) -> Path:
@@ -142,24 +153,54 @@ def cmd_train(a) -> int:
     m = run["metrics"]
     print(f"{cfg.data}/{cfg.scene} {cfg.terms} ({cfg.metric}, {cfg.pairs}): median {m['median_pos']:.3f} m, "
           f"{m['median_rot']:.2f}° on {m['n']} test images after {m['steps']} steps ({m['train_seconds']:.0f} s)")
-    print(f"run folder: {out}")
+    print(_splits_line(m) + (f" (validation sequences {m['val_sequences']})" if m["val"] is not None
+                             else " (no validation split)"))
+    print(f"run folder: {out} (last.pt: the final model; best.pt: the validation-selected one)"
+          if m["val"] is not None else f"run folder: {out} (last.pt: the final model)")
     return 0
+
+
+def _checkpoint_path(a) -> Path:
+    """The checkpoint ``evaluate`` reads: a file as given, or a run folder's last.pt (its best.pt with --best)."""
+    path = Path(a.checkpoint)
+    if path.is_dir():
+        return path / ("best.pt" if a.best else "last.pt")
+    if a.best:
+        raise ValueError(f"--best takes a run folder (it picks its best.pt), got the file {path}")
+    return path
+
+
+def _describe(path: Path, cfg: Config, state: dict) -> str:
+    """Which model a checkpoint holds: validation-selected (best.pt), final, or an unfinished run's latest."""
+    where = f"step {state.get('step')}, epoch {state.get('epoch')}"
+    if state.get("selected_on") == "val" or path.name == "best.pt":
+        return (f"{path}: the validation-selected model (lowest validation median position error, "
+                f"{state.get('best', float('nan')):.3f} m, at {where}), not the final one")
+    done = state.get("epoch", 0) >= cfg.epochs or (cfg.max_steps is not None and state.get("step", 0) >= cfg.max_steps)
+    return f"{path}: the final model ({where})" if done else f"{path}: an unfinished run's latest state ({where})"
 
 
 def cmd_evaluate(a) -> int:
     from . import evaluate as E
-    from .train import build_datasets, load_checkpoint, resolve_device
+    from .build import build_splits
+    from .train import load_checkpoint, resolve_device
 
     device = resolve_device(a.device or "auto")
-    model, cfg, _ = load_checkpoint(a.checkpoint, map_location=device)
+    path = _checkpoint_path(a)
+    model, cfg, state = load_checkpoint(path, map_location=device)
     if a.root:
         cfg = cfg.replace(root=a.root)
-    _, test = build_datasets(cfg)
-    ev = E.evaluate(model, test, device=device, progress=not a.no_progress, nan="inf")
-    rows = {f"{cfg.data} {cfg.scene}": {cfg.terms: ev}}
+    splits = build_splits(cfg)
+    data = {"test": splits.test, "val": splits.val, "train": splits.train_eval}[a.split]
+    if data is None:
+        raise ValueError(f"{path} comes from a run without validation: there is no validation split to evaluate")
+    print(f"evaluating {_describe(path, cfg, state)} on the {a.split} split")
+    ev = E.evaluate(model, data, device=device, progress=not a.no_progress, nan="inf")
+    rows = {f"{cfg.data} {cfg.scene} ({a.split})": {cfg.terms: ev}}
     print(E.to_markdown(E.results_table(rows, average=False)))
     summary = {k: v for k, v in ev.items() if k in ("n", "n_nan", "median_pos", "median_rot", "mean_pos",
                                                      "mean_rot", "within")}
+    summary.update(checkpoint=str(path), split=a.split, selected_on_validation=state.get("selected_on") == "val")
     print(json.dumps(summary, indent=1))
     if a.json:
         Path(a.json).write_text(json.dumps(summary, indent=1) + "\n")
@@ -176,6 +217,13 @@ def cmd_similarity(a) -> int:
 
     rows = similarity_rows(scenes=a.scenes, size=a.size, root=a.root, seed=a.seed, progress=not a.no_progress)
     print(similarity_markdown(rows))
+    return 0
+
+
+def cmd_pretrain(a) -> int:
+    from .pretrain import run
+
+    run(a, a.argv)
     return 0
 
 
@@ -238,12 +286,13 @@ def cmd_ablate(a) -> int:
 
 
 COMMANDS = {"demo": cmd_demo, "generate": cmd_generate, "train": cmd_train, "evaluate": cmd_evaluate,
-            "similarity": cmd_similarity, "bench": cmd_bench, "ablate": cmd_ablate}
+            "pretrain": cmd_pretrain, "similarity": cmd_similarity, "bench": cmd_bench, "ablate": cmd_ablate}
 
 
 def main(argv=None) -> int:
     """Run ``python -m rgsiam`` with ``argv``; returns the exit status (2: an expected error, one line)."""
     a = build_parser().parse_args(argv)
+    a.argv = sys.argv[1:] if argv is None else list(argv)  # the command line, for pretrain's recipe
     try:
         return int(COMMANDS[a.command](a) or 0)
     except KeyboardInterrupt:

@@ -344,7 +344,7 @@ def _validate(run: _Run) -> dict | None:
     evals.append({"step": run.step, "epoch": run.epoch, "split": "val", **summary})
     if run.out is not None and summary["median_pos"] < run.best:
         run.best = summary["median_pos"]
-        _save(run, run.out / "best.pt")
+        _save(run, run.out / "best.pt", selected_on="val")
     return summary
 
 

@@ -8,7 +8,7 @@ import pytest
 
 from rgsiam.cli import main
 
-COMMANDS = ["demo", "generate", "train", "evaluate", "similarity", "bench", "ablate"]
+COMMANDS = ["demo", "generate", "train", "evaluate", "pretrain", "similarity", "bench", "ablate"]
 
 
 def test_module_help_lists_every_subcommand():
@@ -19,7 +19,7 @@ def test_module_help_lists_every_subcommand():
 
 
 @pytest.mark.parametrize("argv", [["demo"], ["generate"], ["train"], ["evaluate", "--checkpoint", "x.pt"],
-                                  ["similarity"], ["bench"], ["ablate"]])
+                                  ["pretrain"], ["similarity"], ["bench"], ["ablate"]])
 def test_every_subcommand_reaches_its_function(argv, monkeypatch):
     """The parser and the dispatch table agree: each command line runs its own cmd_* with its own defaults."""
     from rgsiam import cli
@@ -38,6 +38,10 @@ def test_every_subcommand_reaches_its_function(argv, monkeypatch):
     (["train", "--preset", "tiny", "--scene", "chess"], "scene must be one of indoor, outdoor"),
     (["train", "--preset", "tiny", "--terms", "G+X"], "terms"),
     (["evaluate", "--checkpoint", "/no/such.pt"], "no checkpoint at /no/such.pt"),
+    (["evaluate", "--checkpoint", "/no/such.pt", "--best"], "--best takes a run folder"),
+    (["train", "--preset", "tiny", "--val-sequences", "3", "--max-steps", "1"], "[3] is a test sequence"),
+    (["train", "--preset", "tiny", "--schedule", "step"], "invalid choice: 'step'"),
+    (["pretrain", "--objective", "magic"], "invalid choice: 'magic'"),
     (["frobnicate"], "invalid choice"),
     (["ablate", "--preset", "tiny", "--shard", "2/2"], "need 0 <= i < n"),
     (["ablate", "--preset", "tiny", "--shard", "half"], "--shard must look like 0/2"),
@@ -75,7 +79,8 @@ def test_train_then_evaluate_tiny(tmp_path, capsys):
     assert main(["evaluate", "--checkpoint", str(out / "last.pt"), "--no-progress",
                  "--json", str(tmp_path / "m.json")]) == 0
     text = capsys.readouterr().out
-    assert "median_pos" in text and "| synthetic indoor |" in text
+    assert "median_pos" in text and "| synthetic indoor (test) |" in text
+    assert f"evaluating {out / 'last.pt'}: the final model (step 5, epoch" in text
     evaluated, trained = json.loads((tmp_path / "m.json").read_text()), json.loads((out / "metrics.json").read_text())
     assert evaluated["median_pos"] == pytest.approx(trained["median_pos"], rel=1e-6)  # the same model, same split
     from rgsiam.train import load_checkpoint
@@ -295,3 +300,49 @@ def test_ctrl_c_exits_130_and_says_how_to_resume(tmp_path, monkeypatch, capsys):
     code = main(["train", "--preset", "tiny", "--out", str(tmp_path / "run"), "--no-progress", "--device", "cpu"])
     err = capsys.readouterr().err
     assert code == 130 and "interrupted" in err and "--resume" in err and "Traceback" not in err
+
+
+def test_train_reports_splits_and_evaluate_says_which_checkpoint(tmp_path, capsys):
+    """train prints train / val / test; evaluate takes a run folder and evaluates its final model (last.pt) unless
+    --best asks for the validation-selected one, and says which it is."""
+    out = tmp_path / "run"
+    assert main(["train", "--preset", "tiny", "--epochs", "2", "--eval-every", "1", "--out", str(out),
+                 "--no-progress", "--device", "cpu"]) == 0
+    text = capsys.readouterr().out
+    assert "final model, median errors: train " in text and "; val " in text and "(validation sequences [2])" in text
+    trained = json.loads((out / "metrics.json").read_text())
+    assert main(["evaluate", "--checkpoint", str(out), "--no-progress", "--json", str(tmp_path / "last.json")]) == 0
+    text = capsys.readouterr().out
+    assert f"evaluating {out / 'last.pt'}: the final model (step" in text and "validation-selected" not in text
+    last = json.loads((tmp_path / "last.json").read_text())
+    assert last["median_pos"] == pytest.approx(trained["median_pos"], rel=1e-6) and not last["selected_on_validation"]
+    assert main(["evaluate", "--checkpoint", str(out), "--best", "--no-progress", "--split", "val",
+                 "--json", str(tmp_path / "best.json")]) == 0
+    text = capsys.readouterr().out
+    assert f"evaluating {out / 'best.pt'}: the validation-selected model (lowest validation median" in text
+    best = json.loads((tmp_path / "best.json").read_text())
+    best_eval = min(json.loads((out / "history.json").read_text())["evals"], key=lambda e: e["median_pos"])
+    assert best["selected_on_validation"] and best["split"] == "val"
+    assert best["median_pos"] == pytest.approx(best_eval["median_pos"], rel=1e-6)
+    # without validation there is no best.pt and no validation split to evaluate
+    none = tmp_path / "none"
+    assert main(["train", "--preset", "tiny", "--max-steps", "2", "--val-sequences", "--out", str(none),
+                 "--no-progress", "--device", "cpu"]) == 0
+    assert "(no validation split)" in capsys.readouterr().out and not (none / "best.pt").exists()
+    assert main(["evaluate", "--checkpoint", str(none), "--split", "val", "--no-progress"]) == 2
+    assert "no validation split to evaluate" in capsys.readouterr().err
+
+
+def test_pretrain_command_writes_weights_with_its_recipe(tmp_path, monkeypatch, capsys):
+    """``python -m rgsiam pretrain`` runs rgsiam.pretrain.run; a small family keeps it to seconds."""
+    import rgsiam.data.family as F
+
+    small = dict(width=48, height=36, frames=6, sequences=2, texture_size=64)
+    real = F.family
+    monkeypatch.setattr(F, "family", lambda i, o: real(i, o, **small))
+    argv = ["pretrain", "--out", str(tmp_path / "w.pt"), "--steps", "2", "--batch-size", "4", "--indoor", "1",
+            "--outdoor", "0", "--root", str(tmp_path / "family"), "--no-progress", "--threads", "1"]
+    assert main(argv) == 0
+    assert f"wrote {tmp_path / 'w.pt'}" in capsys.readouterr().out and (tmp_path / "w.pt").is_file()
+    meta = json.loads((tmp_path / "w.json").read_text())
+    assert meta["recipe"] == "python -m rgsiam pretrain " + " ".join(argv[1:])
