@@ -164,6 +164,7 @@ def _train_jobs(results: dict, json_path: Path, jobs: list, configs: list, runs_
                     "scene": kind, "run": run.key, "terms": run.terms, "metric": run.metric, "pairs": run.pairs,
                     "seed": seed, "config": cfg.to_dict(),
                     **{k: m[k] for k in ("median_pos", "median_rot", "mean_pos", "mean_rot", "within", "n")},
+                    "val": m.get("val"), "train": m.get("train"),  # the final model on validation and training
                     "train_seconds": m["train_seconds"], "wall_seconds": round(time.perf_counter() - t, 2),
                     "steps": m["steps"],
                 }

@@ -212,8 +212,8 @@ def _set_loss_scale(ax, values: Sequence[float]) -> None:
 
 
 def _eval_panel(ax_e, evals: Sequence[Mapping]) -> bool:
-    """Test-split median position (left axis) and orientation (twin right axis) errors over epochs; False if
-    there is nothing to draw."""
+    """Median position (left axis) and orientation (twin right axis) errors of the evaluations over epochs;
+    False if there is nothing to draw."""
     xs, ys = _series(evals, "epoch", "median_pos")
     if ys:
         ax_e.plot(xs, ys, "o-", color="tab:blue", label="median position (m)")
@@ -235,8 +235,9 @@ def training_curves(history: Mapping, title: str | None = None) -> Figure:
     "s_q", "lr"}], "evals": [{"epoch", "median_pos", "median_rot", ...}]}``, one panel per quantity so that each
     has a few distinguishable lines: position losses (``L_Gx, L_Cx, L_Rx`` and their sum ``L_x``, eq.
     ``loss_pos``), orientation losses (``L_Gq, L_Cq, L_Rq``, ``L_q``, eq. ``loss_ort``), the total (eq.
-    ``final_loss``) with the metric loss, the learned weights ``s_x, s_q``, and the test-split median errors over
-    epochs. Loss panels are log scale when all their values are positive (symlog otherwise). Missing keys and
+    ``final_loss``) with the metric loss, the learned weights ``s_x, s_q``, and the median errors of the
+    evaluations over epochs (``rgsiam.train.fit`` records validation ones, ``"split": "val"``; a history
+    without ``split`` is labelled a test-split diagnostic). Loss panels are log scale when all their values are positive (symlog otherwise). Missing keys and
     empty lists are tolerated (the panel says "no data").
 
     Axes order in ``fig.axes``: the three loss panels, the weights, the errors (and its twin axis when there are
@@ -260,7 +261,9 @@ def training_curves(history: Mapping, title: str | None = None) -> Figure:
             axd["s"].plot(xs, ys, label=k, color=color)
     axd["s"].set_title("learned weights s_x, s_q (eq. final_loss)")
     has_evals = _eval_panel(axd["err"], evals)
-    axd["err"].set_title("test-split median errors")
+    split = {e.get("split", "test") for e in evals}
+    axd["err"].set_title("validation median errors" if split == {"val"} else
+                         f"{'/'.join(sorted(split)) or 'test'}-split median errors (diagnostic)")
     for key, ax in axd.items():
         ax.set_xlabel("epoch" if key == "err" else "step")
         if not (has_evals if key == "err" else ax.lines):

@@ -89,3 +89,10 @@ def test_trajectory_legend_and_frame_text_lie_outside_the_data():
         assert leg.x1 <= fig.bbox.x1 + 1 and text.x1 <= fig.bbox.x1 + 1  # and still inside the figure
         assert ax.texts[-1].get_text().startswith(f"frame {frame}: ")
         plt.close(fig)
+
+
+def test_training_curves_names_the_split_of_the_evaluations():
+    h = _full_history()
+    assert plots.training_curves(h).axes[4].get_title() == "test-split median errors (diagnostic)"
+    h["evals"] = [dict(e, split="val") for e in h["evals"]]
+    assert plots.training_curves(h).axes[4].get_title() == "validation median errors"
