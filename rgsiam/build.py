@@ -14,8 +14,8 @@ from .config import Config
 from .losses import RGSiamLoss
 from .model import SiameseNet
 
-__all__ = ["Splits", "build_splits", "build_datasets", "validation_sequences", "build_model", "build_loss",
-           "build_optimizer", "build_scheduler"]
+__all__ = ["Splits", "build_splits", "build_datasets", "validation_sequences", "build_model", "freeze",
+           "build_loss", "build_optimizer", "build_scheduler"]
 
 
 class Splits(NamedTuple):
@@ -103,6 +103,19 @@ def build_model(cfg: Config) -> SiameseNet:
     """The SiameseNet of ``cfg`` (backbone, ImageNet initialisation or local weights, head width, dropout)."""
     return SiameseNet(backbone=cfg.backbone, pretrained=cfg.pretrained, weights_path=cfg.weights_path,
                       hidden=cfg.hidden, dropout=cfg.dropout)
+
+
+def freeze(cfg: Config, model: SiameseNet):
+    """Freeze the first ``cfg.freeze_blocks`` blocks of the compact backbone in place (``requires_grad=False``,
+    BatchNorm in eval mode) and return their :class:`rgsiam.features.FrozenStem`; ``None`` when nothing is
+    frozen. Call it before :func:`build_optimizer` (which takes the trainable parameters only). The state dict
+    is unchanged; ``stem.frozen.eval()`` before every training step keeps their BatchNorm statistics fixed
+    (``model.train()`` would switch them back to batch statistics)."""
+    if cfg.freeze_blocks == 0:
+        return None
+    from .features import FrozenStem
+
+    return FrozenStem(model.backbone, cfg.freeze_blocks)
 
 
 def build_loss(cfg: Config) -> RGSiamLoss:

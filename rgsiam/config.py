@@ -57,6 +57,7 @@ TERMS = ("G", "C", "R", "M")  # GlobalLoss, RelLoss, RelRLoss, metric loss (MDLo
 PAIRS = ("next", "random")
 AMP = ("auto", "bf16", "off")
 SCHEDULES = ("constant", "cosine")
+COMPACT_BLOCKS = 4  # Conv-BatchNorm-ReLU blocks of rgsiam.model.CompactCNN
 
 # Fields that may differ between a checkpoint and the config that resumes it: how long to train, how often to
 # log, where the data lives and how it is loaded, on which device. Everything else (architecture, losses,
@@ -92,7 +93,8 @@ class Config:
     held out for validation: ``None`` = the dataset's default, none when the scene has a single training
     sequence; ``()`` = no validation; e.g. ``(5,)``), ``cache``, ``num_workers``.
     Model: ``backbone`` (one of :data:`BACKBONES`), ``pretrained``, ``weights_path`` (a local torchvision state
-    dict), ``hidden`` (GPRU/RPRU width), ``dropout``.
+    dict), ``freeze_blocks`` (the first k of the compact CNN's 4 blocks frozen: weights and BatchNorm
+    statistics, ``rgsiam.features.FrozenStem``), ``hidden`` (GPRU/RPRU width), ``dropout``.
     Loss (eq. final_loss): ``terms`` ("G", "G+C", ..., "G+C+R+M"), ``metric`` (one of :data:`METRICS`),
     ``alpha`` (MDLoss), ``margin`` (Siamese/triplet), ``s_x``, ``s_q`` (initial learned weights).
     Optimiser (Adam): ``lr``, ``weight_decay`` (network weights only), ``betas``, ``batch_size`` (pairs/step).
@@ -124,6 +126,7 @@ class Config:
     backbone: str = "compact"
     pretrained: bool = False
     weights_path: Optional[str] = None
+    freeze_blocks: int = 0
     hidden: int = 1024
     dropout: float = 0.2
     # loss
@@ -225,6 +228,10 @@ class Config:
             raise ValueError(f"dropout must be in [0, 1); got {self.dropout}")
         if self.eval_every < 0 or self.log_every < 1 or self.num_workers < 0:
             raise ValueError("eval_every and num_workers must be >= 0, log_every >= 1")
+        if not 0 <= self.freeze_blocks <= COMPACT_BLOCKS:
+            raise ValueError(f"freeze_blocks must be in 0..{COMPACT_BLOCKS}; got {self.freeze_blocks}")
+        if self.freeze_blocks and self.backbone != "compact":
+            raise ValueError(f"freeze_blocks needs backbone='compact' (got {self.backbone!r})")
         if self.alpha < 0 or self.margin < 0:
             raise ValueError(f"alpha and margin must be >= 0; got alpha={self.alpha}, margin={self.margin}")
         self.terms = "+".join(parse_terms(self.terms))

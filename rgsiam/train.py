@@ -40,7 +40,7 @@ import torch
 from torch import nn
 
 from . import distributed as dist
-from .build import build_datasets, build_loss, build_model, build_optimizer, build_scheduler, build_splits
+from .build import build_datasets, build_loss, build_model, build_optimizer, build_scheduler, build_splits, freeze
 from .checkpoint import CHECKPOINT_FORMAT, CheckpointError, check_compatible, load_checkpoint, read_checkpoint
 from .checkpoint import save_checkpoint
 from .config import Config, atomic_write_text
@@ -80,6 +80,7 @@ class _Run:
     optimizer: torch.optim.Optimizer | None = None
     step_fn: nn.Module | None = None  # TrainStep, in DDP with several ranks
     scheduler: Any = None  # LambdaLR for "cosine", None for "constant"
+    stem: Any = None  # rgsiam.features.FrozenStem of cfg.freeze_blocks, None when nothing is frozen
     pairs: Any = None  # the training PairDataset (on the training part only)
     splits: Any = None  # rgsiam.build.Splits: train, val, test, train_eval
     steps_per_epoch: int = 0
@@ -171,6 +172,7 @@ def _build(run: _Run, resume: bool) -> None:
             setattr(run, k, ckpt[k])
         run.final = ckpt.get("final")
     _place(run)
+    run.stem = freeze(cfg, run.model)  # before the optimiser: it takes the trainable parameters only
     run.optimizer = build_optimizer(cfg, run.model, run.loss_fn)
     run.scheduler = build_scheduler(cfg, run.optimizer, run.steps_per_epoch * cfg.epochs)
     run.lr = run.optimizer.param_groups[0]["lr"]
@@ -254,6 +256,8 @@ def _train_step(run: _Run, batch: dict) -> dict:
     reaches the weights.
     """
     batch = to_device(batch, run.device, run.channels_last)
+    if run.stem is not None:  # frozen BatchNorm keeps its statistics (an evaluation put the model back in train)
+        run.stem.frozen.eval()
     total, parts = run.step_fn(batch)
     if not dist.all_finite(total, run.world):
         raise _non_finite(run, total, parts)

@@ -150,3 +150,26 @@ def test_config_val_sequences_round_trip_and_errors():
             Config(val_sequences=bad)
     with pytest.raises(ValueError, match="schedule must be one of constant, cosine"):
         Config(schedule="step")
+
+
+def test_freeze_blocks_keeps_weights_and_batchnorm_statistics_fixed():
+    """Two frozen blocks of the shipped pretrained compact backbone: after training steps and evaluations
+    (which put the model back in train mode) their weights and BatchNorm running statistics are still the
+    shipped ones; the rest of the network moved; Adam holds only the trainable parameters."""
+    from rgsiam.model import SiameseNet
+
+    cfg = tiny(epochs=2, eval_every=1, pretrained=True, freeze_blocks=2)
+    shipped = SiameseNet(backbone="compact", pretrained=True).backbone.features.state_dict()
+    r = train.fit(cfg, progress=False)
+    after = r["model"].backbone.features.state_dict()
+    frozen = [k for k in shipped if int(k.split(".")[0]) < 6]  # blocks 0, 1: layers 0-5
+    assert any("running_mean" in k for k in frozen) and len(frozen) < len(shipped)
+    for k in shipped:
+        assert torch.equal(shipped[k], after[k]) is (k in frozen), k
+    opt = train.build_optimizer(cfg, r["model"], r["loss_fn"])
+    n_train = sum(p.requires_grad for p in r["model"].parameters())
+    assert len(opt.param_groups[0]["params"]) == n_train < len(list(r["model"].parameters()))
+    for bad, message in (({"freeze_blocks": 5}, "freeze_blocks must be in 0..4"),
+                         ({"freeze_blocks": 1, "backbone": "resnet18"}, "freeze_blocks needs backbone='compact'")):
+        with pytest.raises(ValueError, match=message):
+            tiny(**bad)
