@@ -68,6 +68,8 @@ def _add_train(sub) -> None:
                    help="training sequences held out for validation (default: the dataset's, e.g. 5 for the cpu "
                         "scene; none given: no validation)")
     t.add_argument("--schedule", choices=list(SCHEDULES), help="learning rate: constant, or cosine decay to 0")
+    t.add_argument("--freeze-blocks", dest="freeze_blocks", type=int, help="freeze the compact backbone's first "
+                   "k of 4 blocks (weights and BatchNorm statistics)")
     t.add_argument("--lr", type=float)
     t.add_argument("--batch-size", dest="batch_size", type=_positive, help="pairs per step (per process)")
     t.add_argument("--seed", type=int)
