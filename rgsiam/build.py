@@ -148,7 +148,8 @@ def build_scheduler(cfg: Config, optimizer: torch.optim.Optimizer, total_steps: 
     to 0 at ``total_steps`` (``cfg.epochs`` epochs; ``max_steps`` stops a run early without compressing the
     schedule, so a cut run is the beginning of the full one). Ending at lr 0 makes the final model stable:
     the weights barely move between its last evaluations. Build it before loading the optimiser's state, so
-    that a resumed optimiser keeps its decayed lr.
+    that a resumed optimiser keeps its decayed lr; after resuming with other ``epochs`` (a runtime field) the
+    lr follows the new length's curve from the resumed step on.
     """
     if cfg.schedule == "constant":
         return None

@@ -64,7 +64,7 @@ class NonFiniteLossError(RuntimeError):
 
 @dataclass
 class _Run:
-    """Everything one ``fit`` call works with; the fields from ``epoch`` to ``history`` are what a checkpoint
+    """Everything one ``fit`` call works with; the fields from ``epoch`` to ``final`` are what a checkpoint
     saves (:func:`_save`) and a resume restores."""
 
     cfg: Config
