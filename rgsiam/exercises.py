@@ -1295,8 +1295,8 @@ def _check_10_1(answer: Any) -> Optional[str]:
           "In the paper's tab:dataset_details, which dataset has its average Next / Random ratio closer to 1: "
           "'7-Scenes' or 'Cambridge'?")
 def _check_10_2(answer: Any) -> Optional[str]:
-    from .ablate import _PAPER_SCENES
     from .evaluate import PAPER_RESULTS
+    from .suite import PAPER_SCENES
 
     a = _late_text(answer)
     if a not in ("7-scenes", "7scenes", "cambridge"):
@@ -1304,7 +1304,7 @@ def _check_10_2(answer: Any) -> Optional[str]:
     d = PAPER_RESULTS["tab:dataset_details"]
 
     def ratio(kind):
-        names = _PAPER_SCENES[kind]
+        names = PAPER_SCENES[kind]
         return sum(d["Next"][s] for s in names) / sum(d["Random"][s] for s in names)
 
     closer = "cambridge" if abs(1 - ratio("outdoor")) < abs(1 - ratio("indoor")) else "7scenes"
