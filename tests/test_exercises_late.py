@@ -361,7 +361,8 @@ def test_10_4_rejects_wrong_block_energies(capsys, fn, words):
 # ----------------------------------------------------------------------------------------------------------
 
 README = (__import__("pathlib").Path(__file__).resolve().parents[1] / "notebooks" / "README.md").read_text()
-PAPER = __import__("pathlib").Path("/work/shared/paper/000_f506f80eb3f51b2f.txt")
+# the paper, in the shared folder beside the checkout (there for developers and CI; a plain clone lacks it)
+PAPER = __import__("pathlib").Path(__file__).resolve().parents[2] / "shared" / "paper" / "000_f506f80eb3f51b2f.txt"
 
 
 def test_teacher_readme_lists_every_exercise_in_the_table_and_the_syllabus():
