@@ -1,8 +1,8 @@
 """Checkpoints: plain tensors, numbers, strings, lists and dicts, written atomically, read with
 ``torch.load(weights_only=True)`` so that a file from elsewhere cannot run code.
 
-A checkpoint holds ``format``, ``torch_version``, ``config`` (``Config.to_dict()``), ``arch`` (backbone, hidden,
-feat_dim; for a reader who inspects the file), ``model``, ``optimizer``, ``loss_fn`` (s_x, s_q), ``rng``
+A checkpoint holds ``format``, ``torch_version``, ``config`` (``Config.to_dict()``, which names the
+architecture), ``model``, ``optimizer``, ``loss_fn`` (s_x, s_q), ``rng``
 (:func:`rgsiam.rng.rng_state`) and what ``fit`` adds: ``epoch``, ``step``, ``epoch_step``, ``best``,
 ``train_seconds``, ``history``.
 """
@@ -39,7 +39,6 @@ def save_checkpoint(path, model: nn.Module, optimizer, loss_fn: nn.Module, cfg: 
         "format": CHECKPOINT_FORMAT,
         "torch_version": str(torch.__version__),
         "config": cfg.to_dict(),
-        "arch": {"backbone": cfg.backbone, "hidden": cfg.hidden, "feat_dim": int(getattr(model, "feat_dim", -1))},
         "model": model.state_dict(),
         "optimizer": optimizer.state_dict() if optimizer is not None else None,
         "loss_fn": loss_fn.state_dict(),

@@ -32,9 +32,7 @@ from __future__ import annotations
 import json
 import math
 import time
-from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
 
 import torch
 from torch import nn
@@ -46,8 +44,7 @@ from .checkpoint import save_checkpoint
 from .config import Config, atomic_write_text
 from .distributed import has_unused_parameters
 from .interrupt import DeferInterrupt
-from .losses import RGSiamLoss
-from .model import SiameseNet
+from .run import Run
 from .rng import rng_raw, rng_state, seed_everything, set_rng_state
 from .runtime import resolve_amp, resolve_channels_last, resolve_device, to_device
 from .sampler import EpochSampler, epoch_generator
@@ -60,52 +57,6 @@ __all__ = ["fit", "load_checkpoint", "save_checkpoint", "build_model", "build_lo
 
 class NonFiniteLossError(RuntimeError):
     """The loss became NaN or infinite; training stopped before the bad step changed any weights."""
-
-
-@dataclass
-class _Run:
-    """Everything one ``fit`` call works with; the fields from ``epoch`` to ``final`` are what a checkpoint
-    saves (:func:`_save`) and a resume restores."""
-
-    cfg: Config
-    device: torch.device
-    rank: int
-    world: int
-    out: Path | None
-    channels_last: bool = False
-    amp: bool = False
-    # built by _build
-    model: SiameseNet | None = None
-    loss_fn: RGSiamLoss | None = None
-    optimizer: torch.optim.Optimizer | None = None
-    step_fn: nn.Module | None = None  # TrainStep, in DDP with several ranks
-    scheduler: Any = None  # LambdaLR for "cosine", None for "constant"
-    stem: Any = None  # rgsiam.features.FrozenStem of cfg.freeze_blocks, None when nothing is frozen
-    pairs: Any = None  # the training PairDataset (on the training part only)
-    splits: Any = None  # rgsiam.build.Splits: train, val, test, train_eval
-    steps_per_epoch: int = 0
-    lr: float = 0.0  # the lr of the last optimiser step
-    # saved in every checkpoint
-    epoch: int = 0
-    step: int = 0
-    epoch_step: int = 0  # steps done in the current epoch
-    best: float = math.inf  # lowest validation median position error so far
-    train_seconds: float = 0.0
-    history: dict = field(default_factory=lambda: {"steps": [], "evals": []})
-    final: dict | None = None  # the final model's metrics, once computed (a resumed finished run reuses them)
-    evaluation: dict | None = None  # the final full test-split rgsiam.evaluate.evaluate result (rank 0)
-    rng_after_step: tuple | None = None  # RNG state right after the last completed step (for Ctrl-C)
-
-    @property
-    def main(self) -> bool:  # rank 0 evaluates, logs and writes files
-        return self.rank == 0
-
-    @property
-    def last_path(self) -> Path | None:
-        return self.out / "last.pt" if self.out is not None else None
-
-    def stop_reached(self) -> bool:
-        return self.cfg.max_steps is not None and self.step >= self.cfg.max_steps
 
 
 def fit(cfg: Config, out_dir=None, resume: bool = False, progress: bool = True) -> dict:
@@ -139,7 +90,7 @@ def fit(cfg: Config, out_dir=None, resume: bool = False, progress: bool = True) 
         raise ValueError("resume=True needs out_dir (the folder holding last.pt)")
     rank, world, device, owned = dist.setup(cfg.device)
     try:
-        run = _Run(cfg, device, rank, world, Path(out_dir) if out_dir is not None else None)
+        run = Run(cfg, device, rank, world, Path(out_dir) if out_dir is not None else None)
         _build(run, resume)
         _train(run, progress)
         return _finish(run)
@@ -147,7 +98,7 @@ def fit(cfg: Config, out_dir=None, resume: bool = False, progress: bool = True) 
         dist.teardown(owned)
 
 
-def _build(run: _Run, resume: bool) -> None:
+def _build(run: Run, resume: bool) -> None:
     """Seed, build data, model, loss and optimiser (in this order: it fixes the RNG draws), restore a
     checkpoint when resuming, wrap for DDP and write config.json."""
     cfg = run.cfg
@@ -187,7 +138,7 @@ def _build(run: _Run, resume: bool) -> None:
         cfg.to_json(run.out / "config.json")
 
 
-def _place(run: _Run) -> None:
+def _place(run: Run) -> None:
     """Move model and loss to the device; NHWC weights when channels_last pays (``rgsiam.runtime``)."""
     run.amp = resolve_amp(run.cfg.amp, run.device)
     run.channels_last = resolve_channels_last(run.cfg.channels_last, run.device, run.amp)
@@ -197,7 +148,7 @@ def _place(run: _Run) -> None:
         run.model.to(memory_format=torch.channels_last)
 
 
-def _wrap(run: _Run) -> nn.Module:
+def _wrap(run: Run) -> nn.Module:
     """The training step module, in DistributedDataParallel when there are several ranks."""
     step_fn: nn.Module = TrainStep(run.model, run.loss_fn, run.device.type, run.amp)
     if run.world > 1:
@@ -208,7 +159,7 @@ def _wrap(run: _Run) -> nn.Module:
     return step_fn
 
 
-def _train(run: _Run, progress: bool) -> None:
+def _train(run: Run, progress: bool) -> None:
     """Epochs of steps until ``cfg.epochs`` or ``cfg.max_steps``; on Ctrl-C, save the last completed step."""
     bar = _progress_bar(run) if progress and run.main else None
     run.rng_after_step = rng_raw() if run.out is not None else None
@@ -238,7 +189,7 @@ def _train(run: _Run, progress: bool) -> None:
     run.train_seconds = time.perf_counter() - t_start
 
 
-def _epoch_loader(run: _Run) -> torch.utils.data.DataLoader:
+def _epoch_loader(run: Run) -> torch.utils.data.DataLoader:
     """This rank's batches of epoch ``run.epoch``, without those a resumed run has already trained on."""
     cfg = run.cfg
     run.pairs.set_epoch(run.epoch)
@@ -249,7 +200,7 @@ def _epoch_loader(run: _Run) -> torch.utils.data.DataLoader:
                                        persistent_workers=False, generator=epoch_generator(cfg.seed, run.epoch))
 
 
-def _train_step(run: _Run, batch: dict) -> dict:
+def _train_step(run: Run, batch: dict) -> dict:
     """Load, forward, loss, finite check, backward, Adam step. Returns the loss parts (0-dim tensors).
 
     The finite check is the one host sync per step: it must come before ``backward`` so that a NaN never
@@ -273,7 +224,7 @@ def _train_step(run: _Run, batch: dict) -> dict:
     return parts
 
 
-def _non_finite(run: _Run, total: torch.Tensor, parts: dict) -> NonFiniteLossError:
+def _non_finite(run: Run, total: torch.Tensor, parts: dict) -> NonFiniteLossError:
     """The one-line error for a NaN/inf loss: where, which parts, and what to try."""
     bad = [k for k, v in parts.items() if not math.isfinite(float(v))]
     where = f" ({run.last_path} holds the last good state)" if run.last_path else ""
@@ -283,7 +234,7 @@ def _non_finite(run: _Run, total: torch.Tensor, parts: dict) -> NonFiniteLossErr
         f"Try a lower lr (now {run.cfg.lr:g}) or --amp off.")
 
 
-def _log(run: _Run, parts: dict) -> dict | None:
+def _log(run: Run, parts: dict) -> dict | None:
     """Every ``log_every`` steps on rank 0: the history entry, the only place the parts become floats."""
     if run.step % run.cfg.log_every != 0 or not run.main:
         return None
@@ -293,7 +244,7 @@ def _log(run: _Run, parts: dict) -> dict | None:
     return entry
 
 
-def _progress_bar(run: _Run):
+def _progress_bar(run: Run):
     """A tqdm bar over the run's optimiser steps, starting at the resumed step."""
     from tqdm.auto import tqdm
 
@@ -314,7 +265,7 @@ def _show(bar, entry: dict | None) -> None:
                          if k in entry}, refresh=False)
 
 
-def _end_epoch(run: _Run) -> None:
+def _end_epoch(run: Run) -> None:
     """After a complete epoch: count it, validate every ``eval_every`` epochs (not after the last: ``_finish``
     does), checkpoint."""
     cfg = run.cfg
@@ -324,7 +275,7 @@ def _end_epoch(run: _Run) -> None:
     _save_last(run)
 
 
-def _summary(run: _Run, dataset) -> tuple[dict, dict]:
+def _summary(run: Run, dataset) -> tuple[dict, dict]:
     """``(evaluation, summary)`` of the model on ``dataset`` (rank 0): the full ``rgsiam.evaluate.evaluate``
     result and its JSON-friendly part. Under ``fork_rng``: evaluating must not move the RNG streams of
     training (a resumed run replays them)."""
@@ -335,7 +286,7 @@ def _summary(run: _Run, dataset) -> tuple[dict, dict]:
     return ev, {k: v for k, v in ev.items() if not isinstance(v, (torch.Tensor, dict)) or k == "within"}
 
 
-def _validate(run: _Run) -> dict | None:
+def _validate(run: Run) -> dict | None:
     """Evaluate on the validation part on rank 0, record it in ``history["evals"]`` and keep ``best.pt`` (the
     lowest validation median position error). ``None`` without validation. A resumed run that had already
     validated this step reuses the recorded summary."""
@@ -352,21 +303,21 @@ def _validate(run: _Run) -> dict | None:
     return summary
 
 
-def _save(run: _Run, path: Path, **extra) -> None:
+def _save(run: Run, path: Path, **extra) -> None:
     save_checkpoint(path, run.model, run.optimizer, run.loss_fn, run.cfg, epoch=run.epoch, step=run.step,
                     epoch_step=run.epoch_step, best=run.best, train_seconds=run.train_seconds, history=run.history,
                     scheduler=run.scheduler.state_dict() if run.scheduler is not None else None, final=run.final,
                     **extra)
 
 
-def _save_last(run: _Run, **extra) -> None:
+def _save_last(run: Run, **extra) -> None:
     """``last.pt`` and ``history.json`` (rank 0, with an ``out_dir``)."""
     if run.main and run.out is not None:
         _save(run, run.last_path, **extra)
         atomic_write_text(run.out / "history.json", json.dumps(run.history, indent=1) + "\n")
 
 
-def _finish(run: _Run) -> dict:
+def _finish(run: Run) -> dict:
     """The final model: validated (recorded, may become ``best.pt``), then evaluated once on the test split and
     on the training part; last.pt, history.json and metrics.json; the model in eval mode."""
     val = _validate(run)

@@ -12,6 +12,8 @@ import torch
 
 from rgsiam import runtime, train
 from rgsiam.config import Config
+from rgsiam.losses import RGSiamLoss
+from rgsiam.model import SiameseNet
 
 
 def tiny(**kw):
@@ -130,7 +132,7 @@ def test_ctrl_c_then_resume_reproduces_uninterrupted_run(tmp_path, monkeypatch, 
     full = train.fit(cfg, out_dir=tmp_path / "full", progress=False)
     calls = {"n": 0}
     if where == "forward":
-        orig, target = train.RGSiamLoss.forward, (train.RGSiamLoss, "forward")
+        orig, target = RGSiamLoss.forward, (RGSiamLoss, "forward")
         at = 4  # the 4th loss call is step 4
     else:
         orig, target = PairDataset.__getitem__, (PairDataset, "__getitem__")
@@ -166,13 +168,13 @@ def test_resume_edge_cases(tmp_path, monkeypatch):
     assert first["metrics"]["steps"] == 4
     # resuming a finished run trains nothing and reports the same metrics
     calls = {"n": 0}
-    orig = train.RGSiamLoss.forward
+    orig = RGSiamLoss.forward
 
     def counting(self, *a):
         calls["n"] += 1
         return orig(self, *a)
 
-    monkeypatch.setattr(train.RGSiamLoss, "forward", counting)
+    monkeypatch.setattr(RGSiamLoss, "forward", counting)
     again = train.fit(cfg, out_dir=tmp_path / "run", resume=True, progress=False)
     assert calls["n"] == 0 and again["metrics"]["median_pos"] == first["metrics"]["median_pos"]
     # a longer budget continues from the saved step
@@ -183,7 +185,7 @@ def test_resume_edge_cases(tmp_path, monkeypatch):
 
 def test_nan_loss_stops_with_message_and_keeps_last_good(tmp_path, monkeypatch):
     cfg = tiny(epochs=3)
-    orig = train.RGSiamLoss.forward
+    orig = RGSiamLoss.forward
     calls = {"n": 0}
     from rgsiam.data import PairDataset
 
@@ -196,7 +198,7 @@ def test_nan_loss_stops_with_message_and_keeps_last_good(tmp_path, monkeypatch):
             return total * float("nan"), dict(parts, total=float("nan"))
         return total, parts
 
-    monkeypatch.setattr(train.RGSiamLoss, "forward", poisoned)
+    monkeypatch.setattr(RGSiamLoss, "forward", poisoned)
     with pytest.raises(train.NonFiniteLossError, match="loss is nan at epoch 1"):
         train.fit(cfg, out_dir=tmp_path, progress=False)
     state = torch.load(tmp_path / "last.pt", weights_only=True)  # intact, from the end of epoch 0
@@ -206,13 +208,13 @@ def test_nan_loss_stops_with_message_and_keeps_last_good(tmp_path, monkeypatch):
 
 def test_triplet_metric_feeds_a_negative_image(monkeypatch):
     sizes = []
-    orig = train.SiameseNet.forward
+    orig = SiameseNet.forward
 
     def spy(self, img, img_ref=None, img_neg=None):
         sizes.append((img.shape[0], None if img_neg is None else img_neg.shape[0]))
         return orig(self, img, img_ref, img_neg)
 
-    monkeypatch.setattr(train.SiameseNet, "forward", spy)
+    monkeypatch.setattr(SiameseNet, "forward", spy)
     cfg = tiny(max_steps=2, metric="triplet", eval_every=0)
     r = train.fit(cfg, progress=False)
     assert sizes[:2] == [(cfg.batch_size, cfg.batch_size)] * 2  # three streams in both training steps

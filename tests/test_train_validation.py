@@ -10,6 +10,7 @@ from rgsiam import build, train
 from rgsiam import evaluate as E
 from rgsiam.checkpoint import CheckpointError
 from rgsiam.config import Config
+from rgsiam.losses import RGSiamLoss
 
 
 def tiny(**kw):
@@ -76,7 +77,7 @@ def test_best_is_chosen_on_validation_and_test_is_evaluated_once(tmp_path, monke
     calls, fake_val = [], iter([0.9, 0.2, 0.5])
     real = E.evaluate
     steps = {"n": 0}
-    orig_forward = train.RGSiamLoss.forward
+    orig_forward = RGSiamLoss.forward
 
     def counting_forward(self, *a):
         steps["n"] += 1
@@ -92,7 +93,7 @@ def test_best_is_chosen_on_validation_and_test_is_evaluated_once(tmp_path, monke
         return ev
 
     monkeypatch.setattr(E, "evaluate", spy)
-    monkeypatch.setattr(train.RGSiamLoss, "forward", counting_forward)
+    monkeypatch.setattr(RGSiamLoss, "forward", counting_forward)
     r = train.fit(tiny(epochs=3, eval_every=1), out_dir=tmp_path, progress=False)
     evals = r["history"]["evals"]
     assert [e["median_pos"] for e in evals] == [0.9, 0.2, 0.5] and {e["split"] for e in evals} == {"val"}
