@@ -16,6 +16,8 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
+import statistics
 import time
 from pathlib import Path
 
@@ -25,6 +27,7 @@ OUT = Path(__file__).resolve().parents[1] / "results" / "regime"
 RUNS = {"G-scratch": dict(terms="G", pretrained=False), "G-pretrained": dict(terms="G", pretrained=True),
         "full-pretrained": dict(terms="G+C+R+M", pretrained=True)}
 SEEDS = (0, 1, 2)
+T95 = {1: 12.706, 2: 4.303, 3: 3.182, 4: 2.776}  # two-sided 95 % t quantiles by degrees of freedom
 
 
 def run_one(name: str, seed: int) -> dict:
@@ -70,6 +73,19 @@ def report() -> str:
         lines.append(f"| {r['name']} | {r['seed']} | {f(r['train'])} | {f(r['val'])} | {f(r['test'])} | "
                      f"{f(r['lookalike'])} ({100 * r['lookalike_share']:.0f}%) | {h} | "
                      f"{r['wall_seconds']:.0f} ({r['cpu_seconds']:.0f}) |")
+    lines += ["", "Paired ratios of median position error (per seed, then mean ± sample std and a 95 % t interval",
+              "over the 3 seeds; below 1: the first run is better):", "",
+              "| ratio | split | per seed | mean ± std | 95 % interval |", "|:---|:---|:---|:---|:---|"]
+    by = {(r["name"], r["seed"]): r for r in rows}
+    for a, b in (("G-pretrained", "G-scratch"), ("full-pretrained", "G-pretrained"), ("full-pretrained", "G-scratch")):
+        for split in ("val", "test", "lookalike"):
+            ratios = [by[a, s][split][0] / by[b, s][split][0] for s in SEEDS if (a, s) in by and (b, s) in by]
+            if len(ratios) < 2:
+                continue
+            m, sd = statistics.mean(ratios), statistics.stdev(ratios)
+            hw = T95[len(ratios) - 1] * sd / math.sqrt(len(ratios))
+            lines.append(f"| {a} / {b} | {split} | {', '.join(f'{v:.3f}' for v in ratios)} | {m:.3f} ± {sd:.3f} | "
+                         f"[{m - hw:.3f}, {m + hw:.3f}] |")
     lines += ["", "Validation curves (epoch: median position error, m):", ""]
     for r in rows:
         curve = ", ".join(f"{e}: {v:.3f}" for e, v in r["val_curve"])
