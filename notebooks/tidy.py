@@ -7,13 +7,15 @@ For each notebook, in place:
   the notebook unsaved the moment it opens;
 - adjacent stream outputs of the same name (stdout, stderr) are merged into one, so a plain save does not
   duplicate them;
-- a saved tqdm progress bar gets its final state as its text (``100%|##########| 40/40 [...]``), rebuilt from
-  the widget state nbconvert stored, instead of the ``0%|`` it had when it was first displayed (the sanitize
-  file maps every bar line to one token, so strict nbval compares bars by position only).
+- a saved tqdm progress bar gets its final state as its text (``desc: finished|##########| 40/40 [...]``; an
+  unfinished one keeps its percentage), rebuilt from the widget state nbconvert stored, instead of the ``0%|``
+  it had when it was first displayed (the sanitize file maps every bar line, with a percentage or "finished",
+  to one token, so strict nbval compares bars by position only).
 """
 from __future__ import annotations
 
 import html
+import re
 import sys
 from pathlib import Path
 
@@ -53,7 +55,10 @@ def bar_text(model_id: str, state: dict) -> str | None:
     b = bar["state"]
     frac = min(max(b.get("value", 0) / b["max"], 0.0), 1.0) if b.get("max") else 0.0
     filled = "#" * round(10 * frac)
-    return f"{_plain(left['state'].get('value', ''))}|{filled:<10}|{_plain(right['state'].get('value', ''))}"
+    label = _plain(left["state"].get("value", ""))
+    if frac == 1.0:  # "desc: 100%" -> "desc: finished": the saved page says the run is done in words
+        label = re.sub(r"\s*100%$", " finished", label)
+    return f"{label}|{filled:<10}|{_plain(right['state'].get('value', ''))}"
 
 
 def tidy(nb) -> None:
