@@ -143,31 +143,50 @@ def run_suite(preset: str = "cpu", seeds: int = 3, scenes: Sequence[str] = ("ind
 
 
 def _train_jobs(results: dict, json_path: Path, jobs: list, configs: list, runs_dir: Path, progress: bool,
-                desc: str) -> None:
-    """Train every job not yet recorded with the same configuration; record and save each at once."""
+                desc: str, evidence: bool = False) -> None:
+    """Train every job not yet recorded with the same configuration; record and save each at once.
+
+    With ``evidence``, each record also holds ``rgsiam.evidence.run_evidence`` and the run's per-epoch history
+    is written to ``<json folder>/histories/<run id>.json`` (``rgsiam.evidence.compact_history``)."""
+    items = [(run_id(kind, run, seed), {"scene": kind, "run": run.key, "terms": run.terms, "metric": run.metric,
+                                        "pairs": run.pairs, "seed": seed}, cfg)
+             for (kind, run, seed), cfg in zip(jobs, configs)]
+    train_items(results, json_path, items, runs_dir, progress, desc, evidence)
+
+
+def train_items(results: dict, json_path: Path, items: list, runs_dir: Path, progress: bool, desc: str,
+                evidence: bool = False) -> None:
+    """Train ``items`` = ``[(run id, fields of its record, Config)]`` in order, skipping those recorded in
+    ``results["runs"]`` with the same configuration (:func:`_is_recorded`); each run checkpoints into
+    ``runs_dir / run id`` (resumable) and is saved to ``json_path`` as soon as it ends."""
     from .train import fit
 
     bar = None
     if progress:
         from tqdm.auto import tqdm
 
-        bar = tqdm(total=len(jobs), desc=desc, unit="run", position=0)
+        bar = tqdm(total=len(items), desc=desc, unit="run", position=0)
     try:
-        for (kind, run, seed), cfg in zip(jobs, configs):
-            rid = run_id(kind, run, seed)
+        for rid, info, cfg in items:
             if not _is_recorded(results["runs"].get(rid), cfg):
                 if bar is not None:
                     bar.set_postfix_str(rid)
                 t = time.perf_counter()
-                m = fit(cfg, out_dir=runs_dir / rid, resume=True, progress=False)["metrics"]
-                results["runs"][rid] = {
-                    "scene": kind, "run": run.key, "terms": run.terms, "metric": run.metric, "pairs": run.pairs,
-                    "seed": seed, "config": cfg.to_dict(),
-                    **{k: m[k] for k in ("median_pos", "median_rot", "mean_pos", "mean_rot", "within", "n")},
-                    "val": m.get("val"), "train": m.get("train"),  # the final model on validation and training
-                    "train_seconds": m["train_seconds"], "wall_seconds": round(time.perf_counter() - t, 2),
-                    "steps": m["steps"],
-                }
+                res = fit(cfg, out_dir=runs_dir / rid, resume=True, progress=False)
+                m = res["metrics"]
+                rec = {**info, "config": cfg.to_dict(),
+                       **{k: m[k] for k in ("median_pos", "median_rot", "mean_pos", "mean_rot", "within", "n")},
+                       "val": m.get("val"), "train": m.get("train"),  # the final model on validation and training
+                       "train_seconds": m["train_seconds"], "steps": m["steps"]}
+                if evidence:
+                    from .evidence import compact_history, run_evidence
+
+                    rec["evidence"] = run_evidence(res, res["splits"])
+                    path = json_path.parent / "histories" / f"{rid}.json"
+                    path.parent.mkdir(parents=True, exist_ok=True)
+                    atomic_write_text(path, json.dumps(compact_history(res["history"])) + "\n")
+                rec["wall_seconds"] = round(time.perf_counter() - t, 2)
+                results["runs"][rid] = rec
                 _save(results, json_path)
             if bar is not None:
                 bar.update(1)

@@ -143,7 +143,8 @@ def _add_ablate(sub) -> None:
     ab.add_argument("--tables", nargs="+", choices=list(TABLES), default=list(TABLES),
                     help="which tables to run (default all)")
     ab.add_argument("--out", default="results", help="folder for ablation.json, ablation.md and figures")
-    ab.add_argument("--runs", default="runs/ablation", help="folder for the per-run checkpoints (resumable)")
+    ab.add_argument("--runs", help="folder for the per-run checkpoints (resumable; default runs/ablation, "
+                    "runs/protocol with --protocol)")
     ab.add_argument("--root")
     ab.add_argument("--epochs", type=_positive)
     ab.add_argument("--max-steps", dest="max_steps", type=_positive)
@@ -154,6 +155,10 @@ def _add_ablate(sub) -> None:
     ab.add_argument("--set", nargs="+", metavar="KEY=VALUE", help="Config overrides for every run of the suite "
                     "(e.g. --set alpha=100 lr=3e-4), to study one setting; use a separate --out and --runs")
     ab.add_argument("--threads", type=_positive, help="torch threads for this process (1 per shard is fastest)")
+    ab.add_argument("--protocol", action="store_true",
+                    help="run results/protocol.md: choose lr, initialisation and alpha on validation (stages A, B; "
+                    "selection.json), then the tables with 5 / 3 seeds (stage C; --seeds, --tables and --only are "
+                    "ignored; default --runs runs/protocol)")
     ab.add_argument("--no-progress", action="store_true")
 
 

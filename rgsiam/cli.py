@@ -280,8 +280,15 @@ def cmd_ablate(a) -> int:
         import torch
 
         torch.set_num_threads(a.threads)
-    run_suite(preset=a.preset, seeds=a.seeds, scenes=a.scenes, tables=a.tables, out=a.out, runs_dir=a.runs,
-              root=a.root, progress=not a.no_progress, overrides=over, shard=shard, only=a.only)
+    if a.protocol:
+        from .protocol import run_protocol
+
+        run_protocol(preset=a.preset, scenes=a.scenes, out=a.out, runs_dir=a.runs or "runs/protocol", root=a.root,
+                     progress=not a.no_progress, shard=shard, overrides=over)
+        return 0
+    run_suite(preset=a.preset, seeds=a.seeds, scenes=a.scenes, tables=a.tables, out=a.out,
+              runs_dir=a.runs or "runs/ablation", root=a.root, progress=not a.no_progress, overrides=over,
+              shard=shard, only=a.only)
     return 0
 
 

@@ -71,7 +71,7 @@ def fit(cfg: Config, out_dir=None, resume: bool = False, progress: bool = True) 
         progress: show a tqdm.auto bar with the loss and its parts.
 
     Returns:
-        ``dict(model, history, metrics, out_dir, loss_fn, config, evaluation)``: the trained model (eval mode,
+        ``dict(model, history, metrics, out_dir, loss_fn, config, evaluation, splits)``: the trained model (eval mode,
         unwrapped); ``history = {"steps": [per logged step: step, epoch, lr, total, L_* parts, s_x, s_q,
         seconds], "evals": [per validation evaluation: step, epoch, split ("val"), median_pos, median_rot,
         mean_pos, mean_rot, ...]}`` (no evaluations without validation); ``metrics``, the final model's
@@ -79,7 +79,8 @@ def fit(cfg: Config, out_dir=None, resume: bool = False, progress: bool = True) 
         ``val_sequences``, ``val`` and ``train`` (the final model's summaries on the validation part, ``None``
         without validation, and on the training part, both with the test transform: train / val / test and the
         overfitting gap); ``evaluation``, the final test-split ``rgsiam.evaluate.evaluate`` result with the
-        per-image predictions (``None`` on ranks > 0 and when a finished run was resumed).
+        per-image predictions (``None`` on ranks > 0 and when a finished run was resumed); ``splits``, the
+        run's :class:`rgsiam.build.Splits`.
 
     Raises :class:`NonFiniteLossError` when the loss becomes NaN/inf (before that step changes any weight; the
     last checkpoint on disk stays the last good one).
@@ -332,4 +333,4 @@ def _finish(run: Run) -> dict:
         atomic_write_text(run.out / "metrics.json", json.dumps(metrics, indent=1) + "\n")
     run.model.eval()
     return {"model": run.model, "history": run.history, "metrics": metrics, "out_dir": run.out,
-            "loss_fn": run.loss_fn, "config": run.cfg, "evaluation": run.evaluation}
+            "loss_fn": run.loss_fn, "config": run.cfg, "evaluation": run.evaluation, "splits": run.splits}

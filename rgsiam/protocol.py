@@ -1,0 +1,163 @@
+"""The ablation protocol of ``results/protocol.md``: settings chosen on validation, then the paper's tables.
+
+``python -m rgsiam ablate --protocol --shard 0/2 --threads 1`` (and ``1/2`` beside it) runs three stages per
+scene, every choice on the validation split and none on test:
+
+A. G alone over :attr:`Protocol.stage_a` (lr x initialisation) at the selection seed; the lowest validation
+   median position error of the final model wins, and every configuration of the scene uses it;
+B. the full model (G+C+R+M, MDLoss, Next pairs) over :attr:`Protocol.stage_b` (alpha) at A's winner; the winner
+   is used by every MDLoss configuration;
+C. the tables' configurations (``rgsiam.suite.TABLES``) with :attr:`Protocol.seeds` seeds per table, each run
+   recording its evidence (``rgsiam.evidence``) and its compact history.
+
+Selection runs go to ``selection.json``, the tables' runs to ``ablation.json`` (both beside each other in
+``out``). Shards split each stage's jobs (``i, i + n, ...``) and wait for each other between stages: a stage's
+choice needs all of its runs. Everything is resumable: a finished run is never trained twice.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Sequence
+
+from .suite import FULL, TABLES, Run, job_config, run_id
+
+__all__ = ["Protocol", "PROTOCOL", "selection_id", "protocol_jobs", "choose", "run_protocol"]
+
+
+@dataclass(frozen=True)
+class Protocol:
+    """The grids, seeds and selection seed of ``results/protocol.md`` (the defaults are that file's)."""
+
+    stage_a: tuple = tuple({"pretrained": p, "lr": lr} for p in (False, True) for lr in (5e-4, 1e-3, 2e-3))
+    stage_b: tuple = tuple({"alpha": a} for a in (10.0, 30.0, 100.0, 300.0))
+    seeds: dict = field(default_factory=lambda: {"loss": 5, "rel_loss": 3, "metric": 3, "reference": 3})
+    selection_seed: int = 100
+    log_every: int = 1  # every step logged: the metric loss's active share is counted over all steps
+
+    @property
+    def max_seeds(self) -> int:
+        return max(self.seeds.values())
+
+
+PROTOCOL = Protocol()
+
+
+def _setting_text(setting: dict) -> str:
+    """``{"pretrained": False, "lr": 5e-4}`` -> ``"lr0.0005-scratch"``; ``{"alpha": 30.0}`` -> ``"alpha30"``."""
+    parts = [f"{k}{v:g}" for k, v in setting.items() if k != "pretrained"]
+    if "pretrained" in setting:
+        parts.append("pretrained" if setting["pretrained"] else "scratch")
+    return "-".join(parts)
+
+
+def selection_id(stage: str, kind: str, setting: dict) -> str:
+    """``"A/indoor/lr0.001-scratch"``: the record key of one selection run."""
+    return f"{stage}/{kind}/{_setting_text(setting)}"
+
+
+def protocol_jobs(scenes: Sequence[str], protocol: Protocol = PROTOCOL) -> list[tuple[str, Run, int]]:
+    """Stage C's unique (scene, run, seed) jobs: each run with the most seeds any of its tables asks for, in a
+    stable order (seed, then scene, then run) so that shards get a mix of long and short runs."""
+    unknown = [t for t in protocol.seeds if t not in TABLES or t == "similarity"]
+    if unknown:
+        raise ValueError(f"protocol seeds name unknown tables {unknown}")
+    need: dict[Run, int] = {}
+    for t, n in protocol.seeds.items():
+        for _, r, _, _ in TABLES[t][2]:
+            need[r] = max(need.get(r, 0), n)
+    return [(kind, r, s) for s in range(protocol.max_seeds) for kind in scenes for r, n in need.items() if s < n]
+
+
+def choose(selection: dict, stage: str, kind: str, grid: Sequence[dict]) -> dict | None:
+    """The setting of ``grid`` whose selection run has the lowest validation median position error (rounded to
+    the millimetre; ties go to the earlier entry), or ``None`` while a run of the grid is missing."""
+    best, best_err = None, None
+    for setting in grid:
+        rec = selection.get("runs", {}).get(selection_id(stage, kind, setting))
+        if rec is None:
+            return None
+        err = round(rec["val"]["median_pos"], 3)
+        if best_err is None or err < best_err:
+            best, best_err = setting, err
+    return dict(best)
+
+
+def _stage_items(preset, stage, kind, grid, base, terms_run, protocol, root, overrides):
+    items = []
+    for setting in grid:
+        over = {**overrides, **base, **setting, "log_every": protocol.log_every}
+        cfg = job_config(preset, kind, terms_run, protocol.selection_seed, root, over)
+        items.append((selection_id(stage, kind, setting),
+                      {"stage": stage, "scene": kind, "setting": setting, "terms": terms_run.terms}, cfg))
+    return items
+
+
+def _wait_for(sel_path: Path, stage: str, scenes, grid, timeout: float, poll: float) -> dict:
+    """Re-read ``selection.json`` until every scene's ``stage`` grid is complete (the other shards' runs);
+    returns ``{scene: chosen setting}``. ``TimeoutError`` after ``timeout`` seconds."""
+    from .ablate import load_results
+
+    t0 = time.monotonic()
+    while True:
+        sel = load_results(sel_path)
+        chosen = {k: choose(sel, stage, k, grid) for k in scenes}
+        if all(v is not None for v in chosen.values()):
+            return chosen
+        if time.monotonic() - t0 > timeout:
+            missing = [k for k, v in chosen.items() if v is None]
+            raise TimeoutError(f"stage {stage}: runs of {missing} still missing from {sel_path} after {timeout:.0f} s; "
+                               "start the other shards (the same command with --shard i/n), then run this again")
+        time.sleep(poll)
+
+
+def run_protocol(preset: str = "cpu", scenes: Sequence[str] = ("indoor", "outdoor"), out="results",
+                 runs_dir="runs/protocol", root=None, progress: bool = True, shard: tuple[int, int] = (0, 1),
+                 overrides: dict | None = None, protocol: Protocol = PROTOCOL, timeout: float = 4 * 3600,
+                 poll: float = 10.0) -> dict:
+    """Run stages A, B and C (module docstring) and write the report; returns the ablation results dict.
+
+    ``overrides`` go to every run (tests: ``{"max_steps": 2}``); ``shard=(i, n)`` as in
+    :func:`rgsiam.ablate.run_suite`."""
+    from .ablate import _meta, _save, _scene_checks, load_results, train_items, write_report
+
+    out, runs_dir = Path(out), Path(runs_dir) / preset
+    out.mkdir(parents=True, exist_ok=True)
+    i, n = shard
+    if not 0 <= i < n:
+        raise ValueError(f"shard must be (i, n) with 0 <= i < n; got {shard}")
+    overrides = dict(overrides or {})
+    sel_path, json_path = out / "selection.json", out / "ablation.json"
+
+    sel = load_results(sel_path)
+    items = [it for k in scenes for it in _stage_items(preset, "A", k, protocol.stage_a, {}, Run("G"), protocol,
+                                                       root, overrides)]
+    train_items(sel, sel_path, items[i::n], runs_dir / "selection", progress, f"protocol A {i}/{n}")
+    chosen_a = _wait_for(sel_path, "A", scenes, protocol.stage_a, timeout, poll)
+
+    sel = load_results(sel_path)
+    items = [it for k in scenes for it in _stage_items(preset, "B", k, protocol.stage_b, chosen_a[k], FULL,
+                                                       protocol, root, overrides)]
+    train_items(sel, sel_path, items[i::n], runs_dir / "selection", progress, f"protocol B {i}/{n}")
+    chosen_b = _wait_for(sel_path, "B", scenes, protocol.stage_b, timeout, poll)
+    chosen = {k: {**chosen_a[k], **chosen_b[k]} for k in scenes}
+
+    results = load_results(json_path)
+    results["meta"] = {**results.get("meta", {}), **_meta(preset, protocol.max_seeds),
+                       "protocol": {"chosen": chosen, "seeds": dict(protocol.seeds),
+                                    "selection_seed": protocol.selection_seed, "overrides": overrides},
+                       "command": "python -m rgsiam ablate --protocol --shard I/2 --threads 1 (I = 0, 1 in parallel)"}
+    jobs = protocol_jobs(scenes, protocol)[i::n]
+    items = [(run_id(k, r, s), {"scene": k, "run": r.key, "terms": r.terms, "metric": r.metric, "pairs": r.pairs,
+                                "seed": s},
+              job_config(preset, k, r, s, root, {**overrides, **chosen[k], "log_every": protocol.log_every}))
+             for k, r, s in jobs]
+    train_items(results, json_path, items, runs_dir, progress, f"protocol C {i}/{n}", evidence=True)
+    tables = [t for t in TABLES if t in protocol.seeds or t == "similarity"]
+    if i == n - 1:
+        _scene_checks(results, json_path, preset, tables, scenes, root, progress)
+    _save(results, json_path)
+    write_report(load_results(json_path), out, tables=tables, scenes=scenes, seeds=protocol.max_seeds)
+    return load_results(json_path)
