@@ -384,6 +384,45 @@ def _check_02_4(answer: Any) -> Optional[str]:
     return "the first one is a permutation with no fixed point: every image gets another image"
 
 
+@register("02.5", "02_datasets_and_pairs", "value",
+          "7-Scenes chess (TrainSplit 1, 2, 4, 6; TestSplit 3, 5; 1000 frames each): (the sequence "
+          "default_validation holds out, frames left to train on)?")
+def _check_02_5(answer: Any) -> Optional[str]:
+    import torch
+
+    from rgsiam.data import default_validation, holdout_sequences
+
+    class _ChessTrain:  # the official chess train split as a loader holds it: poses and names, no image
+        split, scene, scene_dir = "train", "chess", None
+
+        def __init__(self):
+            self.seq = [s for s in (1, 2, 4, 6) for _ in range(1000)]
+            self.frame = [f for _ in (1, 2, 4, 6) for f in range(1000)]
+            self.paths = [f"seq-{s:02d}/frame-{f:06d}.color.png" for s, f in zip(self.seq, self.frame)]
+            self.x, self.q = torch.zeros(len(self.seq), 3), torch.tensor([[1.0, 0, 0, 0]]).repeat(len(self.seq), 1)
+
+        def __len__(self):
+            return len(self.seq)
+
+    train = _ChessTrain()
+    held = default_validation(train)
+    train_part, _ = holdout_sequences(train, held)
+    ref = (held[0], len(train_part))
+    s, n = _numbers(answer, 2)
+    if (s, n) == ref:
+        return None
+    if s in (3, 5):
+        return (f"sequence {s:g} is in TestSplit: validation is taken out of the official train split, never out of "
+                "the test split")
+    if s != ref[0]:
+        return "default_validation holds out the highest-numbered *training* sequence"
+    if n == len(train):
+        return "the held-out sequence is not trained on: its frames leave the training part"
+    if n == len(train) + 1000:
+        return "TestSplit's frames are never trained on either: count TrainSplit's sequences only"
+    return "count the frames of the training sequences that are not held out"
+
+
 # -- 03 global loss --
 
 
