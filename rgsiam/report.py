@@ -6,6 +6,7 @@ Every function reads the results dict of ``rgsiam.ablate.run_suite`` (as in ``ab
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 from typing import Sequence
 
@@ -248,14 +249,24 @@ def _runs_markdown(runs: dict) -> list[str]:
 def write_report(results: dict, out, tables: Sequence[str] = tuple(TABLES),
                  scenes: Sequence[str] = ("indoor", "outdoor"), seeds: int = 3, figures: bool = True) -> Path:
     """``out/ablation.md`` (each table in the paper's format, ours beside the paper's Average) and one bar chart
-    per table and scene (``out/ablation_<table>_<scene>.png``). Returns the markdown path."""
+    per table and scene (``out/ablation_<table>_<scene>.png``). Results of ``ablate --protocol`` also get the
+    protocol's sections (``rgsiam.protocol_report``: selection, ratios with intervals, splits, mechanism,
+    validation curves). Returns the markdown path."""
     out = Path(out)
     lines = _header_markdown(results, seeds)
     if figures:
         for kind, rec in results.get("aliasing", {}).items():
             if kind in scenes:
                 _save_figure(aliasing_figure(rec), out / f"ablation_aliasing_{kind}.png")
-    lines += _checks_markdown({**results, "_out": str(out)}, scenes, seeds)
+    if results.get("meta", {}).get("protocol"):  # results/protocol.md: its sections replace the plain ratios
+        from .protocol_report import protocol_markdown
+
+        sel_path = out / "selection.json"
+        selection = json.loads(sel_path.read_text()) if sel_path.is_file() else {}
+        lines += protocol_markdown(results, selection, scenes, out if figures else None)
+        lines += _baseline_markdown(results, scenes, seeds) + _aliasing_markdown({**results, "_out": str(out)}, scenes)
+    else:
+        lines += _checks_markdown({**results, "_out": str(out)}, scenes, seeds)
     for tkey in tables:
         lines += _table_markdown(results, tkey, scenes, seeds, out if figures else None)
     lines += _runs_markdown(results.get("runs", {}))

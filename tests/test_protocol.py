@@ -1,0 +1,145 @@
+"""The ablation protocol (rgsiam.protocol, rgsiam.evidence, rgsiam.protocol_report): which runs, how settings are
+chosen, the statistics and the per-run evidence. The end-to-end run uses the tiny preset cut to one step."""
+
+import json
+import math
+from types import SimpleNamespace
+
+import pytest
+import torch
+
+from rgsiam import evidence, protocol_report
+from rgsiam.protocol import PROTOCOL, Protocol, choose, protocol_jobs, run_protocol, selection_id
+from rgsiam.suite import FULL, GCR, Run, run_id
+
+
+def test_the_protocol_has_the_runs_of_protocol_md():
+    jobs = protocol_jobs(["indoor", "outdoor"])
+    assert len(jobs) == len(set(jobs)) == 70  # 4 configs x 2 scenes x 5 seeds + 5 x 2 x 3
+    seeds = {}
+    for _, r, s in jobs:
+        seeds[r] = max(seeds.get(r, -1), s)
+    assert {r for r, s in seeds.items() if s == 4} == {Run("G"), Run("G+C"), GCR, FULL}
+    assert all(s == 2 for r, s in seeds.items() if r not in (Run("G"), Run("G+C"), GCR, FULL))
+    assert len(PROTOCOL.stage_a) == 6 and len(PROTOCOL.stage_b) == 4 and PROTOCOL.selection_seed not in range(5)
+    with pytest.raises(ValueError, match="unknown tables"):
+        protocol_jobs(["indoor"], Protocol(seeds={"losses": 2}))
+
+
+def _sel(stage, kind, vals):
+    return {"runs": {selection_id(stage, kind, s): {"val": {"median_pos": v}} for s, v in vals}}
+
+
+def test_choose_takes_the_lowest_validation_error_and_the_earlier_entry_on_a_tie():
+    grid = [{"lr": 1e-3}, {"lr": 2e-3}, {"lr": 5e-4}]
+    assert choose(_sel("A", "indoor", zip(grid, [0.6, 0.5, 0.7])), "A", "indoor", grid) == {"lr": 2e-3}
+    assert choose(_sel("A", "indoor", zip(grid, [0.5001, 0.5004, 0.7])), "A", "indoor", grid) == {"lr": 1e-3}
+    assert choose(_sel("A", "indoor", zip(grid[:2], [0.6, 0.5])), "A", "indoor", grid) is None  # one missing
+    assert selection_id("A", "outdoor", {"pretrained": True, "lr": 5e-4}) == "A/outdoor/lr0.0005-pretrained"
+
+
+def test_t_interval_by_hand():
+    m, sd, lo, hi = protocol_report.t_interval([1.0, 2.0, 3.0])
+    half = 4.302652729911275 / math.sqrt(3)  # t(0.975, 2 dof) * std / sqrt(n), std = 1
+    assert (m, sd) == (2.0, 1.0) and lo == pytest.approx(2 - half) and hi == pytest.approx(2 + half)
+    assert math.isnan(protocol_report.t_interval([0.9])[2])
+
+
+def test_paired_ratios_pair_by_seed_and_split():
+    def rec(pos, look, val):
+        return {"median_pos": pos, "median_rot": 10.0, "val": {"median_pos": val, "median_rot": 1.0},
+                "evidence": {"lookalike": {"median_pos": look, "median_rot": 5.0}}}
+
+    runs = {run_id("indoor", FULL, 0): rec(0.8, 1.0, 0.5), run_id("indoor", Run("G"), 0): rec(1.0, 2.0, 0.25),
+            run_id("indoor", FULL, 1): rec(0.9, 1.0, 0.5)}  # seed 1 has no G: not paired
+    res = {"runs": runs}
+    assert protocol_report.paired(res, "indoor", FULL, Run("G")) == ([0], [0.8])
+    assert protocol_report.paired(res, "indoor", FULL, Run("G"), "lookalike") == ([0], [0.5])
+    assert protocol_report.paired(res, "indoor", FULL, Run("G"), "val") == ([0], [2.0])
+    rows = protocol_report.ratio_rows(res, "indoor")
+    assert rows[0][:3] == ["full / G", "all", "1"] and rows[0][6] == "one seed"
+    assert protocol_report._verdict(0.7, 0.9) == "helps" and protocol_report._verdict(1.1, 1.3) == "hurts"
+    assert protocol_report._verdict(0.9, 1.1) == "cannot tell"
+
+
+def test_loss_shares_and_the_active_share():
+    steps = [{"L_x": 2.0, "L_Gx": 1.0, "L_Cx": 0.5, "L_Rx": 0.5, "L_metric": 0.0},
+             {"L_x": 4.0, "L_Gx": 3.0, "L_Cx": 1.0, "L_Rx": 0.0, "L_metric": 0.2}]
+    assert evidence.loss_shares(steps) == pytest.approx({"L_Gx": 0.625, "L_Cx": 0.25, "L_Rx": 0.125})
+    assert evidence.active_share(steps) == 0.5
+    assert evidence.active_share([{"L_x": 1.0}]) is None and evidence.loss_shares([]) == {}
+
+
+class _FeatModel(torch.nn.Module):
+    """feat = the first pixel's value repeated: features chosen by the test."""
+
+    def __init__(self):
+        super().__init__()
+        self.w = torch.nn.Parameter(torch.zeros(1))
+
+    def forward(self, img):
+        return SimpleNamespace(feat=img[:, :1, 0, 0].repeat(1, 2))
+
+
+class _Frames(list):
+    """A list of items with the pose-dataset attributes feature_margins reads."""
+
+    def __init__(self, items, **attrs):
+        super().__init__(items)
+        self.__dict__.update(attrs)
+
+
+def test_feature_margins_by_hand():
+    # one sequence of 3 frames, next pairs 0->1, 1->2, 2->1; same orientation, positions 0, 1, 3 m on x
+    feats = [0.0, 3.0, 3.5]
+    x, q = torch.tensor([[0.0, 0, 0], [1, 0, 0], [3, 0, 0]]), torch.tensor([[1.0, 0, 0, 0]] * 3)
+    items = [{"image": torch.full((3, 4, 4), f), "x": x[i], "q": q[i]} for i, f in enumerate(feats)]
+    test = _Frames(items, x=x, q=q, seq=[1, 1, 1], frame=[0, 1, 2])  # lists, as the loaders hold them
+    fm = evidence.feature_margins(_FeatModel(), test, alpha=10.0)
+    # d = |3-0|*sqrt2, |3.5-3|*sqrt2, 0.5*sqrt2; margins 1, 2, 2 -> below: 0.71 < 2 twice
+    assert fm["below_margin"] == pytest.approx(2 / 3)
+    assert fm["median_d"] == pytest.approx(0.5 * math.sqrt(2)) and fm["median_margin"] == pytest.approx(2.0)
+
+
+def test_compact_history_means_per_epoch():
+    hist = {"steps": [{"epoch": 0, "L_x": 1.0, "L_metric": 0.0}, {"epoch": 0, "L_x": 3.0, "L_metric": 1.0},
+                      {"epoch": 1, "L_x": 0.5}],
+            "evals": [{"epoch": 1, "median_pos": 0.123456789, "median_rot": 3.0, "split": "val"}]}
+    c = evidence.compact_history(hist)
+    assert c["epochs"][0] == {"epoch": 1, "steps": 2, "L_x": 2.0, "L_metric": 0.5, "metric_active": 0.5}
+    assert c["epochs"][1] == {"epoch": 2, "steps": 1, "L_x": 0.5}
+    assert c["evals"] == [{"epoch": 1, "median_pos": 0.12346, "median_rot": 3.0}]
+
+
+SMALL = Protocol(stage_a=({"pretrained": False, "lr": 1e-3}, {"pretrained": False, "lr": 2e-3}),
+                 stage_b=({"alpha": 10.0},), seeds={"loss": 1})
+
+
+def test_run_protocol_end_to_end(tmp_path):
+    out = tmp_path / "out"
+    res = run_protocol("tiny", scenes=["indoor"], out=out, runs_dir=tmp_path / "runs", root=None,
+                       progress=False, overrides={"max_steps": 1}, protocol=SMALL)
+    sel = json.loads((out / "selection.json").read_text())
+    vals = {r["setting"]["lr"]: r["val"]["median_pos"] for r in sel["runs"].values() if r["stage"] == "A"}
+    chosen = res["meta"]["protocol"]["chosen"]["indoor"]
+    assert chosen["lr"] == min(vals, key=lambda lr: (round(vals[lr], 3), lr != 1e-3)) and chosen["alpha"] == 10.0
+    assert set(res["runs"]) == {run_id("indoor", r, 0) for r in (Run("G"), Run("G+C"), GCR, FULL)}
+    for rid, rec in res["runs"].items():
+        assert rec["config"]["lr"] == chosen["lr"] and rec["config"]["seed"] == 0
+        assert 0 <= rec["evidence"]["lookalike_share"] <= 1 and "feature_margins" in rec["evidence"]
+        assert json.loads((out / "histories" / f"{rid}.json").read_text())["epochs"]
+    assert res["runs"][run_id("indoor", FULL, 0)]["evidence"]["metric_active"] is not None
+    md = (out / "ablation.md").read_text()
+    assert "## Paired ratios" in md and "## Mechanism" in md and "chosen pretrained=False" in md
+    before = (out / "ablation.json").read_text()
+    run_protocol("tiny", scenes=["indoor"], out=out, runs_dir=tmp_path / "runs", root=None, progress=False,
+                 overrides={"max_steps": 1}, protocol=SMALL)  # resumed: nothing is trained again
+    assert json.loads((out / "ablation.json").read_text())["runs"] == json.loads(before)["runs"]
+
+
+def test_a_shard_waits_for_the_others_and_says_so(tmp_path):
+    with pytest.raises(TimeoutError, match="start the other shards"):
+        run_protocol("tiny", scenes=["indoor"], out=tmp_path / "out", runs_dir=tmp_path / "runs", root=None,
+                     progress=False, overrides={"max_steps": 1}, protocol=SMALL, shard=(0, 2), timeout=0.5, poll=0.1)
+    sel = json.loads((tmp_path / "out" / "selection.json").read_text())
+    assert list(sel["runs"]) == [selection_id("A", "indoor", SMALL.stage_a[0])]  # its half of stage A only
