@@ -486,6 +486,60 @@ def _check_03_4(fn: Any) -> Optional[str]:
     return _gradcheck(lambda a, b: torch.stack(fn(a, b, x[:4], q[:4])), (x_pred[:4], q_pred[:4]))
 
 
+@register("03.5", "03_global_loss", "choice",
+          "Why does the paper fine-tune its ImageNet-initialised backbone at lr 1e-5 rather than 1e-3? Answer "
+          "'preserve' (the weights stay near the pretrained ones), 'diverge' (Adam diverges at 1e-3) or 'speed' "
+          "(a small lr needs fewer steps).")
+def _check_03_5(answer: Any) -> Optional[str]:
+    import math
+
+    import torch
+
+    from rgsiam.model import CompactCNN
+    from rgsiam.weights import load_shipped
+
+    a = answer.strip().lower() if isinstance(answer, str) else None
+    if a not in ("preserve", "diverge", "speed"):
+        return "answer 'preserve', 'diverge' or 'speed'"
+    # the reference: fine-tune the shipped (pretrained) compact backbone for 20 Adam steps at each lr on one
+    # fixed batch and target, and see which of the three statements holds
+    start = load_shipped("compact")
+    g = torch.Generator().manual_seed(35)
+    img = torch.randn(8, 3, 32, 32, generator=g)
+    target = torch.randn(8, 7, generator=g)
+    head_w = 0.05 * torch.randn(7, 256, generator=g)
+    moved, loss = {}, {}
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)  # a tiny network: one thread is fastest, also on a busy machine
+    try:
+        with torch.random.fork_rng(devices=[]):  # CompactCNN() draws its (overwritten) initial weights
+            for lr in (1e-5, 1e-3):
+                net = CompactCNN()
+                net.load_state_dict(start)
+                w0 = [p.detach().clone() for p in net.parameters()]
+                opt = torch.optim.Adam(net.parameters(), lr=lr)
+                for _ in range(20):
+                    opt.zero_grad()
+                    (net(img) @ head_w.T - target).norm(dim=1).mean().backward()
+                    opt.step()
+                with torch.no_grad():
+                    loss[lr] = (net(img) @ head_w.T - target).norm(dim=1).mean().item()
+                moved[lr] = (sum(((p.detach() - q) ** 2).sum() for p, q in zip(net.parameters(), w0))
+                             / sum((q ** 2).sum() for q in w0)).sqrt().item()
+    finally:
+        torch.set_num_threads(threads)
+    holds = {"preserve": moved[1e-5] < 0.01 and moved[1e-3] > 10 * moved[1e-5],
+             "diverge": not math.isfinite(loss[1e-3]), "speed": loss[1e-5] < loss[1e-3]}
+    if holds[a]:
+        return None
+    if a == "diverge":
+        return ("Adam's step is about one lr whatever the size of the gradient: at 1e-3 the loss stays finite "
+                "(the cpu preset trains from random weights at 1e-3)")
+    if a == "speed":
+        return "a smaller step needs more steps, not fewer: after the same 20 steps the loss at 1e-5 has moved less"
+    return "compare how far the weights move away from the pretrained ones at each lr"
+
+
 # -- 04 Siamese network --
 
 

@@ -81,7 +81,7 @@ def test_unknown_exercise(capsys):
 RIGHT = {
     "01.1": 120.0, "01.2": 8.6, "01.3": -20.0,
     "02.1": 4, "02.2": (0.5, -0.5, -0.5, -0.5), "02.3": 0.66, "02.4": (True, False),
-    "03.1": 2 * math.sin(math.radians(10) / 4), "03.2": (1 + math.log(0.2), math.log(0.2)),
+    "03.1": 2 * math.sin(math.radians(10) / 4), "03.2": (1 + math.log(0.2), math.log(0.2)), "03.5": "preserve",
     "04.1": 2 * 512 * 1024 + 1024 + 1024 * 3 + 3 + 1024 * 4 + 4, "04.3": 6,
     "05.1": 0.0, "05.2": 7.0, "05.3": False,
 }
@@ -91,6 +91,7 @@ WRONG = [  # (id, answer, a word the hint must contain)
     ("01.3", 40.0, "sign"), ("02.1", 1, "each"), ("02.2", (0.5, 0.5, 0.5, 0.5), "world-to-camera"),
     ("02.2", (-0.5, 0.5, 0.5, 0.5), "hemisphere"), ("02.3", 0.35, "resized first"), ("02.4", (True, True), "index 2"),
     ("03.1", 2 * math.sin(math.radians(5)), "theta/4"), ("03.2", (0.2, 0.2), "log L"),
+    ("03.5", "diverge", "stays finite"), ("03.5", "speed", "more steps"),
     ("04.1", 512 * 1024 + 1024 + 1024 * 3 + 3 + 1024 * 4 + 4, "2D"), ("04.1", 2 * 512 * 1024 + 7 * 1024, "biases"),
     ("04.3", 4, "three streams"), ("05.1", math.sqrt(5.25), "common"), ("05.2", 14.0, "neither doubled"),
     ("05.3", True, "rotated axis"),
@@ -259,3 +260,13 @@ def test_rel_loss_rejects(capsys, fn, word):
 
 def test_rel_loss_accepts(capsys):
     assert _line(capsys, "05.5", L.relative_pose_loss) == (True, "correct")
+
+
+def test_fine_tuning_choice_is_measured_and_leaves_the_process_state_alone(capsys):
+    """03.5's reference is a measurement on the shipped backbone: it must accept any spelling of the right word,
+    and leave the global random state and the thread count as it found them."""
+    torch.manual_seed(5)
+    before, threads = torch.random.get_rng_state(), torch.get_num_threads()
+    assert _line(capsys, "03.5", " Preserve ") == (True, "correct")
+    assert "'preserve', 'diverge' or 'speed'" in _line(capsys, "03.5", "a")[1]
+    assert torch.equal(torch.random.get_rng_state(), before) and torch.get_num_threads() == threads
