@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Sequence
 
-from .suite import FULL, TABLES, Run, job_config, run_id
+from .suite import FULL, GCR, TABLES, Run, job_config, run_id
 
 __all__ = ["Protocol", "PROTOCOL", "selection_id", "protocol_jobs", "choose", "run_protocol"]
 
@@ -32,7 +32,7 @@ class Protocol:
     """The grids, seeds and selection seed of ``results/protocol.md`` (the defaults are that file's)."""
 
     stage_a: tuple = tuple({"pretrained": p, "lr": lr} for p in (False, True) for lr in (5e-4, 1e-3, 2e-3))
-    stage_b: tuple = tuple({"alpha": a} for a in (10.0, 30.0, 100.0, 300.0))
+    stage_b: tuple = tuple({"alpha": a} for a in (10.0, 100.0))
     seeds: dict = field(default_factory=lambda: {"loss": 5, "rel_loss": 3, "metric": 3, "reference": 3})
     selection_seed: int = 100
     log_every: int = 1  # every step logged: the metric loss's active share is counted over all steps
@@ -58,9 +58,19 @@ def selection_id(stage: str, kind: str, setting: dict) -> str:
     return f"{stage}/{kind}/{_setting_text(setting)}"
 
 
+# Stage C's order (results/protocol.md, change 1): the headline pair first, then the loss table's other columns,
+# then the other analyses, then the loss table's extra seeds, so that a suite stopped early has whole comparisons.
+TIERS = ((Run("G"), FULL), (Run("G+C"), GCR),
+         (Run("G+M"), Run("G+R"), Run("G+C+R+M", metric="siamese"), Run("G+C+R+M", metric="triplet"),
+          Run("G+C+R+M", pairs="random")))
+
+
 def protocol_jobs(scenes: Sequence[str], protocol: Protocol = PROTOCOL) -> list[tuple[str, Run, int]]:
-    """Stage C's unique (scene, run, seed) jobs: each run with the most seeds any of its tables asks for, in a
-    stable order (seed, then scene, then run) so that shards get a mix of long and short runs."""
+    """Stage C's unique (scene, run, seed) jobs: each run with the most seeds any of its tables asks for.
+
+    Order: for the first 3 seeds, tier by tier of :data:`TIERS` (seed, then scene, then run within a tier); then
+    the remaining seeds. A suite cut short therefore holds complete paired comparisons (G and the full model on
+    both scenes first), and two shards taking every other job get a mix of long and short runs."""
     unknown = [t for t in protocol.seeds if t not in TABLES or t == "similarity"]
     if unknown:
         raise ValueError(f"protocol seeds name unknown tables {unknown}")
@@ -68,7 +78,14 @@ def protocol_jobs(scenes: Sequence[str], protocol: Protocol = PROTOCOL) -> list[
     for t, n in protocol.seeds.items():
         for _, r, _, _ in TABLES[t][2]:
             need[r] = max(need.get(r, 0), n)
-    return [(kind, r, s) for s in range(protocol.max_seeds) for kind in scenes for r, n in need.items() if s < n]
+    order = [r for tier in TIERS for r in tier if r in need] + [r for r in need if not any(r in t for t in TIERS)]
+    first = min(3, protocol.max_seeds)
+    jobs = [(kind, r, s) for tier in TIERS for s in range(first) for kind in scenes for r in tier
+            if r in need and s < need[r]]
+    jobs += [(kind, r, s) for s in range(first) for kind in scenes for r in order
+             if not any(r in t for t in TIERS) and s < need[r]]
+    jobs += [(kind, r, s) for s in range(first, protocol.max_seeds) for kind in scenes for r in order if s < need[r]]
+    return jobs
 
 
 def choose(selection: dict, stage: str, kind: str, grid: Sequence[dict]) -> dict | None:

@@ -21,7 +21,8 @@ def test_the_protocol_has_the_runs_of_protocol_md():
         seeds[r] = max(seeds.get(r, -1), s)
     assert {r for r, s in seeds.items() if s == 4} == {Run("G"), Run("G+C"), GCR, FULL}
     assert all(s == 2 for r, s in seeds.items() if r not in (Run("G"), Run("G+C"), GCR, FULL))
-    assert len(PROTOCOL.stage_a) == 6 and len(PROTOCOL.stage_b) == 4 and PROTOCOL.selection_seed not in range(5)
+    assert len(PROTOCOL.stage_a) == 6 and len(PROTOCOL.stage_b) == 2 and PROTOCOL.selection_seed not in range(5)
+    assert {(r, s) for _, r, s in jobs[:12]} == {(r, s) for r in (Run("G"), FULL) for s in range(3)}  # change 1
     with pytest.raises(ValueError, match="unknown tables"):
         protocol_jobs(["indoor"], Protocol(seeds={"losses": 2}))
 
