@@ -116,11 +116,13 @@ def _wait_for(sel_path: Path, stage: str, scenes, grid, timeout: float, poll: fl
 def run_protocol(preset: str = "cpu", scenes: Sequence[str] = ("indoor", "outdoor"), out="results",
                  runs_dir="runs/protocol", root=None, progress: bool = True, shard: tuple[int, int] = (0, 1),
                  overrides: dict | None = None, protocol: Protocol = PROTOCOL, timeout: float = 4 * 3600,
-                 poll: float = 10.0) -> dict:
+                 poll: float = 10.0, scene_checks: bool = True) -> dict:
     """Run stages A, B and C (module docstring) and write the report; returns the ablation results dict.
 
     ``overrides`` go to every run (tests: ``{"max_steps": 2}``); ``shard=(i, n)`` as in
-    :func:`rgsiam.ablate.run_suite`."""
+    :func:`rgsiam.ablate.run_suite`. ``scene_checks=False`` leaves out the mean-pose baseline, the aliased pair
+    and the similarity rows (GIST over every training frame: on the tiny scene slower than the tiny runs
+    themselves; notebook 09's live run reads them from the committed results instead)."""
     from .ablate import _meta, _save, _scene_checks, load_results, train_items, write_report
 
     out, runs_dir = Path(out), Path(runs_dir) / preset
@@ -156,7 +158,7 @@ def run_protocol(preset: str = "cpu", scenes: Sequence[str] = ("indoor", "outdoo
              for k, r, s in jobs]
     train_items(results, json_path, items, runs_dir, progress, f"protocol C {i}/{n}", evidence=True)
     tables = [t for t in TABLES if t in protocol.seeds or t == "similarity"]
-    if i == n - 1:
+    if i == n - 1 and scene_checks:
         _scene_checks(results, json_path, preset, tables, scenes, root, progress)
     _save(results, json_path)
     write_report(load_results(json_path), out, tables=tables, scenes=scenes, seeds=protocol.max_seeds)

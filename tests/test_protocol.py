@@ -118,7 +118,8 @@ SMALL = Protocol(stage_a=({"pretrained": False, "lr": 1e-3}, {"pretrained": Fals
 def test_run_protocol_end_to_end(tmp_path):
     out = tmp_path / "out"
     res = run_protocol("tiny", scenes=["indoor"], out=out, runs_dir=tmp_path / "runs", root=None,
-                       progress=False, overrides={"max_steps": 1}, protocol=SMALL)
+                       progress=False, overrides={"max_steps": 1}, protocol=SMALL, scene_checks=False)
+    assert not any(res.get(k) for k in ("baseline", "aliasing", "similarity"))  # left out: the run below adds them
     sel = json.loads((out / "selection.json").read_text())
     vals = {r["setting"]["lr"]: r["val"]["median_pos"] for r in sel["runs"].values() if r["stage"] == "A"}
     chosen = res["meta"]["protocol"]["chosen"]["indoor"]
@@ -134,7 +135,9 @@ def test_run_protocol_end_to_end(tmp_path):
     before = (out / "ablation.json").read_text()
     run_protocol("tiny", scenes=["indoor"], out=out, runs_dir=tmp_path / "runs", root=None, progress=False,
                  overrides={"max_steps": 1}, protocol=SMALL)  # resumed: nothing is trained again
-    assert json.loads((out / "ablation.json").read_text())["runs"] == json.loads(before)["runs"]
+    resumed = json.loads((out / "ablation.json").read_text())
+    assert resumed["runs"] == json.loads(before)["runs"]
+    assert all("indoor" in resumed.get(k, {}) for k in ("baseline", "aliasing", "similarity"))
 
 
 def test_a_shard_waits_for_the_others_and_says_so(tmp_path):
