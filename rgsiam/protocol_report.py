@@ -182,12 +182,33 @@ def curves_figure(out: Path, kind: str, max_seeds: int = 10):
     return fig
 
 
+def progress_markdown(results: dict, scenes: Sequence[str]) -> list[str]:
+    """How much of stage C has run: the planned jobs (``rgsiam.protocol.protocol_jobs``) done and missing, the
+    missing ones grouped by configuration and scene with their seeds."""
+    from .protocol import protocol_jobs
+
+    jobs = protocol_jobs(scenes)
+    missing: dict = {}
+    for kind, run, seed in jobs:
+        if run_id(kind, run, seed) not in results.get("runs", {}):
+            missing.setdefault((run.slug, kind), []).append(seed)
+    done = len(jobs) - sum(len(v) for v in missing.values())
+    wall = sum(r.get("wall_seconds", 0) for r in results.get("runs", {}).values())
+    text = (f"Stage C: {done} of the protocol's {len(jobs)} runs, in its priority order (`rgsiam.protocol.TIERS`), "
+            f"{wall / 3600:.1f} h of run time summed over the two processes.")
+    if missing:
+        text += (" Not run yet (they continue with the same command): "
+                 + "; ".join(f"{slug} {kind} seeds {', '.join(map(str, s))}" for (slug, kind), s in missing.items())
+                 + ".")
+    return ["## How much has run", "", text, ""]
+
+
 def protocol_markdown(results: dict, selection: dict, scenes: Sequence[str], out: Path | None) -> list[str]:
     """The protocol's sections of ``ablation.md`` (with the curve figures when ``out`` is given)."""
     from .report import _save_figure
 
     proto = results.get("meta", {}).get("protocol", {})
-    lines = selection_markdown(selection, proto.get("chosen", {}), scenes)
+    lines = progress_markdown(results, scenes) + selection_markdown(selection, proto.get("chosen", {}), scenes)
     lines += ["## Paired ratios (results/protocol.md, Statistics)", "",
               "Median test position error of the first configuration over the second, per seed; mean ± sample std "
               "and a two-sided 95 % t interval over the seeds both have. Below 1: the first is better. "
