@@ -203,6 +203,16 @@ def progress_markdown(results: dict, scenes: Sequence[str]) -> list[str]:
     return ["## How much has run", "", text, ""]
 
 
+def _per_scene(results: dict, scenes: Sequence[str], rows_of, head: list) -> list[str]:
+    """One Markdown table per scene with rows (``rows_of(results, kind)``), under the scene's name."""
+    lines = []
+    for kind in scenes:
+        rows = rows_of(results, kind)
+        if rows:
+            lines += [f"{SCENES[kind][0]}:", "", to_markdown(head + rows), ""]
+    return lines
+
+
 def protocol_markdown(results: dict, selection: dict, scenes: Sequence[str], out: Path | None) -> list[str]:
     """The protocol's sections of ``ablation.md`` (with the curve figures when ``out`` is given)."""
     from .report import _save_figure
@@ -216,18 +226,12 @@ def protocol_markdown(results: dict, selection: dict, scenes: Sequence[str], out
               "GIST-nearest training frame was taken > 1 m or 45° (indoor), > 10 m or 45° (outdoor) away. The "
               "last column is the mean orientation ratio.", ""]
     head = [["ratio", "frames", "seeds", "per seed", "mean ± std", "95 % interval", "verdict", "orientation"]]
-    for kind in scenes:
-        rows = ratio_rows(results, kind)
-        if rows:
-            lines += [f"{SCENES[kind][0]}:", "", to_markdown(head + rows), ""]
+    lines += _per_scene(results, scenes, ratio_rows, head)
     head = [["configuration", "seeds", "train", "val", "test", "test, look-alike", "val / train", "test, deg"]]
     lines += ["## Train, validation and test per configuration", "",
               "Median position error of the final model (m), mean ± std over seeds; the overfitting gap is val / "
               "train.", ""]
-    for kind in scenes:
-        rows = split_rows(results, kind)
-        if rows:
-            lines += [f"{SCENES[kind][0]}:", "", to_markdown(head + rows), ""]
+    lines += _per_scene(results, scenes, split_rows, head)
     head = [["configuration", "seeds", "L_Cx / L_x", "L_Rx / L_x", "metric loss active", "test pairs d < margin",
              "median d", "median margin"]]
     lines += ["## Mechanism (rgsiam.evidence)", "",
@@ -235,10 +239,7 @@ def protocol_markdown(results: dict, selection: dict, scenes: Sequence[str], out
               "metric loss (MDLoss hinge, or the Siamese / triplet loss); on the test Next pairs of the final "
               "model, the share of pairs whose feature distance d = ||f - f_ref|| is below the MDLoss margin "
               "d_x + alpha d_q (alpha as chosen), and the medians of d and of the margin. Means over seeds.", ""]
-    for kind in scenes:
-        rows = mechanism_rows(results, kind)
-        if rows:
-            lines += [f"{SCENES[kind][0]}:", "", to_markdown(head + rows), ""]
+    lines += _per_scene(results, scenes, mechanism_rows, head)
     if out is not None:
         for kind in scenes:
             if (out / "histories" / kind).is_dir():
