@@ -77,6 +77,7 @@ def _save(results: dict, json_path: Path) -> None:
         disk = load_results(json_path)
         for key in _MERGED:
             results[key] = {**disk.get(key, {}), **results.get(key, {})}
+        results["meta"] = {**disk.get("meta", {}), **results.get("meta", {})}  # keep what another process added
         results["meta"]["loadavg_end"] = _loadavg()
         atomic_write_text(json_path, json.dumps(results, indent=1) + "\n")
 

@@ -147,3 +147,14 @@ def test_a_shard_waits_for_the_others_and_says_so(tmp_path):
                      progress=False, overrides={"max_steps": 1}, protocol=SMALL, shard=(0, 2), timeout=0.5, poll=0.1)
     sel = json.loads((tmp_path / "out" / "selection.json").read_text())
     assert list(sel["runs"]) == [selection_id("A", "indoor", SMALL.stage_a[0])]  # its half of stage A only
+
+
+def test_a_save_keeps_meta_that_another_process_wrote(tmp_path):
+    from rgsiam.ablate import _save, load_results
+
+    path = tmp_path / "ablation.json"
+    _save({"meta": {"protocol": {"chosen": {}}}, "runs": {"a": {}}}, path)
+    _save({"meta": {"preset": "cpu"}, "runs": {"b": {}}}, path)  # a process that loaded the file before
+    disk = load_results(path)
+    assert disk["meta"]["protocol"] == {"chosen": {}} and disk["meta"]["preset"] == "cpu"
+    assert set(disk["runs"]) == {"a", "b"}
