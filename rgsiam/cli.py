@@ -40,9 +40,20 @@ def _fail(cmd: str, err: BaseException) -> int:
 DEMO_SCENE = {"width": 96, "height": 72}
 
 
+# The settings the protocol's stages A and B chose on the indoor validation sequence (results/protocol.md;
+# results/selection.json; tests/test_cli.py checks that these are still its choice). The cpu preset keeps
+# lr 1e-3, stage A's choice outdoors.
+DEMO_CHOSEN = {"lr": 2e-3, "alpha": 100.0, "pretrained": True}
+
+
 def demo_config(preset: str = "cpu", **overrides) -> Config:
-    """The demo's run: the full model (G+C+R+M, MDLoss, next pairs) on the synthetic indoor scene, briefly."""
-    base = {"cpu": dict(epochs=6, eval_every=2, scene_params=DEMO_SCENE),
+    """The demo's run: the full model (G+C+R+M, MDLoss, next pairs) on the synthetic indoor scene.
+
+    ``cpu``: the whole 30-epoch cosine run of the preset (converged: its validation curve is flat over the
+    last evaluations, ``results/histories/``) from the pretrained backbone, at the lr and alpha chosen on the
+    validation split (:data:`DEMO_CHOSEN`), on the scene rendered at :data:`DEMO_SCENE`. The final model is
+    reported; it is the one the cosine schedule leaves at lr 0, chosen by no split. ``tiny``: 4 epochs."""
+    base = {"cpu": dict(DEMO_CHOSEN, scene_params=DEMO_SCENE),
             "tiny": dict(epochs=4, eval_every=2)}.get(preset, {})
     base.update(overrides)
     return Config.preset(preset, **base)

@@ -15,20 +15,22 @@ Presets
            0.2, "next" reference images and all four loss terms, at a constant lr (the Setup names no schedule).
            The paper trains "until converged"; 300 epochs is our cap, not the paper's number.
 ``cpu``    the same losses, optimiser, betas, weight decay, s_x/s_q, alpha, dropout and pairs on the synthetic
-           "cpu" scene with the compact CNN trained from scratch at 64x64 (crops of 72), lr 1e-3 decayed to 0 by
-           a cosine over 30 epochs, validated on training sequence 5 every 5 epochs.
+           "cpu" scene with the compact CNN at 64x64 (crops of 72), started from the shipped family-pretrained
+           backbone (``rgsiam.pretrain``, the course's stand-in for ImageNet), lr 1e-3 decayed to 0 by a cosine
+           over 30 epochs, validated on training sequence 5 every 5 epochs.
 ``tiny``   the same again on the "tiny" scene at 32x32 (crops of 36), cosine from lr 1e-3 over 4 epochs,
            validated on training sequence 2: the notebooks and tests call it, so ``fit`` takes seconds. It shows
            the mechanics, not accuracy.
 
 Every preset holds out the dataset's default validation sequence (``val_sequences=None``,
 :func:`rgsiam.data.default_validation`): ``best.pt`` and every choice of setting are made on it, the test split
-is evaluated once, at the end. The cpu/tiny networks start from random weights: the shipped family-pretrained
-compact backbone (``pretrained=True``, ``rgsiam.pretrain``) reaches no lower validation error than random
-weights at the same budget, and the cpu run's validation error is flat from about epoch 15 to 30 under the
-cosine schedule, which ends at lr 0 so the final model does not move between its last evaluations: the runs
-behind both choices are in ``benchmarks/regime_sweep.md``. The learning-rate sweep behind lr 1e-3 (the paper's
-1e-5 fine-tunes an ImageNet ResNet50 and barely moves a network from random weights) is
+is evaluated once, at the end. The cpu/tiny networks start from the shipped family-pretrained compact backbone
+(``pretrained=True``): the protocol's stage A (``results/protocol.md``, ``results/ablation.md``, "Settings
+chosen on validation") chose it over random weights for G on the validation split of both synthetic scenes.
+The cpu run's validation error is flat from about epoch 15 to 30 under the cosine schedule, which ends at lr 0
+so the final model does not move between its last evaluations (``benchmarks/regime_sweep.md``). lr 1e-3 is
+stage A's choice outdoors; indoors it chose 2e-3, which the demo uses (``rgsiam.cli.demo_config``). The earlier
+sweep behind lr 1e-3 (the paper's 1e-5 fine-tunes an ImageNet ResNet50 and barely moves a compact network) is
 ``benchmarks/lr_sweep.md``.
 """
 
@@ -305,10 +307,10 @@ PRESETS: dict[str, dict[str, Any]] = {
                   log_every=20,
                   num_workers=4, cache=False, scene_size="cpu"),
     "cpu": dict(_PAPER_OPT, data="synthetic", scene="indoor", scene_size="cpu", backbone="compact",
-                pretrained=False, image_size=64, resize=72, lr=1e-3, schedule="cosine", batch_size=32, epochs=30,
+                pretrained=True, image_size=64, resize=72, lr=1e-3, schedule="cosine", batch_size=32, epochs=30,
                 eval_every=5, log_every=5, num_workers=0, cache=True, val_sequences=None),
     "tiny": dict(_PAPER_OPT, data="synthetic", scene="indoor", scene_size="tiny", backbone="compact",
-                 pretrained=False, image_size=32, resize=36, lr=1e-3, schedule="cosine", batch_size=16, epochs=4,
+                 pretrained=True, image_size=32, resize=36, lr=1e-3, schedule="cosine", batch_size=16, epochs=4,
                  eval_every=2, log_every=1, num_workers=0, cache=True, val_sequences=None),
 }
 

@@ -573,7 +573,7 @@ def _check_03_5(answer: Any) -> Optional[str]:
         return None
     if a == "diverge":
         return ("Adam's step is about one lr whatever the size of the gradient: at 1e-3 the loss stays finite "
-                "(the cpu preset trains from random weights at 1e-3)")
+                "(the cpu preset trains at 1e-3)")
     if a == "speed":
         return "a smaller step needs more steps, not fewer: after the same 20 steps the loss at 1e-5 has moved less"
     return "compare how far the weights move away from the pretrained ones at each lr"

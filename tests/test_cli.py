@@ -7,6 +7,7 @@ import sys
 import pytest
 
 from rgsiam.cli import main
+from rgsiam.config import Config
 
 COMMANDS = ["demo", "generate", "train", "evaluate", "pretrain", "similarity", "bench", "ablate"]
 
@@ -97,6 +98,22 @@ def test_demo_tiny_prints_table_and_writes_figures(tmp_path, capsys):
     assert "| Scene | G+C+R+M (ours) | mean-pose baseline |" in out and "done in" in out
     for name in ("trajectory.png", "error_cdf.png", "training_curves.png", "table.md"):
         assert (tmp_path / name).is_file(), name
+
+
+def test_demo_config_is_the_protocols_validation_choice():
+    """The cpu demo trains the preset's whole converged run with the indoor lr, init and alpha that the
+    protocol's stages A and B chose on validation (results/selection.json), never on test."""
+    from pathlib import Path
+
+    from rgsiam.cli import DEMO_CHOSEN, demo_config
+    from rgsiam.protocol import PROTOCOL, choose
+
+    sel = json.loads((Path(__file__).parents[1] / "results" / "selection.json").read_text())
+    chosen = {**choose(sel, "A", "indoor", PROTOCOL.stage_a), **choose(sel, "B", "indoor", PROTOCOL.stage_b)}
+    assert chosen == DEMO_CHOSEN
+    cfg, full = demo_config("cpu"), Config.preset("cpu")
+    assert (cfg.lr, cfg.alpha, cfg.pretrained) == (chosen["lr"], chosen["alpha"], chosen["pretrained"])
+    assert (cfg.epochs, cfg.schedule, cfg.terms, cfg.metric) == (full.epochs, "cosine", "G+C+R+M", "md")
 
 
 def test_generate_tiny_is_idempotent(tmp_path, capsys):

@@ -20,7 +20,7 @@ def test_small_presets_keep_losses_and_optimiser(name):
     c, p = Config.preset(name), Config.preset("paper")
     for k in ("terms", "metric", "alpha", "s_x", "s_q", "betas", "weight_decay", "dropout", "pairs", "hidden"):
         assert getattr(c, k) == getattr(p, k), k
-    assert c.data == "synthetic" and c.scene_size == name and c.image_size <= 96 and not c.pretrained
+    assert c.data == "synthetic" and c.scene_size == name and c.image_size <= 96 and c.pretrained
 
 
 def test_overrides_and_errors():
