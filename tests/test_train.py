@@ -118,8 +118,19 @@ def test_resume_reproduces_uninterrupted_losses(tmp_path, schedule):
         assert torch.equal(v, w), k
 
 
+@pytest.fixture
+def python_sigint():
+    """Python's own SIGINT handler during the test, also where the suite was started with SIGINT ignored
+    (``nohup pytest ... &``: a background job inherits SIG_IGN, and no KeyboardInterrupt would be raised)."""
+    import signal
+
+    prev = signal.signal(signal.SIGINT, signal.default_int_handler)
+    yield
+    signal.signal(signal.SIGINT, prev)
+
+
 @pytest.mark.parametrize("where, saved_step", [("forward", 4), ("loading", 3)])
-def test_ctrl_c_then_resume_reproduces_uninterrupted_run(tmp_path, monkeypatch, where, saved_step):
+def test_ctrl_c_then_resume_reproduces_uninterrupted_run(tmp_path, monkeypatch, python_sigint, where, saved_step):
     """A real SIGINT during step 4. In its forward pass (BatchNorm statistics already updated) the step is finished
     first and last.pt holds step 4; while its batch is loading (crops already drawn) last.pt holds step 3 with the
     RNG state of right after step 3. Either way --resume gives exactly the uninterrupted run: every logged step,
