@@ -210,7 +210,7 @@ def test_07_1_rejects_wrong_metric_distance_losses(capsys, fn, words):
 
 
 def test_07_1_inputs_hold_the_edge_cases():
-    from rgsiam.exercises import _late_md_batch
+    from rgsiam.exercises.nb_07_metric_distance_loss import _late_md_batch
 
     f, f_ref, x, q, x_ref, q_ref = _late_md_batch(0)
     d = (f - f_ref).norm(dim=1)

@@ -1,0 +1,170 @@
+"""Helpers the exercise checks share: tolerant number parsing, fixed seeded inputs, comparing a student's
+function with the module's (values in float64, gradients by ``gradcheck``).
+
+Two families, one per half of the course: the checks of notebooks 01-05 use the first, those of 06-10 the names
+that start with ``_late_`` (their number parsing returns None instead of raising). Imports of torch and rgsiam
+are local to each helper: ``import rgsiam.exercises`` stays cheap and loads torch only when checking.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Callable, Optional
+
+from .core import _one_line
+
+
+# ---- notebooks 01-05 ----
+
+
+def _number(answer: Any) -> float:
+    """``answer`` as a float (a number, a 0-d tensor or array); ValueError with a one-line message otherwise."""
+    if isinstance(answer, bool):
+        raise ValueError("expected a number, got True/False")
+    try:
+        return float(answer)
+    except (TypeError, ValueError):
+        raise ValueError(f"expected a number, got {type(answer).__name__} {answer!r:.40}") from None
+
+
+def _numbers(answer: Any, n: int) -> list[float]:
+    """``answer`` as ``n`` floats (a tuple, list, tensor or array of length ``n``)."""
+    try:
+        values = [float(v) for v in (answer.tolist() if hasattr(answer, "tolist") else answer)]
+    except (TypeError, ValueError):
+        raise ValueError(f"expected {n} numbers, got {type(answer).__name__} {answer!r:.40}") from None
+    if len(values) != n:
+        raise ValueError(f"expected {n} numbers, got {len(values)}")
+    return values
+
+
+def _close(a: float, b: float, tol: float) -> bool:
+    return abs(a - b) <= tol
+
+
+def _rand_quats(n: int, seed: int):
+    """``n`` random unit quaternions (float64) with w >= 0, plus edge cases: identity, an antipodal pair, a 180°
+    rotation (w = 0) and a near-identical pair."""
+    import torch
+
+    from rgsiam import geometry as G
+
+    g = torch.Generator().manual_seed(seed)
+    q = G.qhemisphere(G.qnormalize(torch.randn(n, 4, generator=g, dtype=torch.float64)))
+    edge = torch.tensor([[1.0, 0, 0, 0], [0.5, 0.5, -0.5, 0.5], [-0.5, -0.5, 0.5, -0.5], [0.0, 0.0, 0.6, 0.8],
+                         [0.7071067811865476, 0.7071067811865475, 0, 0]], dtype=torch.float64)
+    return torch.cat((q, edge))
+
+
+def _as_tuple(out: Any, n: int, what: str) -> tuple:
+    if not isinstance(out, (tuple, list)) or len(out) != n:
+        raise ValueError(f"{what} must return a tuple of {n} tensors, got {type(out).__name__}")
+    return tuple(out)
+
+
+def _tensor_like(out: Any, shape: tuple, what: str):
+    import torch
+
+    if not isinstance(out, torch.Tensor):
+        raise ValueError(f"{what} must return a torch.Tensor, got {type(out).__name__}")
+    if tuple(out.shape) != tuple(shape):
+        raise ValueError(f"{what} returned shape {tuple(out.shape)}, expected {tuple(shape)}")
+    return out
+
+
+def _gradcheck(fn: Callable, inputs: tuple) -> Optional[str]:
+    """None if ``fn``'s float64 gradients match finite differences, else a one-line hint."""
+    import torch
+
+    inputs = tuple(t.detach().clone().requires_grad_(True) for t in inputs)
+    try:
+        ok = torch.autograd.gradcheck(fn, inputs, eps=1e-6, atol=1e-5, raise_exception=False)
+    except RuntimeError as e:  # e.g. an output that does not depend on the inputs, or a detached tensor
+        return f"gradcheck failed ({_one_line(e)[:80]}): keep every step a differentiable torch operation"
+    return None if ok else ("the values match but the gradients do not (gradcheck): avoid .detach(), .item(), "
+                            "numpy and in-place edits")
+
+
+# ---- notebooks 06-10 ----
+
+
+def _late_number(answer: Any) -> Optional[float]:
+    """``answer`` as a float (int, float, numpy scalar, one-element tensor), or None if it is not a number."""
+    if isinstance(answer, bool):
+        return None
+    try:
+        import torch
+
+        if isinstance(answer, torch.Tensor):
+            return float(answer.item()) if answer.numel() == 1 else None
+        return float(answer)
+    except (TypeError, ValueError):
+        return None
+
+
+def _late_close(a: Optional[float], b: float, rtol: float = 1e-3, atol: float = 1e-6) -> bool:
+    return a is not None and abs(a - b) <= atol + rtol * abs(b)
+
+
+def _late_text(answer: Any) -> Optional[str]:
+    """A choice answer as lower-case text without spaces, or None if it is not a string."""
+    return "".join(answer.lower().split()) if isinstance(answer, str) else None
+
+
+def _late_scalar(out: Any, name: str) -> Any:
+    """``out`` as a 0-dim float64 tensor; raise ValueError with a one-line reason otherwise."""
+    import torch
+
+    if not isinstance(out, torch.Tensor):
+        raise ValueError(f"{name} must return a torch tensor (keep the computation in torch), got {type(out).__name__}")
+    if out.numel() != 1:
+        raise ValueError(f"{name} must return a scalar (sum over the batch), got shape {tuple(out.shape)}")
+    return out.reshape(()).double()
+
+
+def _late_gen(seed: int) -> Any:
+    import torch
+
+    return torch.Generator().manual_seed(seed)
+
+
+def _late_unit_quats(n: int, g: Any) -> Any:
+    import torch
+
+    from ..geometry import qhemisphere, qnormalize
+
+    return qhemisphere(qnormalize(torch.randn(n, 4, generator=g, dtype=torch.float64)))
+
+
+_LATE_NO_GRAD = "your result has no gradient: keep the whole computation in torch (no .item(), numpy or detach)"
+_LATE_NAN_GRAD = ("the gradient is not finite at a zero distance: the derivative of sqrt at 0 is infinite; "
+                  "torch.linalg.vector_norm has gradient 0 there")
+
+
+def _late_grad_hint(fn: Callable, *inputs: Any) -> Optional[str]:
+    """None if ``fn(*inputs)`` has a finite gradient with respect to every input, else a one-line hint."""
+    import torch
+
+    leaves = [t.detach().clone().requires_grad_(True) for t in inputs]
+    out = fn(*leaves)
+    if not isinstance(out, torch.Tensor) or not out.requires_grad:
+        return _LATE_NO_GRAD
+    grads = torch.autograd.grad(out, leaves, allow_unused=True)
+    return None if all(gr is None or bool(torch.isfinite(gr).all()) for gr in grads) else _LATE_NAN_GRAD
+
+
+def _late_gradcheck(fn: Callable, *inputs: Any) -> bool:
+    import torch
+
+    leaves = [t.detach().clone().requires_grad_(True) for t in inputs]
+    try:
+        return bool(torch.autograd.gradcheck(fn, leaves, eps=1e-6, atol=1e-5, raise_exception=False))
+    except RuntimeError:  # e.g. a result that does not depend on the inputs through autograd
+        return False
+
+
+def _late_first_match(value: float, candidates: list, rtol: float = 1e-7) -> Optional[str]:
+    """The hint of the first (reference value, hint) candidate that ``value`` matches, else None."""
+    for ref, hint in candidates:
+        if abs(value - ref) <= 1e-9 + rtol * abs(ref):
+            return hint
+    return None

@@ -1,0 +1,101 @@
+"""Exercise checks of notebook 08, full training (``notebooks/08_full_training.ipynb``)."""
+
+from __future__ import annotations
+
+from typing import Any, Optional
+
+from .core import register
+from .helpers import (
+    _late_close, _late_first_match, _late_gen, _late_gradcheck, _late_number, _late_scalar, _late_text,
+)
+
+
+@register("08.1", "08_full_training", "value",
+          "At initialisation (s_x = 0, s_q = -3), by what factor does eq. final_loss weight L_q relative to L_x?")
+def _check_08_1(answer: Any) -> Optional[str]:
+    import torch
+
+    from ..losses import LearnedWeighting
+
+    w = LearnedWeighting()  # the paper's initial values
+    with torch.no_grad():
+        want = float(torch.exp(-w.s_q) / torch.exp(-w.s_x))
+    v = _late_number(answer)
+    if v is None:
+        return "give one number"
+    if _late_close(v, want):
+        return None
+    if _late_close(v, 1 / want):
+        return "the inverse: the weight of L_q is exp(-s_q), with s_q = -3"
+    if _late_close(v, 3.0):
+        return "the weights are exponentials: exp(-s_q) / exp(-s_x)"
+    return "L_x is multiplied by exp(-s_x), L_q by exp(-s_q): take the ratio"
+
+
+@register("08.2", "08_full_training", "value",
+          "A loss part has the value L = 0.3 on the training data. Which s minimises L exp(-s) + s?")
+def _check_08_2(answer: Any) -> Optional[str]:
+    import math
+
+    v = _late_number(answer)
+    if v is None:
+        return "give one number"
+    L = 0.3
+    s = [i / 10000 for i in range(-50000, 50001)]  # the reference, found numerically on a grid
+    want = min(s, key=lambda t: L * math.exp(-t) + t)
+    if abs(v - want) < 2e-3:
+        return None
+    if abs(v + want) < 2e-3:
+        return "the sign: set the derivative -L exp(-s) + 1 to 0"
+    if abs(v - L) < 1e-6:
+        return "that is L itself; at the optimum exp(s) = L"
+    return "set the derivative of L exp(-s) + s to zero and solve for s"
+
+
+@register("08.3", "08_full_training", "implement",
+          "Write comprehensive_loss(L_x, L_q, L_md, s_x, s_q), eq. final_loss")
+def _check_08_3(fn: Any) -> Optional[str]:
+    import math
+
+    import torch
+
+    from ..losses import LearnedWeighting
+
+    if not callable(fn):
+        return "pass your function itself (its name, no parentheses)"
+    for L_x, L_q, L_md, s_x, s_q in ((1.7, 0.3, 0.02, 0.4, -2.5), (0.6, 0.9, 0.5, -1.0, 0.7)):
+        t = [torch.tensor(v, dtype=torch.float64) for v in (L_x, L_q, L_md, s_x, s_q)]
+        got = _late_scalar(fn(*t), "comprehensive_loss")
+        with torch.no_grad():
+            want = float(LearnedWeighting(s_x, s_q).double()(t[0], t[1]) + t[2])
+        if abs(float(got) - want) < 1e-6:
+            continue
+        ex, eq = math.exp(-s_x), math.exp(-s_q)
+        return _late_first_match(float(got), [
+            (L_x * ex + L_q * eq + L_md, "add the regularisers + s_x + s_q: without them s runs to +infinity"),
+            (L_x / ex + s_x + L_q / eq + s_q + L_md, "the weights are exp(-s), not exp(s)"),
+            (L_x * ex + s_x + L_q * eq + s_q, "add MDLoss, unweighted"),
+            ((L_x * ex + s_x + L_q * eq + s_q) + L_md * eq, "MDLoss is added unweighted"),
+        ], rtol=1e-6) or "L = L_x exp(-s_x) + s_x + L_q exp(-s_q) + s_q + L_MD"
+    args = [torch.tensor(v, dtype=torch.float64) for v in (1.2, 0.4, 0.1, 0.2, -2.0)]
+    if not _late_gradcheck(fn, *args):
+        return "the values are right but the gradient is not (float64 gradcheck): keep everything in torch"
+    return None
+
+
+@register("08.4", "08_full_training", "choice",
+          "Which image transform does testing apply: 'random crop' or 'centre crop'?")
+def _check_08_4(answer: Any) -> Optional[str]:
+    import torch
+
+    from ..data import small_transforms
+
+    a = _late_text(answer)
+    if a not in ("randomcrop", "centrecrop", "centercrop"):
+        return "answer 'random crop' or 'centre crop'"
+    img = torch.rand(3, 48, 64, generator=_late_gen(8))
+    tf = small_transforms(32, train=False)
+    deterministic = torch.equal(tf(img), tf(img))  # the reference: the test transform gives one answer per image
+    if (a != "randomcrop") == deterministic:
+        return None
+    return "a test image must always give the same prediction: random crops are data augmentation for training"

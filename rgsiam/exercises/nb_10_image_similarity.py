@@ -1,0 +1,102 @@
+"""Exercise checks of notebook 10, image similarity (``notebooks/10_image_similarity.ipynb``)."""
+
+from __future__ import annotations
+
+from typing import Any, Optional
+
+from .core import register
+from .helpers import _late_gen, _late_number, _late_text
+
+
+@register("10.1", "10_image_similarity", "value",
+          "How long is a GIST descriptor with 3 scales of 6 orientations each on a 2 x 2 grid?")
+def _check_10_1(answer: Any) -> Optional[str]:
+    import torch
+
+    from ..gist import gist
+
+    want = gist(torch.rand(1, 3, 32, 32, generator=_late_gen(10)), size=32, orientations=(6, 6, 6), blocks=2,
+                boundary=8).shape[1]
+    v = _late_number(answer)
+    if v is None:
+        return "give a whole number"
+    if v == want:
+        return None
+    if v == 3 * 6:
+        return "that is the number of filters; each contributes one number per block of the grid"
+    if v == 3 * 6 * 2:
+        return "a 2 x 2 grid has 4 blocks"
+    return "filters (scales x orientations) times blocks (2 x 2)"
+
+
+@register("10.2", "10_image_similarity", "choice",
+          "In the paper's tab:dataset_details, which dataset has its average Next / Random ratio closer to 1: "
+          "'7-Scenes' or 'Cambridge'?")
+def _check_10_2(answer: Any) -> Optional[str]:
+    from ..evaluate import PAPER_RESULTS
+    from ..suite import PAPER_SCENES
+
+    a = _late_text(answer)
+    if a not in ("7-scenes", "7scenes", "cambridge"):
+        return "answer '7-Scenes' or 'Cambridge'"
+    d = PAPER_RESULTS["tab:dataset_details"]
+
+    def ratio(kind):
+        names = PAPER_SCENES[kind]
+        return sum(d["Next"][s] for s in names) / sum(d["Random"][s] for s in names)
+
+    closer = "cambridge" if abs(1 - ratio("outdoor")) < abs(1 - ratio("indoor")) else "7scenes"
+    if a.replace("-", "") == closer:
+        return None
+    return "compute Next / Random for each: the ratio closer to 1 means Next pairs are hardly more similar than Random"
+
+
+@register("10.3", "10_image_similarity", "choice",
+          "The GIST distance between an image at 70% exposure and the same image 1.3 times brighter (nothing "
+          "saturates): about 0, 0.1 or 1?")
+def _check_10_3(answer: Any) -> Optional[str]:
+    import torch
+
+    from ..gist import gist_distance
+
+    v = _late_number(answer)
+    if v not in (0.0, 0.1, 1.0):
+        return "answer 0, 0.1 or 1"
+    img = torch.rand(1, 3, 40, 40, generator=_late_gen(11))
+    img = torch.nn.functional.avg_pool2d(img, 3, stride=1, padding=1)  # some structure at several scales
+    dim = 0.7 * img
+    d = float(gist_distance(dim, 1.3 * dim, size=32, boundary=8))  # the reference, from the module
+    if v == min((0.0, 0.1, 1.0), key=lambda c: abs(c - d)):
+        return None
+    return "step 1 stretches the intensities to [0, 255]: what happens to a gain that multiplies every pixel?"
+
+
+@register("10.4", "10_image_similarity", "implement",
+          "Write block_energy(resp, blocks=4): (F, S, S) response magnitudes -> (F * blocks^2,) block means in "
+          "LMgist's order")
+def _check_10_4(fn: Any) -> Optional[str]:
+    import torch
+
+    from ..gist import _block_weights
+
+    if not callable(fn):
+        return "pass your function itself (its name, no parentheses)"
+    for S, blocks in ((16, 4), (10, 3)):
+        resp = torch.rand(3, S, S, generator=_late_gen(S), dtype=torch.float64)
+        P = _block_weights(S, blocks).double()  # (blocks, S): LMgist's downN averaging weights
+        grid = P @ resp @ P.T  # (F, row block, column block)
+        want = grid.transpose(-1, -2).reshape(-1)  # per filter, column by column (MATLAB's order)
+        got = fn(resp, blocks)
+        if not isinstance(got, torch.Tensor) or got.shape != want.shape:
+            return f"return a 1-d tensor of F * blocks^2 = {want.numel()} numbers"
+        got = got.double()
+        if torch.allclose(got, want, atol=1e-9):
+            continue
+        if torch.allclose(got, grid.reshape(-1), atol=1e-9):
+            return "row by row: LMgist (MATLAB) lists the blocks column by column within each filter"
+        if torch.allclose(got.sort().values, want.sort().values, atol=1e-9):
+            return "the right numbers in the wrong order: filter by filter, and within a filter column by column"
+        if S == 10:
+            return "with S not divisible by blocks, block k spans floor(linspace(0, S, blocks + 1)) [k : k + 1]"
+        return "each number is the mean of one response map over one block of the grid"
+    return None
