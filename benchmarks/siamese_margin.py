@@ -7,7 +7,8 @@ At the paper's fixed margin of 1e-3 the Siamese loss never binds, so stage C's G
 for bit. Here the margin is chosen from ``GRID`` on the validation sequence (one run each at the selection seed),
 then the chosen margin runs at ``SEEDS``; every run uses stage C's configuration of ``indoor/GCRM-siamese-next``
 with only ``margin`` and ``seed`` changed. Records (same fields as ``results/ablation.json``, evidence included)
-go to ``benchmarks/siamese_margin/runs.json``; checkpoints to ``runs/siamese_margin/``.
+go to ``results/siamese_margin/runs.json``, their compact histories
+to ``results/siamese_margin/histories/``; checkpoints to ``runs/siamese_margin/``.
 """
 
 from __future__ import annotations
@@ -26,7 +27,7 @@ SEEDS = (0, 1, 2)
 SELECTION_SEED = 100
 BASE_RUN = "indoor/GCRM-siamese-next/seed0"
 ABLATION = ROOT / "results" / "ablation.json"
-OUT = ROOT / "benchmarks" / "siamese_margin" / "runs.json"
+OUT = ROOT / "results" / "siamese_margin" / "runs.json"
 RUNS_DIR = ROOT / "runs" / "siamese_margin"
 REPORT = ROOT / "results" / "siamese_margin.md"
 
@@ -83,7 +84,8 @@ def report() -> str:
     stage_c = json.loads(ABLATION.read_text())["runs"]
     margin = choose(runs)
     lines = ["# Supplement 1: the Siamese baseline at a margin chosen on validation (synthetic indoor)", "",
-             "Protocol: `results/protocol.md`, supplement 1 (written before the runs). Written by "
+             "Protocol: `results/protocol.md`, supplement 1 (written before its runs, after stage C's results had been "
+             "read; a follow-up analysis, not part of the protocol fixed before stage C). Written by "
              "`python benchmarks/siamese_margin.py --report`.", "",
              f"## Selection (seed {SELECTION_SEED}, final model, validation median)", "",
              "| margin | validation | Siamese loss non-zero on steps |", "|---:|---:|---:|"]
@@ -94,8 +96,8 @@ def report() -> str:
     lines += ["", f"Chosen: margin {margin:g}.", "", "## Runs at the chosen margin", "",
               "| seed | train | val | test | test, look-alike | Siamese loss non-zero | wall s |",
               "|---:|---:|---:|---:|---:|---:|---:|"]
-    ratios = {"MDLoss / Siamese (chosen margin)": [], "Siamese (chosen margin) / G+C+R": [],
-              "Siamese (chosen margin) / Siamese (1e-3)": []}
+    # (Siamese at 1e-3 is G+C+R bit for bit in stage C, so "/ G+C+R" is also "/ Siamese at the paper's margin")
+    ratios = {"MDLoss / Siamese (chosen margin)": [], "Siamese (chosen margin) / G+C+R": []}
     look = {k: [] for k in ratios}
     for s in SEEDS:
         r = runs.get(f"indoor/GCRM-siamese-m{margin:g}-next/seed{s}")
@@ -106,8 +108,7 @@ def report() -> str:
                      f"{r['evidence']['lookalike']['median_pos']:.3f} | {r['evidence']['metric_active']:.1%} | "
                      f"{r['wall_seconds']:.0f} |")
         others = {"MDLoss / Siamese (chosen margin)": (stage_c[f"indoor/GCRM-md-next/seed{s}"], r),
-                  "Siamese (chosen margin) / G+C+R": (r, stage_c[f"indoor/GCR-next/seed{s}"]),
-                  "Siamese (chosen margin) / Siamese (1e-3)": (r, stage_c[f"indoor/GCRM-siamese-next/seed{s}"])}
+                  "Siamese (chosen margin) / G+C+R": (r, stage_c[f"indoor/GCR-next/seed{s}"])}
         for k, (a, b) in others.items():
             ratios[k].append(a["median_pos"] / b["median_pos"])
             look[k].append(a["evidence"]["lookalike"]["median_pos"] / b["evidence"]["lookalike"]["median_pos"])
