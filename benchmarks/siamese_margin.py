@@ -97,7 +97,8 @@ def report() -> str:
               "| seed | train | val | test | test, look-alike | Siamese loss non-zero | wall s |",
               "|---:|---:|---:|---:|---:|---:|---:|"]
     # (Siamese at 1e-3 is G+C+R bit for bit in stage C, so "/ G+C+R" is also "/ Siamese at the paper's margin")
-    ratios = {"MDLoss / Siamese (chosen margin)": [], "Siamese (chosen margin) / G+C+R": []}
+    ratios = {"MDLoss / Siamese (chosen margin)": [], "Siamese (chosen margin) / G+C+R": [],
+              "MDLoss / G+C+R (the same seeds)": []}
     look = {k: [] for k in ratios}
     for s in SEEDS:
         r = runs.get(f"indoor/GCRM-siamese-m{margin:g}-next/seed{s}")
@@ -108,7 +109,9 @@ def report() -> str:
                      f"{r['evidence']['lookalike']['median_pos']:.3f} | {r['evidence']['metric_active']:.1%} | "
                      f"{r['wall_seconds']:.0f} |")
         others = {"MDLoss / Siamese (chosen margin)": (stage_c[f"indoor/GCRM-md-next/seed{s}"], r),
-                  "Siamese (chosen margin) / G+C+R": (r, stage_c[f"indoor/GCR-next/seed{s}"])}
+                  "Siamese (chosen margin) / G+C+R": (r, stage_c[f"indoor/GCR-next/seed{s}"]),
+                  "MDLoss / G+C+R (the same seeds)": (stage_c[f"indoor/GCRM-md-next/seed{s}"],
+                                                      stage_c[f"indoor/GCR-next/seed{s}"])}
         for k, (a, b) in others.items():
             ratios[k].append(a["median_pos"] / b["median_pos"])
             look[k].append(a["evidence"]["lookalike"]["median_pos"] / b["evidence"]["lookalike"]["median_pos"])
