@@ -55,7 +55,8 @@ def build_splits(cfg: Config) -> Splits:
     """
     from . import data as D
 
-    t_train, t_test = (D.small_transforms(cfg.image_size, t, resize=cfg.resize) for t in (True, False))
+    t_train, t_test = (D.small_transforms(cfg.image_size, t, resize=cfg.resize, jitter=cfg.jitter)
+                       for t in (True, False))
     if cfg.data == "synthetic":
         scene = D.SyntheticScene(kind=cfg.scene, size=cfg.scene_size, **cfg.scene_params)
         scene.ensure(cfg.root)
@@ -102,7 +103,7 @@ def check_root(cfg: Config) -> None:
 def build_model(cfg: Config) -> SiameseNet:
     """The SiameseNet of ``cfg`` (backbone, ImageNet initialisation or local weights, head width, dropout)."""
     return SiameseNet(backbone=cfg.backbone, pretrained=cfg.pretrained, weights_path=cfg.weights_path,
-                      hidden=cfg.hidden, dropout=cfg.dropout)
+                      hidden=cfg.hidden, dropout=cfg.dropout, pool=cfg.pool)
 
 
 def freeze(cfg: Config, model: SiameseNet):

@@ -91,12 +91,14 @@ class Config:
     are rendered, default ``rgsiam.data.default_root()``), ``scene`` ("indoor" | "outdoor" for synthetic, a
     scene name such as "chess" otherwise), ``scene_size`` ("tiny" | "cpu"), ``scene_params`` (overrides of the
     synthetic scene, e.g. ``{"frames": 200}``), ``image_size`` (square crop side), ``resize`` (shorter side
-    before cropping), ``pairs`` (reference selection "next" | "random"), ``val_sequences`` (training sequences
+    before cropping), ``jitter`` (photometric augmentation of training crops, 0 = none:
+    ``rgsiam.data.small_transforms``), ``pairs`` (reference selection "next" | "random"), ``val_sequences`` (training sequences
     held out for validation: ``None`` = the dataset's default, none when the scene has a single training
     sequence; ``()`` = no validation; e.g. ``(5,)``), ``cache``, ``num_workers``.
     Model: ``backbone`` (one of :data:`BACKBONES`), ``pretrained``, ``weights_path`` (a local torchvision state
     dict), ``freeze_blocks`` (the first k of the compact CNN's 4 blocks frozen: weights and BatchNorm
-    statistics, ``rgsiam.features.FrozenStem``), ``hidden`` (GPRU/RPRU width), ``dropout``.
+    statistics, ``rgsiam.features.FrozenStem``), ``pool`` (the compact CNN's pooling grid side, 1 = global average
+    pooling: ``rgsiam.model.CompactCNN``), ``hidden`` (GPRU/RPRU width), ``dropout``.
     Loss (eq. final_loss): ``terms`` ("G", "G+C", ..., "G+C+R+M"), ``metric`` (one of :data:`METRICS`),
     ``alpha`` (MDLoss), ``margin`` (Siamese/triplet), ``s_x``, ``s_q`` (initial learned weights).
     Optimiser (Adam): ``lr``, ``weight_decay`` (network weights only), ``betas``, ``batch_size`` (pairs/step).
@@ -120,6 +122,7 @@ class Config:
     scene_params: dict = dataclasses.field(default_factory=dict)
     image_size: int = 32
     resize: int = 36
+    jitter: float = 0.0
     pairs: str = "next"
     val_sequences: Optional[tuple[int, ...]] = None
     cache: bool = True
@@ -129,6 +132,7 @@ class Config:
     pretrained: bool = False
     weights_path: Optional[str] = None
     freeze_blocks: int = 0
+    pool: int = 1
     hidden: int = 1024
     dropout: float = 0.2
     # loss
@@ -232,6 +236,11 @@ class Config:
             raise ValueError("eval_every and num_workers must be >= 0, log_every >= 1")
         if not 0 <= self.freeze_blocks <= COMPACT_BLOCKS:
             raise ValueError(f"freeze_blocks must be in 0..{COMPACT_BLOCKS}; got {self.freeze_blocks}")
+        if self.pool < 1 or (self.pool > 1 and self.backbone != "compact"):
+            raise ValueError(f"pool must be >= 1, and > 1 only with backbone='compact'; got pool={self.pool} "
+                             f"with {self.backbone!r}")
+        if not 0 <= self.jitter < 1:
+            raise ValueError(f"jitter must be in [0, 1); got {self.jitter}")
         if self.freeze_blocks and self.backbone != "compact":
             raise ValueError(f"freeze_blocks needs backbone='compact' (got {self.backbone!r})")
         if self.alpha < 0 or self.margin < 0:

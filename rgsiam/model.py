@@ -61,22 +61,30 @@ class PairOut(NamedTuple):
 
 class CompactCNN(nn.Module):
     """A small CNN for seconds-long CPU runs: four blocks ``Conv3x3(stride 2) -> BatchNorm -> ReLU`` with
-    32, 64, 128 and 256 channels, then global average pooling to a 256-d feature. Each block halves the image,
+    32, 64, 128 and 256 channels, then average pooling to a 256-d feature. Each block halves the image,
     so a 64x64 input ends in a 4x4 feature map. Convolutions are Kaiming-initialised (fan-out, ReLU).
 
     Args:
-        channels: output channels of the blocks; the feature size ``out_dim`` is the last one.
+        channels: output channels of the blocks.
+        pool: side of the pooling grid. 1 (default) is global average pooling, as in the paper's ResNet.
+            With ``g > 1`` the last map is averaged over ``g x g`` cells and the cells are concatenated, so the
+            feature keeps a coarse layout of *where* things are in the image. A pose regressor needs that
+            layout, and a deep ResNet can encode it in its channels, a four-block CNN much less so
+            (``docs/design.md``, "The compact backbone's pooling"). ``out_dim`` is ``channels[-1] * g * g``.
+            Pooling has no weights, so the shipped pretrained weights fit every ``g``.
     """
 
-    def __init__(self, channels: tuple[int, ...] = (32, 64, 128, 256)):
+    def __init__(self, channels: tuple[int, ...] = (32, 64, 128, 256), pool: int = 1):
         super().__init__()
+        if pool < 1:
+            raise ValueError(f"pool must be a grid side >= 1, got {pool}")
         layers, c_in = [], 3
         for c in channels:
             layers += [nn.Conv2d(c_in, c, 3, stride=2, padding=1, bias=False), nn.BatchNorm2d(c), nn.ReLU(inplace=True)]
             c_in = c
         self.features = nn.Sequential(*layers)
-        self.pool = nn.AdaptiveAvgPool2d(1)
-        self.out_dim = c_in
+        self.pool = nn.AdaptiveAvgPool2d(pool)
+        self.out_dim = c_in * pool * pool
         for m in self.modules():
             if isinstance(m, nn.Conv2d):
                 nn.init.kaiming_normal_(m.weight, mode="fan_out", nonlinearity="relu")
@@ -95,7 +103,7 @@ def _imagenet_weights(name: str):
 
 
 def build_backbone(name: str = "resnet50", pretrained: bool = False,
-                   weights_path: str | os.PathLike | None = None) -> tuple[nn.Module, int]:
+                   weights_path: str | os.PathLike | None = None, pool: int = 1) -> tuple[nn.Module, int]:
     """The backbone of the twin streams: a torchvision ResNet without its classifier, or the compact CNN.
 
     Args:
@@ -106,14 +114,17 @@ def build_backbone(name: str = "resnet50", pretrained: bool = False,
             checksum verified; nothing is downloaded.
         weights_path: a local state dict to load instead (a torchvision ResNet state dict, optionally under a
             ``state_dict`` key; ``module.`` prefixes are stripped and ``fc.*`` classifier entries ignored).
+        pool: the compact CNN's pooling grid (:class:`CompactCNN`); a ResNet takes 1 only.
 
     Returns:
         ``(module, D)``: the module maps images ``(B, 3, H, W)`` to features ``(B, D)``.
     """
     if name not in BACKBONES:
         raise ValueError(f"backbone must be one of {BACKBONES}, got {name!r}")
+    if pool != 1 and name != "compact":
+        raise ValueError(f"pool={pool} needs the compact backbone; a ResNet pools globally (pool=1)")
     if name == "compact":
-        net = CompactCNN()
+        net = CompactCNN(pool=pool)
         dim = net.out_dim
         if pretrained and weights_path is None:  # the shipped weights, pretrained on rendered scenes
             from .weights import load_shipped
@@ -199,6 +210,7 @@ class SiameseNet(nn.Module):
         hidden: width of the first fully connected layer of both units (1024 in the paper).
         dropout: dropout probability after that layer (0.2 in the paper).
         weights_path: (keyword only) a local backbone state dict, instead of downloading.
+        pool: (keyword only) the compact CNN's pooling grid side (:class:`CompactCNN`; 1 = global).
 
     ``forward(img)`` -> ``PoseOut`` (one stream: the Testing phase). ``forward(img, img_ref)`` ->
     ``PairOut`` (training). ``forward(img, img_ref, img_neg)`` also returns the third stream ``neg`` (for the
@@ -206,10 +218,10 @@ class SiameseNet(nn.Module):
     """
 
     def __init__(self, backbone: str = "resnet50", pretrained: bool = False, hidden: int = 1024,
-                 dropout: float = 0.2, *, weights_path: str | os.PathLike | None = None):
+                 dropout: float = 0.2, *, weights_path: str | os.PathLike | None = None, pool: int = 1):
         super().__init__()
         self.backbone_name = backbone
-        self.backbone, self.feat_dim = build_backbone(backbone, pretrained, weights_path)
+        self.backbone, self.feat_dim = build_backbone(backbone, pretrained, weights_path, pool)
         self.gpru = PoseRegressionUnit(self.feat_dim, hidden, dropout)
         self.rpru = PoseRegressionUnit(2 * self.feat_dim, hidden, dropout)
 

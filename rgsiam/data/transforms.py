@@ -15,13 +15,17 @@ IMAGENET_MEAN = (0.485, 0.456, 0.406)
 IMAGENET_STD = (0.229, 0.224, 0.225)
 
 
-def small_transforms(size: int, train: bool, resize: int | None = None) -> v2.Compose:
+def small_transforms(size: int, train: bool, resize: int | None = None, jitter: float = 0.0) -> v2.Compose:
     """The paper's recipe at crop ``size``: resize, crop, ImageNet normalisation.
 
     Args:
         size: side of the square crop, pixels (>= 8).
         train: a random crop (training) or the centre crop (testing).
         resize: the shorter side before cropping; default ``round(size * 256 / 224)``, the paper's ratio.
+        jitter: training only, a photometric augmentation the paper does not use: brightness, contrast and
+            saturation each scaled by a factor drawn from ``[1 - jitter, 1 + jitter]`` (torchvision's
+            ``ColorJitter``), after the crop. It changes no geometry, so the pose label stays exact; it teaches
+            the network to ignore exposure changes between sequences. 0 (default) leaves it out.
 
     Returns:
         A transform from a ``(3, H, W)`` image (float in [0, 1], uint8, or PIL) to float32 ``(3, size, size)``.
@@ -32,11 +36,15 @@ def small_transforms(size: int, train: bool, resize: int | None = None) -> v2.Co
     resize = resize if resize is not None else round(size * 256 / 224)
     if resize < size:
         raise ValueError(f"resize ({resize}) must be at least the crop size ({size})")
+    if not 0 <= jitter < 1:
+        raise ValueError(f"jitter must be in [0, 1), got {jitter}")
+    photometric = [v2.ColorJitter(brightness=jitter, contrast=jitter, saturation=jitter)] if train and jitter else []
     return v2.Compose([
         v2.ToImage(),
         v2.ToDtype(torch.float32, scale=True),
         v2.Resize(resize, antialias=True),
         v2.RandomCrop(size) if train else v2.CenterCrop(size),
+        *photometric,
         v2.Normalize(IMAGENET_MEAN, IMAGENET_STD),
         v2.ToPureTensor(),
     ])

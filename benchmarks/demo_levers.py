@@ -1,0 +1,101 @@
+"""Levers on the demo's generalisation gap, chosen on validation (issue 12; protocol in ``demo_levers.md``).
+
+    python benchmarks/demo_levers.py --name pool2 --set pool=2          # one run, one torch thread
+    python benchmarks/demo_levers.py --report                           # the table of every recorded run
+
+One run is the demo's configuration (``rgsiam.cli.demo_config("cpu")``: the full model G+C+R+M, MDLoss, next
+pairs, the shipped pretrained backbone, lr 2e-3, alpha 100, cosine over 30 epochs, the indoor scene at 96x72)
+with the ``--set`` overrides, trained by ``rgsiam.train.fit``. ``fit`` evaluates the validation sequence every
+5 epochs and the test split once, on the final model; the choice between runs reads validation only. Each
+run writes ``benchmarks/demo_levers_runs/<name>.json``: the overrides, train / val / test medians, the
+validation curve, seconds.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
+
+OUT = ROOT / "benchmarks" / "demo_levers_runs"
+
+
+def _value(text: str):
+    """``"2"`` -> 2, ``"0.2"`` -> 0.2, ``"true"`` -> True, anything else stays a string."""
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError:
+        return text
+
+
+def run(name: str, overrides: dict, seed: int, threads: int, out: Path) -> dict:
+    import torch
+
+    from rgsiam.cli import demo_config
+    from rgsiam.train import fit
+
+    torch.set_num_threads(threads)
+    cfg = demo_config("cpu", seed=seed, **overrides)
+    t0, c0 = time.perf_counter(), time.process_time()
+    with tempfile.TemporaryDirectory() as tmp:
+        r = fit(cfg, out_dir=Path(tmp) / "run", progress=False)
+    m = r["metrics"]
+    med = lambda s: {"pos": round(s["median_pos"], 4), "rot": round(s["median_rot"], 3)}  # noqa: E731
+    rec = {"name": name, "overrides": overrides, "seed": seed, "threads": threads,
+           "train": med(m["train"]), "val": med(m["val"]), "test": med(m),
+           "val_curve": [[e["epoch"], round(e["median_pos"], 4)] for e in r["history"]["evals"]],
+           "train_seconds": round(m["train_seconds"], 1), "wall_seconds": round(time.perf_counter() - t0, 1),
+           "cpu_seconds": round(time.process_time() - c0, 1), "load_avg": round(os.getloadavg()[0], 2),
+           "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())}
+    out.mkdir(parents=True, exist_ok=True)
+    (out / f"{name}.json").write_text(json.dumps(rec, indent=1) + "\n")
+    return rec
+
+
+def report(out: Path) -> str:
+    rows = [json.loads(p.read_text()) for p in sorted(out.glob("*.json"))]
+    rows.sort(key=lambda r: r["date"])
+    fmt = lambda s: f"{s['pos']:.3f} m, {s['rot']:.1f}°"  # noqa: E731
+    lines = ["| run | overrides | seed | train | val | test (once, chooses nothing) | val curve (epoch: m) | "
+             "train s | wall s |", "|:---|:---|---:|:---|:---|:---|:---|---:|---:|"]
+    for r in rows:
+        over = ", ".join(f"{k}={v}" for k, v in r["overrides"].items()) or "(demo as it stood)"
+        curve = ", ".join(f"{e}: {p:.3f}" for e, p in r["val_curve"])
+        lines.append(f"| {r['name']} | {over} | {r['seed']} | {fmt(r['train'])} | {fmt(r['val'])} | "
+                     f"{fmt(r['test'])} | {curve} | {r['train_seconds']:.0f} | {r['wall_seconds']:.0f} |")
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--name", help="the run's name (its JSON file)")
+    ap.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE", help="Config overrides, e.g. pool=2")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--out", default=str(OUT))
+    ap.add_argument("--report", action="store_true", help="print the table of the recorded runs")
+    a = ap.parse_args(argv)
+    if a.report:
+        print(report(Path(a.out)))
+        return 0
+    if not a.name:
+        ap.error("--name is required for a run")
+    bad = [s for s in a.set if "=" not in s]
+    if bad:
+        ap.error(f"--set takes KEY=VALUE, got {bad}")
+    overrides = {k: _value(v) for k, v in (s.split("=", 1) for s in a.set)}
+    rec = run(a.name, overrides, a.seed, a.threads, Path(a.out))
+    print(json.dumps({k: rec[k] for k in ("name", "train", "val", "test", "train_seconds")}))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
