@@ -229,6 +229,8 @@ def test_config_from_args_is_what_train_would_use():
     tiny = type(cfg).preset("tiny")
     assert cfg.diff(tiny) == {"terms": ("G+M", "G+C+R+M"), "pairs": ("random", "next"), "lr": (3e-4, tiny.lr),
                               "seed": (4, 0)}
+    a = build_parser().parse_args("train --preset tiny --pool 2 --jitter 0.2".split())
+    assert config_from_args(a).diff(tiny) == {"pool": (2, 1), "jitter": (0.2, 0.0)}
 
 
 def _bench_module():

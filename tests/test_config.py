@@ -38,6 +38,13 @@ def test_overrides_and_errors():
         Config.preset("tiny", terms="M")
     with pytest.raises(ValueError, match="resize"):
         Config.preset("tiny", resize=16)
+    with pytest.raises(ValueError, match="pool"):
+        Config.preset("tiny", pool=0)
+    with pytest.raises(ValueError, match="pool"):
+        Config.preset("paper", pool=2)  # a ResNet pools globally
+    with pytest.raises(ValueError, match="jitter"):
+        Config.preset("tiny", jitter=1.5)
+    assert Config.preset("cpu").pool == 1 and Config.preset("cpu").jitter == 0.0  # the committed numbers' settings
 
 
 def test_json_round_trip(tmp_path):

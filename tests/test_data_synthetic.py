@@ -223,3 +223,34 @@ def test_cached_items_are_bit_identical_to_uncached(train):
     # a new transform replaces the cached prefix outputs
     cached.transform = small_transforms(16, train, resize=20)
     assert cached[0]["image"].shape[-1] == 16 and len(cached._prefix_cache) == 1
+
+
+def test_jitter_is_photometric_and_training_only():
+    """jitter=j: brightness, contrast and saturation factors in [1-j, 1+j] after the crop, training transform
+    only. The crop is the same one (same seed, same place), the test transform is unchanged, the cached
+    prefix still serves it, and j outside [0, 1) is refused."""
+    scene = SyntheticScene(kind="indoor", size="tiny")
+    plain_t, jit_t = small_transforms(32, True, resize=36), small_transforms(32, True, resize=36, jitter=0.4)
+    assert str(small_transforms(32, False, resize=36, jitter=0.4)) == str(small_transforms(32, False, resize=36))
+    ds = scene.dataset("train", transform=plain_t, cache=True)
+    jit = scene.dataset("train", transform=jit_t, cache=True)
+    diffs = []
+    for i in range(6):
+        torch.manual_seed(i)
+        a = ds[i]["image"]
+        torch.manual_seed(i)
+        b = jit[i]["image"]
+        assert a.shape == b.shape == (3, 32, 32)
+        diffs.append((a - b).abs().mean().item())
+        # the same crop: the jittered image is a per-image photometric change of the same pixels, so its
+        # rank correlation with the plain one stays high
+        ra, rb = a.mean(0).flatten().argsort().argsort().float(), b.mean(0).flatten().argsort().argsort().float()
+        assert torch.corrcoef(torch.stack([ra, rb]))[0, 1] > 0.8
+    assert min(diffs) > 1e-3  # every image changed
+    torch.manual_seed(0)
+    cached = jit[0]["image"]
+    torch.manual_seed(0)
+    assert torch.equal(cached, scene.dataset("train", transform=jit_t, cache=False)[0]["image"])
+    for bad in (-0.1, 1.0):
+        with pytest.raises(ValueError, match="jitter"):
+            small_transforms(32, True, jitter=bad)

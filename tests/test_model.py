@@ -227,3 +227,30 @@ def test_dropout_active_in_train_mode_only():
     no_drop = SiameseNet("compact", dropout=0.0)
     e, f = no_drop(img, ref), no_drop(img, ref)
     assert torch.equal(e.cur.x, f.cur.x) and torch.equal(e.x_rel, f.x_rel)
+
+
+def test_compact_pool_grid_keeps_layout_and_fits_shipped_weights():
+    """pool=g averages the last map over g x g cells: the feature is the cells' means, concatenated, so it
+    changes when the image content moves (global pooling of a mirrored input hardly does); the shipped weights
+    load into every grid (pooling has no weights)."""
+    from rgsiam.model import CompactCNN
+
+    torch.manual_seed(0)
+    g1, g2 = CompactCNN(), CompactCNN(pool=2)
+    g2.load_state_dict(g1.state_dict())
+    g1.eval(), g2.eval()
+    img = torch.randn(2, 3, 64, 64)
+    with torch.no_grad():
+        f1, f2 = g1(img), g2(img)
+        fmap = g1.features(img)  # (2, 256, 4, 4)
+    assert g2.out_dim == 1024 and f2.shape == (2, 1024) and f1.shape == (2, 256)
+    cells = fmap.unfold(2, 2, 2).unfold(3, 2, 2).mean((-1, -2))  # (2, 256, 2, 2) by hand
+    torch.testing.assert_close(f2, cells.flatten(1))
+    torch.testing.assert_close(f2.view(2, 256, 4).mean(-1), f1)  # the 4 cells average to the global feature
+    m = SiameseNet("compact", pretrained=True, pool=2)
+    assert m.feat_dim == 1024 and m.gpru.fc.in_features == 1024 and m.rpru.fc.in_features == 2048
+    assert m(torch.randn(2, 3, 64, 64)).feat.shape == (2, 1024)
+    with pytest.raises(ValueError, match="compact"):
+        SiameseNet("resnet18", pool=2)
+    with pytest.raises(ValueError, match="pool"):
+        CompactCNN(pool=0)
