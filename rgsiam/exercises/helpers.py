@@ -1,8 +1,8 @@
 """Helpers the exercise checks share: tolerant number parsing, fixed seeded inputs, comparing a student's
 function with the module's (values in float64, gradients by ``gradcheck``).
 
-Two families, one per half of the course: the checks of notebooks 01-05 use the first, those of 06-10 the names
-that start with ``_late_`` (their number parsing returns None instead of raising). Imports of torch and rgsiam
+The checks of notebooks 01-05 use the first group; those of 06-10 also the names that start with ``_late_``,
+thin variants that answer None or False where the first group raises or returns a hint. Imports of torch and rgsiam
 are local to each helper: ``import rgsiam.exercises`` stays cheap and loads torch only when checking.
 """
 
@@ -88,16 +88,10 @@ def _gradcheck(fn: Callable, inputs: tuple) -> Optional[str]:
 
 
 def _late_number(answer: Any) -> Optional[float]:
-    """``answer`` as a float (int, float, numpy scalar, one-element tensor), or None if it is not a number."""
-    if isinstance(answer, bool):
-        return None
+    """:func:`_number`, but None instead of a ValueError (the late checks phrase their own hint)."""
     try:
-        import torch
-
-        if isinstance(answer, torch.Tensor):
-            return float(answer.item()) if answer.numel() == 1 else None
-        return float(answer)
-    except (TypeError, ValueError):
+        return _number(answer)
+    except ValueError:
         return None
 
 
@@ -153,13 +147,8 @@ def _late_grad_hint(fn: Callable, *inputs: Any) -> Optional[str]:
 
 
 def _late_gradcheck(fn: Callable, *inputs: Any) -> bool:
-    import torch
-
-    leaves = [t.detach().clone().requires_grad_(True) for t in inputs]
-    try:
-        return bool(torch.autograd.gradcheck(fn, leaves, eps=1e-6, atol=1e-5, raise_exception=False))
-    except RuntimeError:  # e.g. a result that does not depend on the inputs through autograd
-        return False
+    """:func:`_gradcheck` as a yes / no."""
+    return _gradcheck(fn, inputs) is None
 
 
 def _late_first_match(value: float, candidates: list, rtol: float = 1e-7) -> Optional[str]:
