@@ -60,9 +60,42 @@ def run(name: str, overrides: dict, seed: int, threads: int, out: Path) -> dict:
     return rec
 
 
+SPEED_LEVERS = ("freeze_blocks",)  # adopted when no worse on validation than the reference by SPEED_SLACK
+SPEED_SLACK = 0.07  # m: half the seed-to-seed range of the full model's validation error (results/regime.md)
+
+
+def load(out: Path = OUT) -> list[dict]:
+    """Every recorded run, oldest first."""
+    return sorted((json.loads(p.read_text()) for p in Path(out).glob("*.json")), key=lambda r: r["date"])
+
+
+def choose(records: list[dict]) -> dict:
+    """The protocol's selection rule (``demo_levers.md``) on validation medians alone: the overrides the demo
+    adopts. An accuracy lever needs a lower validation error than the reference on every seed it ran; a speed
+    lever (:data:`SPEED_LEVERS`) a validation error at most :data:`SPEED_SLACK` above the reference's on every
+    seed. Of the accuracy levers that pass, the lowest mean validation error wins; speed levers are added.
+    Runs that chose nothing (a changed ``terms``) are ignored."""
+    ref = {r["seed"]: r["val"]["pos"] for r in records if not r["overrides"]}
+    by_lever: dict[str, list[dict]] = {}
+    for r in records:
+        if r["overrides"] and "terms" not in r["overrides"]:
+            by_lever.setdefault(json.dumps(r["overrides"], sort_keys=True), []).append(r)
+    accuracy, speed = [], {}
+    for key, runs in by_lever.items():
+        if any(r["seed"] not in ref for r in runs):
+            continue
+        over = runs[0]["overrides"]
+        if set(over) <= set(SPEED_LEVERS):
+            if all(r["val"]["pos"] <= ref[r["seed"]] + SPEED_SLACK for r in runs):
+                speed.update(over)
+        elif all(r["val"]["pos"] < ref[r["seed"]] for r in runs):
+            accuracy.append((sum(r["val"]["pos"] for r in runs) / len(runs), over))
+    best = min(accuracy, key=lambda t: t[0])[1] if accuracy else {}
+    return {**best, **speed}
+
+
 def report(out: Path) -> str:
-    rows = [json.loads(p.read_text()) for p in sorted(out.glob("*.json"))]
-    rows.sort(key=lambda r: r["date"])
+    rows = load(out)
     fmt = lambda s: f"{s['pos']:.3f} m, {s['rot']:.1f}°"  # noqa: E731
     lines = ["| run | overrides | seed | train | val | test (once, chooses nothing) | val curve (epoch: m) | "
              "train s | wall s |", "|:---|:---|---:|:---|:---|:---|:---|---:|---:|"]
@@ -71,6 +104,7 @@ def report(out: Path) -> str:
         curve = ", ".join(f"{e}: {p:.3f}" for e, p in r["val_curve"])
         lines.append(f"| {r['name']} | {over} | {r['seed']} | {fmt(r['train'])} | {fmt(r['val'])} | "
                      f"{fmt(r['test'])} | {curve} | {r['train_seconds']:.0f} | {r['wall_seconds']:.0f} |")
+    lines.append(f"\nThe selection rule on these records (`choose`): {choose(rows) or 'the demo as it stood'}.")
     return "\n".join(lines)
 
 
