@@ -39,11 +39,13 @@ def _value(text: str):
 def run(name: str, overrides: dict, seed: int, threads: int, out: Path) -> dict:
     import torch
 
-    from rgsiam.cli import demo_config
+    from rgsiam.cli import DEMO_LEVERS, demo_config
+    from rgsiam.config import Config
     from rgsiam.train import fit
 
     torch.set_num_threads(threads)
-    cfg = demo_config("cpu", seed=seed, **overrides)
+    as_it_stood = {k: getattr(Config.preset("cpu"), k) for k in DEMO_LEVERS}  # the levers at the preset's values
+    cfg = demo_config("cpu", seed=seed, **{**as_it_stood, **overrides})
     t0, c0 = time.perf_counter(), time.process_time()
     with tempfile.TemporaryDirectory() as tmp:
         r = fit(cfg, out_dir=Path(tmp) / "run", progress=False)

@@ -45,15 +45,21 @@ DEMO_SCENE = {"width": 96, "height": 72}
 # lr 1e-3, stage A's choice outdoors.
 DEMO_CHOSEN = {"lr": 2e-3, "alpha": 100.0, "pretrained": True}
 
+# What benchmarks/demo_levers.md's rule chose on validation for the demo (tests/test_demo_levers.py checks it
+# against the committed runs): the first block frozen, a speed lever (its convolution's backward is the costliest
+# of the four on an AVX2 CPU) no worse on validation than the demo without it.
+DEMO_LEVERS = {"freeze_blocks": 1}
+
 
 def demo_config(preset: str = "cpu", **overrides) -> Config:
     """The demo's run: the full model (G+C+R+M, MDLoss, next pairs) on the synthetic indoor scene.
 
     ``cpu``: the whole 30-epoch cosine run of the preset (converged: its validation curve is flat over the
     last evaluations, ``results/histories/``) from the pretrained backbone, at the lr and alpha chosen on the
-    validation split (:data:`DEMO_CHOSEN`), on the scene rendered at :data:`DEMO_SCENE`. The final model is
+    validation split (:data:`DEMO_CHOSEN`), with the levers chosen on validation (:data:`DEMO_LEVERS`), on the
+    scene rendered at :data:`DEMO_SCENE`. The final model is
     reported; it is the one the cosine schedule leaves at lr 0, chosen by no split. ``tiny``: 4 epochs."""
-    base = {"cpu": dict(DEMO_CHOSEN, scene_params=DEMO_SCENE),
+    base = {"cpu": dict(DEMO_CHOSEN, **DEMO_LEVERS, scene_params=DEMO_SCENE),
             "tiny": dict(epochs=4, eval_every=2)}.get(preset, {})
     base.update(overrides)
     return Config.preset(preset, **base)
