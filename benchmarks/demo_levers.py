@@ -106,8 +106,34 @@ def report(out: Path) -> str:
         curve = ", ".join(f"{e}: {p:.3f}" for e, p in r["val_curve"])
         lines.append(f"| {r['name']} | {over} | {r['seed']} | {fmt(r['train'])} | {fmt(r['val'])} | "
                      f"{fmt(r['test'])} | {curve} | {r['train_seconds']:.0f} | {r['wall_seconds']:.0f} |")
+    lines += ["", *paired_markdown(rows)]
     lines.append(f"\nThe selection rule on these records (`choose`): {choose(rows) or 'the demo as it stood'}.")
     return "\n".join(lines)
+
+
+def paired_markdown(rows: list[dict]) -> list[str]:
+    """Per-seed ratios lever / reference of the median position error, for the levers run at more than one
+    seed: mean ± std and a 95 % t interval (``rgsiam.protocol_report.t_interval``), validation and test."""
+    from rgsiam.protocol_report import t_interval
+
+    ref = {r["seed"]: r for r in rows if not r["overrides"]}
+    levers: dict[str, list[dict]] = {}
+    for r in rows:
+        if r["overrides"]:
+            levers.setdefault(json.dumps(r["overrides"], sort_keys=True), []).append(r)
+    out = ["| lever / demo as it stood | split | seeds | per seed | mean ± std | 95 % interval |",
+           "|:---|:---|:---|:---|:---|:---|"]
+    for key, runs in levers.items():
+        runs = [r for r in runs if r["seed"] in ref]
+        if len(runs) < 2:
+            continue
+        name = ", ".join(f"{k}={v}" for k, v in runs[0]["overrides"].items())
+        for split in ("val", "test"):
+            v = [r[split]["pos"] / ref[r["seed"]][split]["pos"] for r in runs]
+            mean, std, lo, hi = t_interval(v)
+            out.append(f"| {name} | {split} | {', '.join(str(r['seed']) for r in runs)} | "
+                       f"{', '.join(f'{x:.3f}' for x in v)} | {mean:.3f} ± {std:.3f} | [{lo:.3f}, {hi:.3f}] |")
+    return out if len(out) > 2 else []
 
 
 def main(argv=None) -> int:

@@ -48,6 +48,12 @@ def test_report_and_records_round_trip(tmp_path):
     text = m.report(tmp_path)
     assert text.index("| ref |") < text.index("| a |") and "pool=2" in text and "0.500 m" in text
     assert text.rstrip().endswith("{'pool': 2}.")
+    rows = [_rec("r0", {}, 0, 0.5, test=0.4), _rec("r1", {}, 1, 0.8, test=0.5),
+            _rec("p0", {"pool": 2}, 0, 0.25, test=0.4), _rec("p1", {"pool": 2}, 1, 0.4, test=0.6)]
+    table = m.paired_markdown(rows)
+    assert "| pool=2 | val | 0, 1 | 0.500, 0.500 | 0.500 ± 0.000 | [0.500, 0.500] |" in table
+    assert any(line.startswith("| pool=2 | test | 0, 1 | 1.000, 1.200 | 1.100 ± 0.141 |") for line in table)
+    assert m.paired_markdown(rows[:3]) == []  # one seed: no ratio table
     assert m._value("2") == 2 and m._value("0.2") == 0.2 and m._value("true") is True and m._value("md") == "md"
 
 
