@@ -3,12 +3,14 @@
     python benchmarks/demo_levers.py --name pool2 --set pool=2          # one run, one torch thread
     python benchmarks/demo_levers.py --report                           # the table of every recorded run
 
-One run is the demo's configuration (``rgsiam.cli.demo_config("cpu")``: the full model G+C+R+M, MDLoss, next
+One run is the demo's configuration as it stood before this study (``rgsiam.cli.demo_config("cpu")`` with the
+fields of ``rgsiam.cli.DEMO_LEVERS`` back at the ``cpu`` preset's values: the full model G+C+R+M, MDLoss, next
 pairs, the shipped pretrained backbone, lr 2e-3, alpha 100, cosine over 30 epochs, the indoor scene at 96x72)
 with the ``--set`` overrides, trained by ``rgsiam.train.fit``. ``fit`` evaluates the validation sequence every
 5 epochs and the test split once, on the final model; the choice between runs reads validation only. Each
 run writes ``benchmarks/demo_levers_runs/<name>.json``: the overrides, train / val / test medians, the
-validation curve, seconds.
+validation curve, seconds, the whole Config, the git commit and the start time; an existing record is never
+overwritten.
 """
 
 from __future__ import annotations
@@ -36,16 +38,39 @@ def _value(text: str):
         return text
 
 
-def run(name: str, overrides: dict, seed: int, threads: int, out: Path) -> dict:
-    import torch
-
+def lever_config(overrides: dict, seed: int):
+    """The Config of one run: the demo as it stood (``DEMO_LEVERS`` reset to the ``cpu`` preset's values) with
+    ``overrides``; ``ValueError`` for a field Config does not have."""
     from rgsiam.cli import DEMO_LEVERS, demo_config
     from rgsiam.config import Config
-    from rgsiam.train import fit
 
+    as_it_stood = {k: getattr(Config.preset("cpu"), k) for k in DEMO_LEVERS}
+    return demo_config("cpu", seed=seed, **{**as_it_stood, **overrides})
+
+
+def _commit() -> str:
+    import subprocess
+
+    try:
+        return subprocess.run(["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True, text=True,
+                              check=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+
+
+def run(name: str, overrides: dict, seed: int, threads: int, out: Path, fit=None) -> dict:
+    """Train one run on ``threads`` torch threads and write its record ``out/<name>.json`` (refused if it
+    exists). ``fit`` defaults to ``rgsiam.train.fit`` (tests pass a stand-in)."""
+    import torch
+
+    if fit is None:
+        from rgsiam.train import fit
+    path = out / f"{name}.json"
+    if path.exists():
+        raise FileExistsError(f"{path} exists: records are never overwritten; choose another --name")
     torch.set_num_threads(threads)
-    as_it_stood = {k: getattr(Config.preset("cpu"), k) for k in DEMO_LEVERS}  # the levers at the preset's values
-    cfg = demo_config("cpu", seed=seed, **{**as_it_stood, **overrides})
+    cfg = lever_config(overrides, seed)
+    start = time.strftime("%Y-%m-%d %H:%M:%S UTC", time.gmtime())
     t0, c0 = time.perf_counter(), time.process_time()
     with tempfile.TemporaryDirectory() as tmp:
         r = fit(cfg, out_dir=Path(tmp) / "run", progress=False)
@@ -56,44 +81,56 @@ def run(name: str, overrides: dict, seed: int, threads: int, out: Path) -> dict:
            "val_curve": [[e["epoch"], round(e["median_pos"], 4)] for e in r["history"]["evals"]],
            "train_seconds": round(m["train_seconds"], 1), "wall_seconds": round(time.perf_counter() - t0, 1),
            "cpu_seconds": round(time.process_time() - c0, 1), "load_avg": round(os.getloadavg()[0], 2),
-           "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())}
+           "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()), "started": start, "commit": _commit(),
+           "config": cfg.to_dict()}
     out.mkdir(parents=True, exist_ok=True)
-    (out / f"{name}.json").write_text(json.dumps(rec, indent=1) + "\n")
+    path.write_text(json.dumps(rec, indent=1) + "\n")
     return rec
 
 
-SPEED_LEVERS = ("freeze_blocks",)  # adopted when no worse on validation than the reference by SPEED_SLACK
+SPEED_LEVERS = ("freeze_blocks",)  # adopted when faster and within SPEED_SLACK of the reference on validation
 SPEED_SLACK = 0.07  # m: half the seed-to-seed range of the full model's validation error (results/regime.md)
 
 
 def load(out: Path = OUT) -> list[dict]:
-    """Every recorded run, oldest first."""
-    return sorted((json.loads(p.read_text()) for p in Path(out).glob("*.json")), key=lambda r: r["date"])
+    """Every recorded run, oldest first (ties by name)."""
+    return sorted((json.loads(p.read_text()) for p in Path(out).glob("*.json")), key=lambda r: (r["date"], r["name"]))
 
 
 def choose(records: list[dict]) -> dict:
     """The protocol's selection rule (``demo_levers.md``) on validation medians alone: the overrides the demo
-    adopts. An accuracy lever needs a lower validation error than the reference on every seed it ran; a speed
-    lever (:data:`SPEED_LEVERS`) a validation error at most :data:`SPEED_SLACK` above the reference's on every
-    seed. Of the accuracy levers that pass, the lowest mean validation error wins; speed levers are added.
-    Runs that chose nothing (a changed ``terms``) are ignored."""
-    ref = {r["seed"]: r["val"]["pos"] for r in records if not r["overrides"]}
+    adopts (``{}``: the demo as it stood).
+
+    An accuracy lever passes when its validation error is below the reference's on every seed it ran; of those
+    that pass, the lowest mean per-seed ratio lever / reference wins. A speed lever (:data:`SPEED_LEVERS` only)
+    passes when it trained faster than the reference and its validation error was at most :data:`SPEED_SLACK`
+    above the reference's, on every seed it ran. An accuracy lever that passes wins over a speed lever (their
+    combination would be a lever of its own, to be run as such). Runs of a seed without a reference run, and
+    runs that change ``terms`` (diagnostics), choose nothing. Two reference runs of one seed are an error."""
+    ref: dict[int, dict] = {}
+    for r in records:
+        if not r["overrides"]:
+            if r["seed"] in ref:
+                raise ValueError(f"two reference runs of seed {r['seed']}: {ref[r['seed']]['name']}, {r['name']}")
+            ref[r["seed"]] = r
     by_lever: dict[str, list[dict]] = {}
     for r in records:
         if r["overrides"] and "terms" not in r["overrides"]:
             by_lever.setdefault(json.dumps(r["overrides"], sort_keys=True), []).append(r)
-    accuracy, speed = [], {}
-    for key, runs in by_lever.items():
+    accuracy, speed = [], []
+    for runs in by_lever.values():
         if any(r["seed"] not in ref for r in runs):
             continue
-        over = runs[0]["overrides"]
+        over, pairs = runs[0]["overrides"], [(r, ref[r["seed"]]) for r in runs]
         if set(over) <= set(SPEED_LEVERS):
-            if all(r["val"]["pos"] <= ref[r["seed"]] + SPEED_SLACK for r in runs):
-                speed.update(over)
-        elif all(r["val"]["pos"] < ref[r["seed"]] for r in runs):
-            accuracy.append((sum(r["val"]["pos"] for r in runs) / len(runs), over))
-    best = min(accuracy, key=lambda t: t[0])[1] if accuracy else {}
-    return {**best, **speed}
+            if all(r["train_seconds"] < b["train_seconds"] and r["val"]["pos"] <= b["val"]["pos"] + SPEED_SLACK
+                   for r, b in pairs):
+                speed.append(over)
+        elif all(r["val"]["pos"] < b["val"]["pos"] for r, b in pairs):
+            accuracy.append((sum(r["val"]["pos"] / b["val"]["pos"] for r, b in pairs) / len(pairs), over))
+    if accuracy:
+        return min(accuracy, key=lambda t: t[0])[1]
+    return {k: v for over in speed for k, v in over.items()}
 
 
 def report(out: Path) -> str:
@@ -154,6 +191,12 @@ def main(argv=None) -> int:
     if bad:
         ap.error(f"--set takes KEY=VALUE, got {bad}")
     overrides = {k: _value(v) for k, v in (s.split("=", 1) for s in a.set)}
+    try:
+        lever_config(overrides, a.seed)
+    except ValueError as e:
+        ap.error(str(e))
+    if (Path(a.out) / f"{a.name}.json").exists():
+        ap.error(f"{Path(a.out) / (a.name + '.json')} exists: records are never overwritten")
     rec = run(a.name, overrides, a.seed, a.threads, Path(a.out))
     print(json.dumps({k: rec[k] for k in ("name", "train", "val", "test", "train_seconds")}))
     return 0

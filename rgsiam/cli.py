@@ -46,8 +46,8 @@ DEMO_SCENE = {"width": 96, "height": 72}
 DEMO_CHOSEN = {"lr": 2e-3, "alpha": 100.0, "pretrained": True}
 
 # What benchmarks/demo_levers.md's rule chose on validation for the demo (tests/test_demo_levers.py checks it
-# against the committed runs): the first block frozen, a speed lever (its convolution's backward is the costliest
-# of the four on an AVX2 CPU) no worse on validation than the demo without it.
+# against the committed runs): the first block frozen, a speed lever (no backward pass through it) that trained
+# faster and stayed within the rule's slack of the demo without it on validation.
 DEMO_LEVERS = {"freeze_blocks": 1}
 
 

@@ -239,6 +239,9 @@ class Config:
         if self.pool < 1 or (self.pool > 1 and self.backbone != "compact"):
             raise ValueError(f"pool must be >= 1, and > 1 only with backbone='compact'; got pool={self.pool} "
                              f"with {self.backbone!r}")
+        if self.pool > self.image_size // 16:  # the compact CNN's last map is about image_size / 16 a side
+            raise ValueError(f"pool={self.pool} is larger than the compact CNN's last feature map at image_size "
+                             f"{self.image_size} (at most {self.image_size // 16}): its cells would repeat pixels")
         if not 0 <= self.jitter < 1:
             raise ValueError(f"jitter must be in [0, 1); got {self.jitter}")
         if self.freeze_blocks and self.backbone != "compact":

@@ -68,8 +68,8 @@ class CompactCNN(nn.Module):
         channels: output channels of the blocks.
         pool: side of the pooling grid. 1 (default) is global average pooling, as in the paper's ResNet.
             With ``g > 1`` the last map is averaged over ``g x g`` cells and the cells are concatenated, so the
-            feature keeps a coarse layout of *where* things are in the image. A pose regressor needs that
-            layout, and a deep ResNet can encode it in its channels, a four-block CNN much less so
+            feature keeps a coarse layout of *where* things are in the image, which a pose regressor may use
+            and which four conv blocks can encode in their channels less readily than a deep ResNet
             (``docs/design.md``, "The compact backbone's pooling"). ``out_dim`` is ``channels[-1] * g * g``.
             Pooling has no weights, so the shipped pretrained weights fit every ``g``.
     """

@@ -42,6 +42,9 @@ def test_overrides_and_errors():
         Config.preset("tiny", pool=0)
     with pytest.raises(ValueError, match="pool"):
         Config.preset("paper", pool=2)  # a ResNet pools globally
+    with pytest.raises(ValueError, match="larger than the compact CNN's last feature map"):
+        Config.preset("tiny", pool=3)  # 32 px crops end in a 2x2 map
+    assert Config.preset("tiny", pool=2).pool == 2 and Config.preset("cpu", pool=4).pool == 4
     with pytest.raises(ValueError, match="jitter"):
         Config.preset("tiny", jitter=1.5)
     assert Config.preset("cpu").pool == 1 and Config.preset("cpu").jitter == 0.0  # the committed numbers' settings

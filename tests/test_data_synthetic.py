@@ -227,8 +227,8 @@ def test_cached_items_are_bit_identical_to_uncached(train):
 
 def test_jitter_is_photometric_and_training_only():
     """jitter=j: brightness, contrast and saturation factors in [1-j, 1+j] after the crop, training transform
-    only. The crop is the same one (same seed, same place), the test transform is unchanged, the cached
-    prefix still serves it, and j outside [0, 1) is refused."""
+    only. The crop is the same one (same seed, same place), every image changes, the test transform is
+    unchanged, cached and uncached items agree, and j outside [0, 1) is refused."""
     scene = SyntheticScene(kind="indoor", size="tiny")
     plain_t, jit_t = small_transforms(32, True, resize=36), small_transforms(32, True, resize=36, jitter=0.4)
     assert str(small_transforms(32, False, resize=36, jitter=0.4)) == str(small_transforms(32, False, resize=36))
@@ -242,10 +242,14 @@ def test_jitter_is_photometric_and_training_only():
         b = jit[i]["image"]
         assert a.shape == b.shape == (3, 32, 32)
         diffs.append((a - b).abs().mean().item())
-        # the same crop: the jittered image is a per-image photometric change of the same pixels, so its
-        # rank correlation with the plain one stays high
-        ra, rb = a.mean(0).flatten().argsort().argsort().float(), b.mean(0).flatten().argsort().argsort().float()
-        assert torch.corrcoef(torch.stack([ra, rb]))[0, 1] > 0.8
+    # the same crop: with factors of 1 +- 1e-6 the jittered transform gives the plain crop itself (a shifted
+    # crop would differ by whole pixels), so jitter draws its factors after the crop and moves nothing
+    near_one = scene.dataset("train", transform=small_transforms(32, True, resize=36, jitter=1e-6), cache=True)
+    for i in range(6):
+        torch.manual_seed(i)
+        a = ds[i]["image"]
+        torch.manual_seed(i)
+        torch.testing.assert_close(near_one[i]["image"], a, atol=1e-4, rtol=0)
     assert min(diffs) > 1e-3  # every image changed
     torch.manual_seed(0)
     cached = jit[0]["image"]

@@ -4,6 +4,8 @@ import importlib.util
 import json
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -14,10 +16,11 @@ def _module():
     return mod
 
 
-def _rec(name, over, seed, val, test=0.1, date="2026-12-18 17:00 UTC"):
+def _rec(name, over, seed, val, test=0.1, date="2026-12-18 17:00 UTC", seconds=10.0):
     s = lambda p: {"pos": p, "rot": 5.0}  # noqa: E731
     return {"name": name, "overrides": over, "seed": seed, "train": s(0.1), "val": s(val), "test": s(test),
-            "val_curve": [[5, val + 0.1], [10, val]], "train_seconds": 10.0, "wall_seconds": 11.0, "date": date}
+            "val_curve": [[5, val + 0.1], [10, val]], "train_seconds": seconds, "wall_seconds": seconds + 1,
+            "date": date}
 
 
 def test_choose_reads_validation_only_and_needs_every_seed():
@@ -32,13 +35,24 @@ def test_choose_reads_validation_only_and_needs_every_seed():
     better = [_rec("c", {"dropout": 0.5}, 0, 0.40)]
     orphan = [_rec("d", {"hidden": 64}, 7, 0.01)]
     assert m.choose(ref + wins + better + orphan) == {"dropout": 0.5}
-    # a speed lever: within SPEED_SLACK of the reference on every seed, and added to the accuracy choice
-    slow_ok = [_rec("f", {"freeze_blocks": 1}, 0, 0.60 + m.SPEED_SLACK - 0.01)]
-    too_bad = [_rec("g", {"freeze_blocks": 1}, 1, 0.60 + m.SPEED_SLACK + 0.01)]
-    assert m.choose(ref + wins + slow_ok) == {"pool": 2, "freeze_blocks": 1}
-    assert m.choose(ref + slow_ok + too_bad) == {}
+    # a speed lever: faster and within SPEED_SLACK of the reference on every seed
+    fast_ok = [_rec("f", {"freeze_blocks": 1}, 0, 0.60 + m.SPEED_SLACK - 0.01, seconds=8.0)]
+    fast_bad = [_rec("g", {"freeze_blocks": 1}, 1, 0.60 + m.SPEED_SLACK + 0.01, seconds=8.0)]
+    slow_ok = [_rec("h", {"freeze_blocks": 2}, 0, 0.60, seconds=12.0)]
+    assert m.choose(ref + fast_ok) == {"freeze_blocks": 1}
+    assert m.choose(ref + fast_ok + fast_bad) == {}
+    assert m.choose(ref + slow_ok) == {}  # not faster: no speed lever
+    # an accuracy lever that passes wins alone: the combination was not run
+    assert m.choose(ref + wins + fast_ok) == {"pool": 2}
     # a diagnostic run with other loss terms chooses nothing, however good
     assert m.choose(ref + [_rec("G", {"terms": "G"}, 0, 0.01)]) == {}
+    # the winner is the lowest mean per-seed ratio, not the lowest mean of whatever seeds each ran
+    ref3 = ref + [_rec("ref2", {}, 2, 0.30)]
+    three = [_rec(f"p{s}", {"pool": 3}, s, v) for s, v in ((0, 0.30), (1, 0.30), (2, 0.10))]  # ratio 0.444, mean 0.233 m
+    one = [_rec("j", {"jitter": 0.1}, 2, 0.20)]  # ratio 0.667 on one seed, mean 0.200 m
+    assert m.choose(ref3 + three + one) == {"pool": 3}
+    with pytest.raises(ValueError, match="two reference runs of seed 0"):
+        m.choose(ref + [_rec("again", {}, 0, 0.5)])
 
 
 def test_report_and_records_round_trip(tmp_path):
@@ -68,3 +82,37 @@ def test_demo_adopts_what_the_committed_runs_chose():
     assert m.choose(records) == DEMO_LEVERS
     cfg = demo_config("cpu")
     assert all(getattr(cfg, k) == v for k, v in DEMO_LEVERS.items())
+
+
+def test_run_trains_the_demo_as_it_stood_plus_overrides(tmp_path):
+    """The reference run is the demo without DEMO_LEVERS (they are reset to the cpu preset's values); the record
+    holds the whole Config, and an existing record is not overwritten."""
+    from rgsiam.cli import DEMO_LEVERS, demo_config
+    from rgsiam.config import Config
+
+    m = _module()
+    seen = []
+
+    def fake_fit(cfg, out_dir=None, progress=True):
+        seen.append(cfg)
+        s = {"median_pos": 0.5, "median_rot": 9.0}
+        return {"metrics": {**s, "train": s, "val": s, "train_seconds": 1.0}, "history": {"evals": []}}
+
+    rec = m.run("ref", {}, 3, 1, tmp_path, fit=fake_fit)
+    cpu = Config.preset("cpu")
+    assert DEMO_LEVERS and all(getattr(seen[0], k) == getattr(cpu, k) for k in DEMO_LEVERS)
+    assert seen[0].diff(demo_config("cpu", seed=3)) == {k: (getattr(cpu, k), v) for k, v in DEMO_LEVERS.items()}
+    assert Config.from_dict(rec["config"]) == seen[0] and rec["seed"] == 3 and len(rec["commit"]) >= 7
+    m.run("pool", {"pool": 2}, 3, 1, tmp_path, fit=fake_fit)
+    assert seen[1].pool == 2 and seen[1].freeze_blocks == cpu.freeze_blocks
+    with pytest.raises(FileExistsError):
+        m.run("ref", {}, 3, 1, tmp_path, fit=fake_fit)
+
+
+def test_the_committed_report_is_the_records():
+    """benchmarks/demo_levers.md quotes the table that --report prints from the committed records."""
+    m = _module()
+    text = (ROOT / "benchmarks" / "demo_levers.md").read_text()
+    for line in m.report(m.OUT).splitlines():
+        if line.startswith("|"):
+            assert line in text, line

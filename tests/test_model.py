@@ -230,9 +230,9 @@ def test_dropout_active_in_train_mode_only():
 
 
 def test_compact_pool_grid_keeps_layout_and_fits_shipped_weights():
-    """pool=g averages the last map over g x g cells: the feature is the cells' means, concatenated, so it
-    changes when the image content moves (global pooling of a mirrored input hardly does); the shipped weights
-    load into every grid (pooling has no weights)."""
+    """pool=g averages the last map over g x g cells: the feature is the cells' means, concatenated (checked
+    against means computed by hand), whose average is the global feature; the shipped weights load into every
+    grid (pooling has no weights); a ResNet refuses a grid."""
     from rgsiam.model import CompactCNN
 
     torch.manual_seed(0)

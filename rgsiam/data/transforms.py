@@ -24,8 +24,9 @@ def small_transforms(size: int, train: bool, resize: int | None = None, jitter: 
         resize: the shorter side before cropping; default ``round(size * 256 / 224)``, the paper's ratio.
         jitter: training only, a photometric augmentation the paper does not use: brightness, contrast and
             saturation each scaled by a factor drawn from ``[1 - jitter, 1 + jitter]`` (torchvision's
-            ``ColorJitter``), after the crop. It changes no geometry, so the pose label stays exact; it teaches
-            the network to ignore exposure changes between sequences. 0 (default) leaves it out.
+            ``ColorJitter``), after the crop. It changes no geometry, so the pose label stays exact; it is
+            meant to make the network less sensitive to exposure changes between sequences. 0 (default)
+            leaves it out.
 
     Returns:
         A transform from a ``(3, H, W)`` image (float in [0, 1], uint8, or PIL) to float32 ``(3, size, size)``.

@@ -1,0 +1,52 @@
+"""How far the validation and test frames of the demo's scene lie from the training frames (poses only).
+
+    python benchmarks/split_distances.py
+
+For every validation / test frame: the distance to the nearest training camera position, and to the nearest
+one whose orientation is within 30°. A regressor that interpolates between training poses does well where
+these distances are small; a split whose frames lie farther away asks it to extrapolate. Reads camera poses
+only, no model and no prediction, so it chooses nothing; ``benchmarks/demo_levers.md`` uses it, after the fact,
+to explain why validation and test disagree.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
+
+
+def nearest_training_distances(train, other, max_deg: float = 30.0):
+    """``(d_any, d_oriented)``, each ``(N,)``: the distance (m) from each frame of ``other`` to the nearest
+    training position, and to the nearest among training frames within ``max_deg`` of its orientation."""
+    import torch
+
+    from rgsiam.geometry import rotation_error_deg
+
+    d = torch.cdist(other.x.double(), train.x.double())  # (N, M)
+    ang = rotation_error_deg(other.q.double()[:, None, :], train.q.double()[None, :, :])  # (N, M), degrees
+    far = torch.full_like(d, float("inf"))
+    return d.min(1).values, torch.where(ang < max_deg, d, far).min(1).values
+
+
+def main() -> int:
+    import torch
+
+    from rgsiam.build import build_splits
+    from rgsiam.cli import demo_config
+
+    splits = build_splits(demo_config("cpu"))
+    print("| split | frames | nearest training position: median | within 30°: median | within 30°: 75 % |")
+    print("|:---|---:|---:|---:|---:|")
+    for name, ds in (("val", splits.val), ("test", splits.test)):
+        d_any, d_or = nearest_training_distances(splits.train, ds)
+        print(f"| {name} | {len(ds)} | {d_any.median():.3f} m | {d_or.median():.3f} m | "
+              f"{torch.quantile(d_or, 0.75):.3f} m |")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
