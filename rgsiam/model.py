@@ -61,7 +61,7 @@ class PairOut(NamedTuple):
 
 class CompactCNN(nn.Module):
     """A small CNN for seconds-long CPU runs: four blocks ``Conv3x3(stride 2) -> BatchNorm -> ReLU`` with
-    32, 64, 128 and 256 channels, then average pooling to a 256-d feature. Each block halves the image,
+    32, 64, 128 and 256 channels, then average pooling to a 256-d feature (``pool=1``). Each block halves the image,
     so a 64x64 input ends in a 4x4 feature map. Convolutions are Kaiming-initialised (fan-out, ReLU).
 
     Args:
