@@ -97,6 +97,21 @@ def load(out: Path = OUT) -> list[dict]:
     return sorted((json.loads(p.read_text()) for p in Path(out).glob("*.json")), key=lambda r: (r["date"], r["name"]))
 
 
+def _grouped(records: list[dict]) -> tuple[dict[int, dict], dict[str, list[dict]]]:
+    """``(reference run by seed, runs by lever)``: the runs without overrides keyed by seed (two of one seed
+    are a ValueError), the others grouped by their overrides."""
+    ref: dict[int, dict] = {}
+    by_lever: dict[str, list[dict]] = {}
+    for r in records:
+        if r["overrides"]:
+            by_lever.setdefault(json.dumps(r["overrides"], sort_keys=True), []).append(r)
+        elif r["seed"] in ref:
+            raise ValueError(f"two reference runs of seed {r['seed']}: {ref[r['seed']]['name']}, {r['name']}")
+        else:
+            ref[r["seed"]] = r
+    return ref, by_lever
+
+
 def choose(records: list[dict]) -> dict:
     """The protocol's selection rule (``demo_levers.md``) on validation medians alone: the overrides the demo
     adopts (``{}``: the demo as it stood).
@@ -107,19 +122,10 @@ def choose(records: list[dict]) -> dict:
     above the reference's, on every seed it ran. An accuracy lever that passes wins over a speed lever (their
     combination would be a lever of its own, to be run as such). Runs of a seed without a reference run, and
     runs that change ``terms`` (diagnostics), choose nothing. Two reference runs of one seed are an error."""
-    ref: dict[int, dict] = {}
-    for r in records:
-        if not r["overrides"]:
-            if r["seed"] in ref:
-                raise ValueError(f"two reference runs of seed {r['seed']}: {ref[r['seed']]['name']}, {r['name']}")
-            ref[r["seed"]] = r
-    by_lever: dict[str, list[dict]] = {}
-    for r in records:
-        if r["overrides"] and "terms" not in r["overrides"]:
-            by_lever.setdefault(json.dumps(r["overrides"], sort_keys=True), []).append(r)
+    ref, by_lever = _grouped(records)
     accuracy, speed = [], []
     for runs in by_lever.values():
-        if any(r["seed"] not in ref for r in runs):
+        if "terms" in runs[0]["overrides"] or any(r["seed"] not in ref for r in runs):
             continue
         over, pairs = runs[0]["overrides"], [(r, ref[r["seed"]]) for r in runs]
         if set(over) <= set(SPEED_LEVERS):
@@ -153,14 +159,10 @@ def paired_markdown(rows: list[dict]) -> list[str]:
     seed: mean ± std and a 95 % t interval (``rgsiam.protocol_report.t_interval``), validation and test."""
     from rgsiam.protocol_report import t_interval
 
-    ref = {r["seed"]: r for r in rows if not r["overrides"]}
-    levers: dict[str, list[dict]] = {}
-    for r in rows:
-        if r["overrides"]:
-            levers.setdefault(json.dumps(r["overrides"], sort_keys=True), []).append(r)
+    ref, levers = _grouped(rows)
     out = ["| lever / demo as it stood | split | seeds | per seed | mean ± std | 95 % interval |",
            "|:---|:---|:---|:---|:---|:---|"]
-    for key, runs in levers.items():
+    for runs in levers.values():
         runs = [r for r in runs if r["seed"] in ref]
         if len(runs) < 2:
             continue
