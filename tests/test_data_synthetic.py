@@ -103,6 +103,21 @@ def test_determinism_reuse_and_parameters(tmp_path):
     assert _digest(c.ensure(tmp_path / "a")) != _digest(pa)
 
 
+@pytest.mark.parametrize("kind", ["indoor", "outdoor"])
+def test_more_sequences_leave_the_first_ones_bit_identical(tmp_path, kind):
+    # Each sequence's path, blur, exposure and noise come from (seed, sequence) alone: a scene with more
+    # sequences adds training sequences and keeps the others' frames and poses, test split included
+    # (benchmarks/demo_levers.md, round 4, relies on it).
+    a = SyntheticScene(kind, "tiny", **SMALL).ensure(tmp_path / "a")
+    b = SyntheticScene(kind, "tiny", **dict(SMALL, sequences=5)).ensure(tmp_path / "b")
+    assert a.name != b.name
+    frames = sorted(p.relative_to(a).as_posix() for p in a.glob("*/*") if p.is_file())  # per-sequence folders
+    assert len({n.split("/")[0] for n in frames}) == 3 and len(frames) >= 3 * SMALL["frames"]
+    for n in frames:
+        assert (b / n).read_bytes() == (a / n).read_bytes(), n
+    assert len([d for d in b.iterdir() if d.is_dir()]) == 5  # two sequences more
+
+
 def test_broken_scene_is_regenerated_and_races_end_valid(tmp_path):
     sc = SyntheticScene("indoor", "tiny", **SMALL)
     path = sc.ensure(tmp_path)
