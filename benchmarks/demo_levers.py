@@ -39,12 +39,13 @@ def _value(text: str):
 
 
 def lever_config(overrides: dict, seed: int):
-    """The Config of one run: the demo as it stood (``DEMO_LEVERS`` reset to the ``cpu`` preset's values) with
-    ``overrides``; ``ValueError`` for a field Config does not have."""
-    from rgsiam.cli import DEMO_LEVERS, demo_config
+    """The Config of one run: the demo as it stood (each field of ``DEMO_LEVERS`` back at its ``DEMO_BASE`` or
+    ``cpu`` preset value) with ``overrides``; ``ValueError`` for a field Config does not have."""
+    from rgsiam.cli import DEMO_BASE, DEMO_LEVERS, demo_config
     from rgsiam.config import Config
 
-    as_it_stood = {k: getattr(Config.preset("cpu"), k) for k in DEMO_LEVERS}
+    cpu = Config.preset("cpu")
+    as_it_stood = {k: DEMO_BASE.get(k, getattr(cpu, k)) for k in DEMO_LEVERS}
     return demo_config("cpu", seed=seed, **{**as_it_stood, **overrides})
 
 

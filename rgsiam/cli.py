@@ -50,6 +50,10 @@ DEMO_CHOSEN = {"lr": 2e-3, "alpha": 100.0, "pretrained": True}
 # faster and stayed within the rule's slack of the demo without it on validation.
 DEMO_LEVERS = {"freeze_blocks": 1}
 
+# The demo before the levers: the cpu preset with DEMO_CHOSEN on the DEMO_SCENE rendering (a lever's
+# ``scene_params`` replaces DEMO_SCENE whole).
+DEMO_BASE = dict(DEMO_CHOSEN, scene_params=DEMO_SCENE)
+
 
 def demo_config(preset: str = "cpu", **overrides) -> Config:
     """The demo's run: the full model (G+C+R+M, MDLoss, next pairs) on the synthetic indoor scene.
@@ -59,8 +63,7 @@ def demo_config(preset: str = "cpu", **overrides) -> Config:
     validation split (:data:`DEMO_CHOSEN`), with the levers chosen on validation (:data:`DEMO_LEVERS`), on the
     scene rendered at :data:`DEMO_SCENE`. The final model is
     reported; it is the one the cosine schedule leaves at lr 0, chosen by no split. ``tiny``: 4 epochs."""
-    base = {"cpu": dict(DEMO_CHOSEN, **DEMO_LEVERS, scene_params=DEMO_SCENE),
-            "tiny": dict(epochs=4, eval_every=2)}.get(preset, {})
+    base = {"cpu": {**DEMO_BASE, **DEMO_LEVERS}, "tiny": dict(epochs=4, eval_every=2)}.get(preset, {})
     base.update(overrides)
     return Config.preset(preset, **base)
 

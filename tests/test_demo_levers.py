@@ -80,14 +80,14 @@ def test_demo_adopts_what_the_committed_runs_chose():
     records = m.load()
     assert len(records) >= 3 and any(not r["overrides"] for r in records)
     assert m.choose(records) == DEMO_LEVERS
-    cfg = demo_config("cpu")
-    assert all(getattr(cfg, k) == v for k, v in DEMO_LEVERS.items())
+    cfg = demo_config("cpu").to_dict()  # JSON types, as in the records
+    assert all(cfg[k] == v for k, v in DEMO_LEVERS.items())
 
 
 def test_run_trains_the_demo_as_it_stood_plus_overrides(tmp_path):
     """The reference run is the demo without DEMO_LEVERS (they are reset to the cpu preset's values); the record
     holds the whole Config, and an existing record is not overwritten."""
-    from rgsiam.cli import DEMO_LEVERS, demo_config
+    from rgsiam.cli import DEMO_BASE, DEMO_LEVERS, demo_config
     from rgsiam.config import Config
 
     m = _module()
@@ -100,8 +100,9 @@ def test_run_trains_the_demo_as_it_stood_plus_overrides(tmp_path):
 
     rec = m.run("ref", {}, 3, 1, tmp_path, fit=fake_fit)
     cpu = Config.preset("cpu")
-    assert DEMO_LEVERS and all(getattr(seen[0], k) == getattr(cpu, k) for k in DEMO_LEVERS)
-    assert seen[0].diff(demo_config("cpu", seed=3)) == {k: (getattr(cpu, k), v) for k, v in DEMO_LEVERS.items()}
+    before = Config.preset("cpu", seed=3, **DEMO_BASE)  # the demo without its levers
+    assert DEMO_LEVERS and seen[0] == before
+    assert set(seen[0].diff(demo_config("cpu", seed=3))) == set(DEMO_LEVERS)
     assert Config.from_dict(rec["config"]) == seen[0] and rec["seed"] == 3 and len(rec["commit"]) >= 7
     m.run("pool", {"pool": 2}, 3, 1, tmp_path, fit=fake_fit)
     assert seen[1].pool == 2 and seen[1].freeze_blocks == cpu.freeze_blocks
