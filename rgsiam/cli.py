@@ -46,9 +46,12 @@ DEMO_SCENE = {"width": 96, "height": 72}
 DEMO_CHOSEN = {"lr": 2e-3, "alpha": 100.0, "pretrained": True}
 
 # What benchmarks/demo_levers.md's rule chose on validation for the demo (tests/test_demo_levers.py checks it
-# against the committed runs): the first block frozen, a speed lever (no backward pass through it) that trained
-# faster and stayed within the rule's slack of the demo without it on validation.
-DEMO_LEVERS = {"freeze_blocks": 1}
+# against the committed runs): the first block frozen (no backward pass through it) and two more training
+# sequences of the same room. The scene renders 8 sequences instead of 6; sequences 1-6 are the same frames as
+# before (each sequence is drawn from the seed and its number alone), so the test split (3, 6) and the
+# validation sequence (5, named here because the default would be the last training sequence, 8) are
+# unchanged, and the demo trains on 1, 2, 4, 7 and 8.
+DEMO_LEVERS = {"freeze_blocks": 1, "scene_params": {"width": 96, "height": 72, "sequences": 8}, "val_sequences": [5]}
 
 # The demo before the levers: the cpu preset with DEMO_CHOSEN on the DEMO_SCENE rendering (a lever's
 # ``scene_params`` replaces DEMO_SCENE whole).
@@ -58,10 +61,9 @@ DEMO_BASE = dict(DEMO_CHOSEN, scene_params=DEMO_SCENE)
 def demo_config(preset: str = "cpu", **overrides) -> Config:
     """The demo's run: the full model (G+C+R+M, MDLoss, next pairs) on the synthetic indoor scene.
 
-    ``cpu``: the whole 30-epoch cosine run of the preset (converged: its validation curve is flat over the
-    last evaluations, ``results/histories/``) from the pretrained backbone, at the lr and alpha chosen on the
-    validation split (:data:`DEMO_CHOSEN`), with the levers chosen on validation (:data:`DEMO_LEVERS`), on the
-    scene rendered at :data:`DEMO_SCENE`. The final model is
+    ``cpu``: the whole 30-epoch cosine run of the preset from the pretrained backbone, at the lr and alpha
+    chosen on the validation split (:data:`DEMO_CHOSEN`), with the levers chosen on validation
+    (:data:`DEMO_LEVERS`: the scene, its validation sequence, the frozen first block). The final model is
     reported; it is the one the cosine schedule leaves at lr 0, chosen by no split. ``tiny``: 4 epochs."""
     base = {"cpu": {**DEMO_BASE, **DEMO_LEVERS}, "tiny": dict(epochs=4, eval_every=2)}.get(preset, {})
     base.update(overrides)
