@@ -89,7 +89,7 @@ def run(name: str, overrides: dict, seed: int, threads: int, out: Path, fit=None
     return rec
 
 
-SPEED_LEVERS = ("freeze_blocks",)  # adopted when faster and within SPEED_SLACK of the reference on validation
+SPEED_LEVERS = ("freeze_blocks",)  # adopted when faster and within SPEED_SLACK, on validation, of what they speed up
 SPEED_SLACK = 0.07  # m: half the seed-to-seed range of the full model's validation error (results/regime.md)
 
 
@@ -113,31 +113,64 @@ def _grouped(records: list[dict]) -> tuple[dict[int, dict], dict[str, list[dict]
     return ref, by_lever
 
 
+def _faster_and_close(runs: list[dict], base: dict[int, dict]) -> bool:
+    """Every run of ``runs`` has a run of its seed in ``base``, trained faster than it, and ended at most
+    :data:`SPEED_SLACK` above it on validation."""
+    return all(r["seed"] in base and r["train_seconds"] < base[r["seed"]]["train_seconds"]
+               and r["val"]["pos"] <= base[r["seed"]]["val"]["pos"] + SPEED_SLACK for r in runs)
+
+
+def _accuracy_part(over: dict) -> dict:
+    return {k: v for k, v in over.items() if k not in SPEED_LEVERS}
+
+
 def choose(records: list[dict]) -> dict:
     """The protocol's selection rule (``demo_levers.md``) on validation medians alone: the overrides the demo
     adopts (``{}``: the demo as it stood).
 
-    An accuracy lever passes when its validation error is below the reference's on every seed it ran; of those
-    that pass, the lowest mean per-seed ratio lever / reference wins. A speed lever (:data:`SPEED_LEVERS` only)
-    passes when it trained faster than the reference and its validation error was at most :data:`SPEED_SLACK`
-    above the reference's, on every seed it ran. An accuracy lever that passes wins over a speed lever (their
-    combination would be a lever of its own, to be run as such). Runs of a seed without a reference run, and
-    runs that change ``terms`` (diagnostics), choose nothing. Two reference runs of one seed are an error."""
+    An accuracy lever (one that sets a field outside :data:`SPEED_LEVERS`) passes when its validation error is
+    below the reference's on every seed it ran; of those that pass, the lowest mean per-seed ratio lever /
+    reference wins. A speed lever is then checked against the lever it speeds up, the winner (or the reference
+    when none won): a run whose overrides are the winner's with other :data:`SPEED_LEVERS` values passes when it
+    trained faster and ended at most :data:`SPEED_SLACK` above the winner on validation, on every seed it ran
+    (of several, the lowest mean ratio of training seconds). A combination is only adopted when it was run as
+    such. Runs of a seed without a reference run, and runs that change ``terms`` (diagnostics), choose nothing.
+    Two reference runs of one seed are an error."""
     ref, by_lever = _grouped(records)
-    accuracy, speed = [], []
+    accuracy = []
     for runs in by_lever.values():
-        if "terms" in runs[0]["overrides"] or any(r["seed"] not in ref for r in runs):
+        over = runs[0]["overrides"]
+        if "terms" in over or any(r["seed"] not in ref for r in runs) or not _accuracy_part(over):
             continue
-        over, pairs = runs[0]["overrides"], [(r, ref[r["seed"]]) for r in runs]
-        if set(over) <= set(SPEED_LEVERS):
-            if all(r["train_seconds"] < b["train_seconds"] and r["val"]["pos"] <= b["val"]["pos"] + SPEED_SLACK
-                   for r, b in pairs):
-                speed.append(over)
-        elif all(r["val"]["pos"] < b["val"]["pos"] for r, b in pairs):
-            accuracy.append((sum(r["val"]["pos"] / b["val"]["pos"] for r, b in pairs) / len(pairs), over))
-    if accuracy:
-        return min(accuracy, key=lambda t: t[0])[1]
-    return {k: v for over in speed for k, v in over.items()}
+        if all(r["val"]["pos"] < ref[r["seed"]]["val"]["pos"] for r in runs):
+            accuracy.append((sum(r["val"]["pos"] / ref[r["seed"]]["val"]["pos"] for r in runs) / len(runs), over))
+    winner = min(accuracy, key=lambda t: t[0])[1] if accuracy else {}
+    base = ref if not winner else {r["seed"]: r for r in by_lever[json.dumps(winner, sort_keys=True)]}
+    faster = []
+    for runs in by_lever.values():
+        over = runs[0]["overrides"]
+        if over == winner or "terms" in over or _accuracy_part(over) != _accuracy_part(winner):
+            continue
+        if _faster_and_close(runs, base):
+            faster.append((sum(r["train_seconds"] / base[r["seed"]]["train_seconds"] for r in runs) / len(runs), over))
+    return min(faster, key=lambda t: t[0])[1] if faster else winner
+
+
+def label(overrides: dict) -> str:
+    """``"pool=2, jitter=0.2"``; a ``scene_params`` override shows only what it changes in the demo's scene
+    (``scene: sequences=8``)."""
+    from rgsiam.cli import DEMO_SCENE
+
+    parts = []
+    for k, v in overrides.items():
+        if k == "scene_params" and isinstance(v, dict):
+            changed = {a: b for a, b in v.items() if DEMO_SCENE.get(a) != b}
+            dropped = [a for a in DEMO_SCENE if a not in v]
+            v = ", ".join([f"{a}={b}" for a, b in changed.items()] + [f"{a} default" for a in dropped])
+            parts.append(f"scene: {v or 'as the demo'}")
+        else:
+            parts.append(f"{k}={v}")
+    return ", ".join(parts)
 
 
 def report(out: Path) -> str:
@@ -146,7 +179,7 @@ def report(out: Path) -> str:
     lines = ["| run | overrides | seed | train | val | test (once, chooses nothing) | val curve (epoch: m) | "
              "train s | wall s |", "|:---|:---|---:|:---|:---|:---|:---|---:|---:|"]
     for r in rows:
-        over = ", ".join(f"{k}={v}" for k, v in r["overrides"].items()) or "(demo as it stood)"
+        over = label(r["overrides"]) or "(demo as it stood)"
         curve = ", ".join(f"{e}: {p:.3f}" for e, p in r["val_curve"])
         lines.append(f"| {r['name']} | {over} | {r['seed']} | {fmt(r['train'])} | {fmt(r['val'])} | "
                      f"{fmt(r['test'])} | {curve} | {r['train_seconds']:.0f} | {r['wall_seconds']:.0f} |")
@@ -167,7 +200,7 @@ def paired_markdown(rows: list[dict]) -> list[str]:
         runs = [r for r in runs if r["seed"] in ref]
         if len(runs) < 2:
             continue
-        name = ", ".join(f"{k}={v}" for k, v in runs[0]["overrides"].items())
+        name = label(runs[0]["overrides"])
         for split in ("val", "test"):
             v = [r[split]["pos"] / ref[r["seed"]][split]["pos"] for r in runs]
             mean, std, lo, hi = t_interval(v)

@@ -1,6 +1,6 @@
 """How far the validation and test frames of the demo's scene lie from the training frames (poses only).
 
-    python benchmarks/split_distances.py
+    python benchmarks/split_distances.py     # renders the 8- and 12-sequence scenes if they are not there
 
 For every validation / test frame: the distance to the nearest training camera position, and to the nearest
 one whose orientation is within 30°. A regressor that interpolates between training poses does well where
@@ -15,8 +15,9 @@ import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-if str(ROOT) not in sys.path:
-    sys.path.insert(0, str(ROOT))
+for _p in (ROOT, ROOT / "benchmarks"):
+    if str(_p) not in sys.path:
+        sys.path.insert(0, str(_p))
 
 
 def nearest_training_distances(train, other, max_deg: float = 30.0):
@@ -32,19 +33,28 @@ def nearest_training_distances(train, other, max_deg: float = 30.0):
     return d.min(1).values, torch.where(ang < max_deg, d, far).min(1).values
 
 
+# The scenes the demo-levers study trained on: the demo's 6 sequences, and rounds 4-5's 8 and 12 (sequences 1-6
+# are the same frames in all three; the validation sequence is 5 and the test split 3 and 6 throughout).
+SCENES = {"6 sequences (the demo as it stood)": {},
+          **{f"{n} sequences (round 4)": {"scene_params": {"width": 96, "height": 72, "sequences": n},
+                                          "val_sequences": [5]} for n in (8, 12)}}
+
+
 def main() -> int:
     import torch
 
+    from demo_levers import lever_config
     from rgsiam.build import build_splits
-    from rgsiam.cli import demo_config
 
-    splits = build_splits(demo_config("cpu"))
-    print("| split | frames | nearest training position: median | within 30°: median | within 30°: 75 % |")
-    print("|:---|---:|---:|---:|---:|")
-    for name, ds in (("val", splits.val), ("test", splits.test)):
-        d_any, d_or = nearest_training_distances(splits.train, ds)
-        print(f"| {name} | {len(ds)} | {d_any.median():.3f} m | {d_or.median():.3f} m | "
-              f"{torch.quantile(d_or, 0.75):.3f} m |")
+    print("| scene | split | frames | training frames | nearest training position: median | within 30°: median | "
+          "within 30°: 75 % |")
+    print("|:---|:---|---:|---:|---:|---:|---:|")
+    for label, over in SCENES.items():
+        splits = build_splits(lever_config(over, 0))
+        for name, ds in (("val", splits.val), ("test", splits.test)):
+            d_any, d_or = nearest_training_distances(splits.train, ds)
+            print(f"| {label} | {name} | {len(ds)} | {len(splits.train)} | {d_any.median():.3f} m | "
+                  f"{d_or.median():.3f} m | {torch.quantile(d_or, 0.75):.3f} m |")
     return 0
 
 

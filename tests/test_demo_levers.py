@@ -55,6 +55,27 @@ def test_choose_reads_validation_only_and_needs_every_seed():
         m.choose(ref + [_rec("again", {}, 0, 0.5)])
 
 
+def test_a_speed_lever_is_checked_against_the_lever_it_speeds_up():
+    m = _module()
+    ref = [_rec("ref", {}, s, 0.60) for s in (0, 1)]
+    acc = {"freeze_blocks": 1, "scene_params": {"sequences": 8}}  # an accuracy lever that carries a speed field
+    won = [_rec(f"w{s}", acc, s, 0.40, seconds=20.0) for s in (0, 1)]
+    assert m.choose(ref + won) == acc  # a speed field does not make it a speed lever
+    f2 = dict(acc, freeze_blocks=2)
+    close = [_rec(f"c{s}", f2, s, 0.40 + m.SPEED_SLACK - 0.01, seconds=15.0) for s in (0, 1)]
+    assert m.choose(ref + won + close) == f2  # within the slack of the winner (not the reference), faster
+    far = [_rec("x0", f2, 0, 0.40 + m.SPEED_SLACK - 0.01, seconds=15.0), _rec("x1", f2, 1, 0.40 + m.SPEED_SLACK + 0.01, seconds=15.0)]
+    assert m.choose(ref + won + far) == acc  # one seed beyond the slack
+    slow = [_rec(f"s{s}", f2, s, 0.45, seconds=25.0) for s in (0, 1)]
+    assert m.choose(ref + won + slow) == acc  # not faster, and a worse accuracy lever than the winner
+    better = [_rec(f"b{s}", f2, s, 0.30, seconds=25.0) for s in (0, 1)]
+    assert m.choose(ref + won + better) == f2  # slower but better on validation: it wins as an accuracy lever
+    orphan = [_rec("o2", f2, 2, 0.40, seconds=15.0)]
+    assert m.choose(ref + won + orphan) == acc  # no winner run of that seed to compare with
+    # the speed lever of another base (here the reference) is not combined with the winner
+    assert m.choose(ref + won + [_rec(f"r{s}", {"freeze_blocks": 3}, s, 0.60, seconds=5.0) for s in (0, 1)]) == acc
+
+
 def test_report_and_records_round_trip(tmp_path):
     m = _module()
     for r in (_rec("ref", {}, 0, 0.6, date="2026-12-18 17:00 UTC"), _rec("a", {"pool": 2}, 0, 0.5, date="2026-12-18 17:10 UTC")):
@@ -69,6 +90,15 @@ def test_report_and_records_round_trip(tmp_path):
     assert any(line.startswith("| pool=2 | test | 0, 1 | 1.000, 1.200 | 1.100 ± 0.141 |") for line in table)
     assert m.paired_markdown(rows[:3]) == []  # one seed: no ratio table
     assert m._value("2") == 2 and m._value("0.2") == 0.2 and m._value("true") is True and m._value("md") == "md"
+
+
+def test_label_shows_what_a_scene_override_changes():
+    m = _module()
+    assert m.label({"pool": 2, "jitter": 0.2}) == "pool=2, jitter=0.2"
+    scene = {"scene_params": {"width": 96, "height": 72, "sequences": 8}, "val_sequences": [5]}
+    assert m.label(scene) == "scene: sequences=8, val_sequences=[5]"
+    assert m.label({"scene_params": {"width": 96, "height": 72}}) == "scene: as the demo"
+    assert m.label({"scene_params": {"frames": 100}}) == "scene: frames=100, width default, height default"
 
 
 def test_demo_adopts_what_the_committed_runs_chose():
