@@ -4,13 +4,14 @@
     python benchmarks/demo_levers.py --report                           # the table of every recorded run
 
 One run is the demo's configuration as it stood before this study (``rgsiam.cli.demo_config("cpu")`` with the
-fields of ``rgsiam.cli.DEMO_LEVERS`` back at the ``cpu`` preset's values: the full model G+C+R+M, MDLoss, next
-pairs, the shipped pretrained backbone, lr 2e-3, alpha 100, cosine over 30 epochs, the indoor scene at 96x72)
-with the ``--set`` overrides, trained by ``rgsiam.train.fit``. ``fit`` evaluates the validation sequence every
-5 epochs and the test split once, on the final model; the choice between runs reads validation only. Each
-run writes ``benchmarks/demo_levers_runs/<name>.json``: the overrides, train / val / test medians, the
-validation curve, seconds, the whole Config, the git commit and the start time; an existing record is never
-overwritten.
+fields of ``rgsiam.cli.DEMO_LEVERS`` back at their ``rgsiam.cli.DEMO_BASE`` or ``cpu`` preset values: the full
+model G+C+R+M, MDLoss, next pairs, the shipped pretrained backbone, lr 2e-3, alpha 100, cosine over 30 epochs,
+the indoor scene's 6 sequences at 96x72) with the ``--set`` overrides, trained by ``rgsiam.train.fit``. ``fit``
+evaluates the validation sequence every ``eval_every`` epochs (5 unless overridden) and the test split once, on
+the final model; the choice between runs reads validation only. Each run writes
+``benchmarks/demo_levers_runs/<name>.json``: the overrides, train / val / test medians, the validation curve,
+seconds, the whole Config, the git commit checked out at its start and the start time; an existing record is
+never overwritten.
 """
 
 from __future__ import annotations
@@ -71,7 +72,7 @@ def run(name: str, overrides: dict, seed: int, threads: int, out: Path, fit=None
         raise FileExistsError(f"{path} exists: records are never overwritten; choose another --name")
     torch.set_num_threads(threads)
     cfg = lever_config(overrides, seed)
-    start = time.strftime("%Y-%m-%d %H:%M:%S UTC", time.gmtime())
+    start, commit = time.strftime("%Y-%m-%d %H:%M:%S UTC", time.gmtime()), _commit()
     t0, c0 = time.perf_counter(), time.process_time()
     with tempfile.TemporaryDirectory() as tmp:
         r = fit(cfg, out_dir=Path(tmp) / "run", progress=False)
@@ -82,7 +83,7 @@ def run(name: str, overrides: dict, seed: int, threads: int, out: Path, fit=None
            "val_curve": [[e["epoch"], round(e["median_pos"], 4)] for e in r["history"]["evals"]],
            "train_seconds": round(m["train_seconds"], 1), "wall_seconds": round(time.perf_counter() - t0, 1),
            "cpu_seconds": round(time.process_time() - c0, 1), "load_avg": round(os.getloadavg()[0], 2),
-           "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()), "started": start, "commit": _commit(),
+           "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()), "started": start, "commit": commit,
            "config": cfg.to_dict()}
     out.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(rec, indent=1) + "\n")

@@ -72,8 +72,17 @@ def test_a_speed_lever_is_checked_against_the_lever_it_speeds_up():
     assert m.choose(ref + won + better) == f2  # slower but better on validation: it wins as an accuracy lever
     orphan = [_rec("o2", f2, 2, 0.40, seconds=15.0)]
     assert m.choose(ref + won + orphan) == acc  # no winner run of that seed to compare with
-    # the speed lever of another base (here the reference) is not combined with the winner
-    assert m.choose(ref + won + [_rec(f"r{s}", {"freeze_blocks": 3}, s, 0.60, seconds=5.0) for s in (0, 1)]) == acc
+    # the speed lever of another base (here the reference) is not combined with the winner, even when it is
+    # faster than the winner and within its slack
+    other = [_rec(f"r{s}", {"freeze_blocks": 3}, s, 0.42, seconds=5.0) for s in (0, 1)]
+    assert m.choose(ref + won + other) == acc
+    # of two speed levers that pass, the lower mean ratio of training seconds
+    f3 = dict(acc, freeze_blocks=3)
+    faster = [_rec(f"t{s}", f3, s, 0.40 + m.SPEED_SLACK - 0.01, seconds=10.0) for s in (0, 1)]
+    assert m.choose(ref + won + close + faster) == f3 == m.choose(ref + won + faster + close)
+    # a diagnostic (other terms) is never a speed lever either
+    diag = [_rec(f"d{s}", dict(f2, terms="G"), s, 0.40, seconds=1.0) for s in (0, 1)]
+    assert m.choose(ref + won + diag) == acc
 
 
 def test_report_and_records_round_trip(tmp_path):
@@ -115,7 +124,7 @@ def test_demo_adopts_what_the_committed_runs_chose():
 
 
 def test_run_trains_the_demo_as_it_stood_plus_overrides(tmp_path):
-    """The reference run is the demo without DEMO_LEVERS (they are reset to the cpu preset's values); the record
+    """The reference run is the demo without DEMO_LEVERS (they are reset to DEMO_BASE's or the cpu preset's values); the record
     holds the whole Config, and an existing record is not overwritten."""
     from rgsiam.cli import DEMO_BASE, DEMO_LEVERS, demo_config
     from rgsiam.config import Config
