@@ -64,7 +64,8 @@ def test_a_speed_lever_is_checked_against_the_lever_it_speeds_up():
     f2 = dict(acc, freeze_blocks=2)
     close = [_rec(f"c{s}", f2, s, 0.40 + m.SPEED_SLACK - 0.01, seconds=15.0) for s in (0, 1)]
     assert m.choose(ref + won + close) == f2  # within the slack of the winner (not the reference), faster
-    far = [_rec("x0", f2, 0, 0.40 + m.SPEED_SLACK - 0.01, seconds=15.0), _rec("x1", f2, 1, 0.40 + m.SPEED_SLACK + 0.01, seconds=15.0)]
+    far = [_rec("x0", f2, 0, 0.40 + m.SPEED_SLACK - 0.01, seconds=15.0),
+           _rec("x1", f2, 1, 0.40 + m.SPEED_SLACK + 0.01, seconds=15.0)]
     assert m.choose(ref + won + far) == acc  # one seed beyond the slack
     slow = [_rec(f"s{s}", f2, s, 0.45, seconds=25.0) for s in (0, 1)]
     assert m.choose(ref + won + slow) == acc  # not faster, and a worse accuracy lever than the winner

@@ -75,7 +75,8 @@ def test_trajectories():
 
 def test_trajectories_draw_one_ground_truth_line_per_sequence():
     pred = dict(fake_pred(20), seq=torch.tensor([3] * 10 + [6] * 10))
-    for fig, n_err in ((plots.trajectory_topdown(pred, error_lines=False), 0), (plots.trajectory_3d(pred, max_lines=4), 4)):
+    figs = ((plots.trajectory_topdown(pred, error_lines=False), 0), (plots.trajectory_3d(pred, max_lines=4), 4))
+    for fig, n_err in figs:
         gt = [ln for ln in fig.axes[0].lines if ln.get_color() == "tab:blue"]
         assert [len(ln.get_xdata()) for ln in gt] == [10, 10] and len(fig.axes[0].lines) == 2 + n_err
         assert [t.get_text() for t in fig.axes[0].get_legend().get_texts()].count("ground truth") == 1
