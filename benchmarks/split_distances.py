@@ -33,11 +33,14 @@ def nearest_training_distances(train, other, max_deg: float = 30.0):
     return d.min(1).values, torch.where(ang < max_deg, d, far).min(1).values
 
 
-# The scenes the demo-levers study trained on: the demo's 6 sequences, and rounds 4-5's 8 and 12 (sequences 1-6
-# are the same frames in all three; the validation sequence is 5 and the test split 3 and 6 throughout).
-SCENES = {"6 sequences (the demo as it stood)": {},
-          **{f"{n} sequences (round 4)": {"scene_params": {"width": 96, "height": 72, "sequences": n},
-                                          "val_sequences": [5]} for n in (8, 12)}}
+# The scenes the demo-levers study trained on: the demo's 6 sequences, 8 (rounds 4-6) and 12 (round 4).
+# Sequences 1-6 are the same frames in all three; the validation sequence is 5 and the test split 3 and 6.
+def _more(n: int) -> dict:
+    return {"scene_params": {"width": 96, "height": 72, "sequences": n}, "val_sequences": [5]}
+
+
+SCENES = {"6 sequences (the demo as it stood)": {}, "8 sequences (rounds 4-6)": _more(8),
+          "12 sequences (round 4)": _more(12)}
 
 
 def main() -> int:
