@@ -51,8 +51,7 @@ DEMO_CHOSEN = {"lr": 2e-3, "alpha": 100.0, "pretrained": True}
 # same frames as before (each sequence is drawn from the seed and its number alone), so the test split (3, 6)
 # and the validation sequence (5, named here because the default would be the last training sequence, 8) are
 # unchanged, and the demo trains on 1, 2, 4, 7 and 8.
-DEMO_LEVERS = {"freeze_blocks": 2, "scene_params": {"width": 96, "height": 72, "sequences": 8},
-               "val_sequences": [5]}
+DEMO_LEVERS = {"freeze_blocks": 2, "scene_params": {**DEMO_SCENE, "sequences": 8}, "val_sequences": [5]}
 
 # The demo before the levers: the cpu preset with DEMO_CHOSEN on the DEMO_SCENE rendering (a lever's
 # ``scene_params`` replaces DEMO_SCENE whole).

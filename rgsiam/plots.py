@@ -43,11 +43,12 @@ def _positions(pred: Mapping) -> tuple[np.ndarray, np.ndarray]:
     return xp, x
 
 
-def _sequence_parts(pred: Mapping, n: int) -> list[np.ndarray]:
-    """Index runs of one sequence each (``pred["seq"]``; one run without it), so that a ground-truth line never
-    jumps from the end of one sequence to the start of the next."""
-    seq = to_numpy(pred["seq"]).reshape(-1) if "seq" in pred else np.zeros(n)
-    return np.split(np.arange(n), np.flatnonzero(np.diff(seq) != 0) + 1)
+def _plot_ground_truth(ax, pred: Mapping, pts: np.ndarray) -> None:
+    """The ground truth ``pts`` ``(N, 2 or 3)`` as one line per sequence (``pred["seq"]``; one line without it),
+    so that it never jumps from the end of one sequence to the start of the next; one legend entry."""
+    seq = to_numpy(pred["seq"]).reshape(-1) if "seq" in pred else np.zeros(len(pts))
+    for j, part in enumerate(np.split(np.arange(len(pts)), np.flatnonzero(np.diff(seq) != 0) + 1)):
+        ax.plot(*pts[part].T, color="tab:blue", lw=1.2, label="_nolegend_" if j else "ground truth")
 
 
 def _line_indices(n: int, max_lines: int | None) -> np.ndarray:
@@ -63,8 +64,7 @@ def trajectory_3d(pred: Mapping, error_lines: bool = True, max_lines: int | None
     xp, x = _positions(pred)
     fig = plt.figure(figsize=(6, 5))
     ax = fig.add_subplot(projection="3d")
-    for j, part in enumerate(_sequence_parts(pred, len(x))):
-        ax.plot(*x[part].T, color="tab:blue", lw=1.2, label="_nolegend_" if j else "ground truth")
+    _plot_ground_truth(ax, pred, x)
     ax.scatter(*xp.T, color="tab:red", s=6, label="predicted")
     if error_lines:
         for i in _line_indices(len(x), max_lines):
@@ -92,8 +92,8 @@ def trajectory_topdown(pred: Mapping, dims: Sequence[int] | None = None, error_l
     """Top-down view of ground truth and predictions on the plane of axes ``dims`` (default: the two axes of
     largest ground-truth spread), with error lines; the ground truth is one line per sequence (``pred["seq"]``,
     as :func:`rgsiam.evaluate.predict` gives it), never a jump between two. ``highlight`` marks one frame and
-    prints its errors. The legend
-    and that text sit to the right of the axes, so that they never hide a point (a new figure leaves room)."""
+    prints its errors. The legend and that text sit to the right of the axes, so that they never hide a point
+    (a new figure leaves room)."""
     xp, x = _positions(pred)
     a, b = _plane(x, dims)
     if ax is None:
@@ -107,8 +107,7 @@ def trajectory_topdown(pred: Mapping, dims: Sequence[int] | None = None, error_l
         from matplotlib.collections import LineCollection
 
         ax.add_collection(LineCollection(segs, colors="0.6", linewidths=0.5, label="error"))
-    for j, part in enumerate(_sequence_parts(pred, len(x))):
-        ax.plot(x[part, a], x[part, b], color="tab:blue", lw=1.2, label="_nolegend_" if j else "ground truth")
+    _plot_ground_truth(ax, pred, x[:, [a, b]])
     ax.scatter(xp[:, a], xp[:, b], color="tab:red", s=6, label="predicted", zorder=3)
     if highlight is not None:
         if not 0 <= highlight < len(x):
