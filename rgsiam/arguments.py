@@ -70,6 +70,8 @@ def _add_train(sub) -> None:
     t.add_argument("--schedule", choices=list(SCHEDULES), help="learning rate: constant, or cosine decay to 0")
     t.add_argument("--freeze-blocks", dest="freeze_blocks", type=int, help="freeze the compact backbone's first "
                    "k of 4 blocks (weights and BatchNorm statistics)")
+    t.add_argument("--stem-crops", dest="stem_crops", type=int, help="with --freeze-blocks: cache the frozen "
+                   "blocks' output for this many fixed random crops per training image (0: no cache)")
     t.add_argument("--pool", type=_positive, help="the compact backbone's pooling grid side (1: global average "
                    "pooling, the paper's; 2: a 2x2 grid of cell means)")
     t.add_argument("--jitter", type=float, help="photometric jitter of the training crops (brightness, contrast, "

@@ -119,6 +119,19 @@ def freeze(cfg: Config, model: SiameseNet):
     return FrozenStem(model.backbone, cfg.freeze_blocks)
 
 
+def build_crop_cache(cfg: Config, stem, train):
+    """The :class:`rgsiam.features.CropFeatureCache` of the training part ``train`` for ``cfg.stem_crops`` > 0
+    (``cfg.stem_crops`` fixed crops per image, positions drawn from ``cfg.seed``, through the frozen ``stem``);
+    ``None`` otherwise. Its crops replace the random crop of the training transform: each step draws one of
+    each image's cached crops, so the frozen blocks never run during training."""
+    if not cfg.stem_crops:
+        return None
+    from .features import CropFeatureCache
+
+    return CropFeatureCache(train, stem, crops=cfg.stem_crops, size=cfg.image_size, resize=cfg.resize,
+                            seed=cfg.seed)
+
+
 def build_loss(cfg: Config) -> RGSiamLoss:
     """The RGSiamLoss of ``cfg`` (eq. final_loss with the configured terms, metric loss and initial s_x, s_q)."""
     return RGSiamLoss(terms=cfg.terms, metric=cfg.metric, alpha=cfg.alpha, margin=cfg.margin, s_x=cfg.s_x,

@@ -137,7 +137,7 @@ def config_from_args(a) -> Config:
     over = {}
     for key in ("data", "root", "scene", "terms", "metric", "pairs", "epochs", "device", "amp", "seed",
                 "lr", "batch_size", "max_steps", "num_workers", "scene_size", "weights_path", "eval_every",
-                "val_sequences", "schedule", "freeze_blocks", "pool", "jitter"):
+                "val_sequences", "schedule", "freeze_blocks", "stem_crops", "pool", "jitter"):
         v = getattr(a, key, None)
         if v is not None:
             over[key] = v

@@ -10,6 +10,8 @@ the RPRU. The random crop of the paper's recipe (resize, random crop) becomes a 
 >>> cache = CropFeatureCache(train_base, stem, crops=8, size=64, resize=72, seed=0)
 >>> out = pair_forward(model, stem, cache.sample(idx, g), cache.sample(ref_idx, g))   # a PairOut
 
+The trainer takes this path when ``Config.stem_crops`` > 0 (:func:`cached_pair_batch` builds its batches).
+
 Nothing changes in the model's structure or state dict: :class:`FrozenStem` only marks the first blocks of
 ``backbone.features`` as frozen, so ``model(img)`` (evaluation, checkpoints) works as for any ``SiameseNet``.
 """
@@ -21,9 +23,9 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 
 from .data.transforms import IMAGENET_MEAN, IMAGENET_STD
-from .model import CompactCNN, PairOut, PoseOut, SiameseNet
+from .model import CompactCNN, PairOut, PoseOut, SiameseNet, _no_autocast
 
-__all__ = ["FrozenStem", "CropFeatureCache", "resized_bank", "crop_images", "pair_forward"]
+__all__ = ["FrozenStem", "CropFeatureCache", "resized_bank", "crop_images", "pair_forward", "cached_pair_batch"]
 
 _LAYERS_PER_BLOCK = 3  # Conv -> BatchNorm -> ReLU
 
@@ -112,8 +114,12 @@ class CropFeatureCache:
         size, resize: crop side and shorter side before cropping (the ``image_size``/``resize`` of the config).
         dtype: storage type (float16 halves the memory; the trunk gets float32).
 
-    ``feats`` ``(N, crops, C, h, w)``; ``sample(idx, generator)`` -> ``(B, C, h, w)`` float32, one crop drawn
-    per index. Building it runs the stem once over ``N * crops`` crops.
+    ``feats`` ``(N, crops, C, h, w)``, on the stem's device; ``sample(idx, generator)`` -> ``(B, C, h, w)``
+    float32, one crop drawn per index (``generator=None``: torch's default generator). Building it runs the stem
+    once over ``N * crops`` crops. The images are resized once and stored as uint8 before cropping
+    (:func:`resized_bank`), where the uncached transform resizes in float: the crops differ from it by that
+    rounding, at most 1/510 of the intensity range. Memory: ``N * crops * C * h * w`` values of ``dtype``
+    (the demo's scene, 2 frozen blocks, 8 crops: 2,500 x 8 x 64 x 16 x 16 float16 = 0.66 GB).
     """
 
     def __init__(self, dataset, stem: FrozenStem, crops: int = 8, size: int = 64, resize: int = 72, seed: int = 0,
@@ -134,31 +140,62 @@ class CropFeatureCache:
             from tqdm.auto import tqdm
 
             chunks = tqdm(chunks, desc="cache stem features", leave=False)
+        device = next(iter(stem.frozen.parameters()), torch.empty(0)).device  # the stem's (CPU when empty)
         out = []
         for s in chunks:
             sl = slice(s, s + batch)
             img = crop_images(bank, flat_idx[sl], self.top.flatten()[sl], self.left.flatten()[sl], size)
-            out.append(stem.stem(img).to(dtype))
+            out.append(stem.stem(img.to(device)).to(dtype))
         f = torch.cat(out)
         self.feats = f.view(n, crops, *f.shape[1:])
 
     def __len__(self) -> int:
         return self.feats.shape[0]
 
-    def sample(self, idx: Tensor, generator: torch.Generator) -> Tensor:
+    def sample(self, idx: Tensor, generator: torch.Generator | None = None) -> Tensor:
         k = torch.randint(0, self.crops, (len(idx),), generator=generator)
-        return self.feats[idx, k].float()
+        return self.feats[idx.to(self.feats.device), k.to(self.feats.device)].float()
 
 
-def pair_forward(model: SiameseNet, stem: FrozenStem, f: Tensor, f_ref: Tensor) -> PairOut:
-    """``model(img, img_ref)`` from the frozen stem's outputs ``f``, ``f_ref`` (e.g. from a
-    :class:`CropFeatureCache`): one trunk call on the concatenated pair, the GPRU on both streams, the RPRU on
-    ``[feat, feat_ref]``. Same outputs as :meth:`SiameseNet.forward` on the images the features came from."""
-    if f.shape != f_ref.shape:
-        raise ValueError(f"pair features must have the same shape, got {tuple(f.shape)} and {tuple(f_ref.shape)}")
-    feat = stem.trunk(torch.cat((f, f_ref))).float()
-    x, q = model.gpru(feat)
-    fa, fb = feat.chunk(2)
-    (xa, xb), (qa, qb) = x.chunk(2), q.chunk(2)
-    x_rel, q_rel = model.rpru(torch.cat((fa, fb), dim=1))
-    return PairOut(PoseOut(xa, qa, fa), PoseOut(xb, qb, fb), x_rel, q_rel)
+def pair_forward(model: SiameseNet, stem: FrozenStem, f: Tensor, f_ref: Tensor, f_neg: Tensor | None = None) -> PairOut:
+    """``model(img, img_ref[, img_neg])`` from the frozen stem's outputs ``f``, ``f_ref`` (and ``f_neg``, the
+    triplet loss's negative), e.g. from a :class:`CropFeatureCache`: one trunk call on the concatenated streams,
+    the GPRU on every stream, the RPRU on ``[feat, feat_ref]``. Same outputs as :meth:`SiameseNet.forward` on
+    the images the features came from."""
+    streams = (f, f_ref) if f_neg is None else (f, f_ref, f_neg)
+    if any(s.shape != f.shape for s in streams):
+        raise ValueError(f"pair features must have the same shape, got {[tuple(s.shape) for s in streams]}")
+    feat = stem.trunk(torch.cat(streams))
+    with _no_autocast(feat):  # the pose units run in float32, as in SiameseNet.forward
+        feat = feat.float()
+        x, q = model.gpru(feat)
+        fs, xs, qs = feat.chunk(len(streams)), x.chunk(len(streams)), q.chunk(len(streams))
+        x_rel, q_rel = model.rpru(torch.cat((fs[0], fs[1]), dim=1))
+    neg = PoseOut(xs[2], qs[2], fs[2]) if f_neg is not None else None
+    return PairOut(PoseOut(xs[0], qs[0], fs[0]), PoseOut(xs[1], qs[1], fs[1]), x_rel, q_rel, neg)
+
+
+def cached_pair_batch(cache: CropFeatureCache, pairs, idx: Tensor) -> dict:
+    """The training batch of pairs ``idx`` ``(B,)`` of ``pairs`` (a :class:`rgsiam.data.PairDataset` over the
+    dataset ``cache`` was built on) with cached stem features in place of images: ``feat``, ``feat_ref`` (and
+    ``feat_neg`` when ``pairs.with_negative``) ``(B, C, h, w)``, each a crop drawn independently from torch's
+    default generator (as the uncached random crop draws it), and the labels of :class:`PairDataset`'s items
+    batched: ``x``, ``x_ref``, ``x_rel`` ``(B, 3)``, ``q``, ``q_ref``, ``q_rel`` ``(B, 4)``, ``index``,
+    ``ref_index``, ``seq``, ``frame`` ``(B,)`` (eq. ``e:rel_pos``, ``e:rel_ort`` for the relative pose)."""
+    from .geometry import relative_pose
+
+    if len(cache) != len(pairs):
+        raise ValueError(f"the cache holds {len(cache)} images but the pairs {len(pairs)}: build both on one dataset")
+    idx = torch.as_tensor(idx, dtype=torch.long)
+    ref = pairs.ref_index[idx]
+    x, q, x_ref, q_ref = pairs.x[idx], pairs.q[idx], pairs.x[ref], pairs.q[ref]
+    x_rel, q_rel = relative_pose(x, q, x_ref, q_ref)
+    base = pairs.base
+    out = dict(feat=cache.sample(idx), feat_ref=cache.sample(ref), x=x, q=q, x_ref=x_ref, q_ref=q_ref,
+               x_rel=x_rel, q_rel=q_rel, index=idx, ref_index=ref,
+               seq=torch.as_tensor([base.seq[i] for i in idx.tolist()]),
+               frame=torch.as_tensor([base.frame[i] for i in idx.tolist()]))
+    if pairs.with_negative:
+        neg = pairs.neg_index[idx]
+        out.update(feat_neg=cache.sample(neg), x_neg=pairs.x[neg], q_neg=pairs.q[neg], neg_index=neg)
+    return out

@@ -38,7 +38,8 @@ import torch
 from torch import nn
 
 from . import distributed as dist
-from .build import build_datasets, build_loss, build_model, build_optimizer, build_scheduler, build_splits, freeze
+from .build import build_crop_cache, build_datasets, build_loss, build_model, build_optimizer, build_scheduler
+from .build import build_splits, freeze
 from .checkpoint import CHECKPOINT_FORMAT, CheckpointError, check_compatible, load_checkpoint, read_checkpoint
 from .checkpoint import save_checkpoint
 from .config import Config, atomic_write_text
@@ -125,6 +126,7 @@ def _build(run: Run, resume: bool) -> None:
         run.final = ckpt.get("final")
     _place(run)
     run.stem = freeze(cfg, run.model)  # before the optimiser: it takes the trainable parameters only
+    run.crop_cache = build_crop_cache(cfg, run.stem, run.splits.train)
     run.optimizer = build_optimizer(cfg, run.model, run.loss_fn)
     run.scheduler = build_scheduler(cfg, run.optimizer, run.steps_per_epoch * cfg.epochs)
     run.lr = run.optimizer.param_groups[0]["lr"]
@@ -151,7 +153,7 @@ def _place(run: Run) -> None:
 
 def _wrap(run: Run) -> nn.Module:
     """The training step module, in DistributedDataParallel when there are several ranks."""
-    step_fn: nn.Module = TrainStep(run.model, run.loss_fn, run.device.type, run.amp)
+    step_fn: nn.Module = TrainStep(run.model, run.loss_fn, run.device.type, run.amp, stem=run.stem)
     if run.world > 1:
         from torch.nn.parallel import DistributedDataParallel as DDP
 
@@ -190,12 +192,18 @@ def _train(run: Run, progress: bool) -> None:
     run.train_seconds = time.perf_counter() - t_start
 
 
-def _epoch_loader(run: Run) -> torch.utils.data.DataLoader:
-    """This rank's batches of epoch ``run.epoch``, without those a resumed run has already trained on."""
+def _epoch_loader(run: Run):
+    """This rank's batches of epoch ``run.epoch``, without those a resumed run has already trained on: a
+    DataLoader of images, or with ``cfg.stem_crops`` a generator of cached-feature batches in the same order."""
     cfg = run.cfg
     run.pairs.set_epoch(run.epoch)
     sampler = EpochSampler(len(run.pairs), cfg.seed, run.epoch, run.rank, run.world,
                            skip=run.epoch_step * cfg.batch_size)
+    if run.crop_cache is not None:
+        from .features import cached_pair_batch
+
+        idx = torch.tensor(list(sampler), dtype=torch.long)
+        return (cached_pair_batch(run.crop_cache, run.pairs, b) for b in idx.split(cfg.batch_size))
     return torch.utils.data.DataLoader(run.pairs, batch_size=cfg.batch_size, sampler=sampler,
                                        num_workers=cfg.num_workers, pin_memory=run.device.type == "cuda",
                                        persistent_workers=False, generator=epoch_generator(cfg.seed, run.epoch))
