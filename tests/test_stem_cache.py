@@ -1,0 +1,168 @@
+"""Training on cached frozen-stem features (``Config.stem_crops``): the batches, the step, fit, resume, errors.
+
+The tiny scene (32-pixel crops of 36) trains on sequence 1 and validates on 2.
+"""
+
+import pytest
+import torch
+
+from rgsiam import build, train
+from rgsiam.config import Config
+from rgsiam.data import PairDataset
+from rgsiam.features import CropFeatureCache, FrozenStem, cached_pair_batch, crop_images, pair_forward, resized_bank
+from rgsiam.losses import RGSiamLoss
+from rgsiam.model import SiameseNet
+from rgsiam.step import TrainStep
+
+
+def tiny(**kw):
+    kw.setdefault("device", "cpu")
+    return Config.preset("tiny", **kw)
+
+
+@pytest.fixture(scope="module")
+def cached():
+    """The tiny training part, a pair dataset over it (with negatives), a model with 2 frozen blocks and a
+    float32 cache of 3 crops per image."""
+    cfg = tiny()
+    splits = build.build_splits(cfg)
+    torch.manual_seed(0)
+    model = SiameseNet(backbone="compact", hidden=32, dropout=0.0)
+    stem = FrozenStem(model.backbone, 2)
+    cache = CropFeatureCache(splits.train, stem, crops=3, size=cfg.image_size, resize=cfg.resize, seed=5,
+                             dtype=torch.float32)
+    pairs = PairDataset(splits.train, strategy="random", seed=1, with_negative=True)
+    return splits.train, pairs, model, stem, cache
+
+
+def test_cached_batches_carry_the_pair_datasets_labels(cached):
+    train_part, pairs, _, _, cache = cached
+    idx = torch.tensor([3, 0, 7, 3])
+    torch.manual_seed(1)
+    b = cached_pair_batch(cache, pairs, idx)
+    for j, i in enumerate(idx.tolist()):
+        item = pairs[i]
+        for k in ("x", "q", "x_ref", "q_ref", "x_rel", "q_rel", "x_neg", "q_neg"):
+            torch.testing.assert_close(b[k][j], item[k], rtol=0, atol=1e-6, msg=k)
+        for k in ("index", "ref_index", "neg_index", "seq", "frame"):
+            assert int(b[k][j]) == int(item[k]), k
+    # each feature is one of the image's cached crops, drawn independently for the current and the reference
+    for key, rows in (("feat", idx), ("feat_ref", b["ref_index"]), ("feat_neg", b["neg_index"])):
+        assert b[key].shape == (4, *cache.feats.shape[2:]) and b[key].dtype == torch.float32
+        for j, i in enumerate(rows.tolist()):
+            assert any(torch.equal(b[key][j], cache.feats[i, k]) for k in range(cache.crops)), (key, j)
+    torch.manual_seed(1)
+    again = cached_pair_batch(cache, pairs, idx)
+    assert all(torch.equal(again[k], b[k]) for k in b)  # the crops come from torch's default generator
+    with pytest.raises(ValueError, match="build both on one dataset"):
+        cached_pair_batch(cache, PairDataset(train_part.base), idx)
+
+
+def test_a_cached_step_is_the_step_on_the_crops_it_cached(cached):
+    """The loss (MDLoss and the triplet variant) of a batch of cached features equals the loss of the same
+    crops through the whole model, and so do its gradients."""
+    train_part, pairs, model, stem, cache = cached
+    bank = resized_bank(train_part, 36)
+    idx = torch.tensor([1, 4, 6])
+    torch.manual_seed(2)
+    b = cached_pair_batch(cache, pairs, idx)
+
+    def which(key, rows):  # the cached crop each feature came from
+        return torch.tensor([next(k for k in range(cache.crops) if torch.equal(b[key][j], cache.feats[i, k]))
+                             for j, i in enumerate(rows.tolist())])
+
+    images = {}
+    for key, img_key, rows in (("feat", "image", idx), ("feat_ref", "image_ref", b["ref_index"]),
+                               ("feat_neg", "image_neg", b["neg_index"])):
+        k = which(key, rows)
+        images[img_key] = crop_images(bank, rows, cache.top[rows, k], cache.left[rows, k], 32)
+    model.eval()  # BatchNorm with running statistics: both paths see the same normalisation
+    for metric in ("md", "triplet"):
+        loss = RGSiamLoss(metric=metric, alpha=100.0)
+        grads = []
+        for batch in ({k: v for k, v in b.items()}, {**{k: v for k, v in b.items() if not k.startswith("feat")},
+                                                        **images}):
+            model.zero_grad()
+            total, parts = TrainStep(model, loss, stem=stem)(batch)
+            total.backward()
+            grads.append((total.detach(), [p.grad.clone() for p in model.gpru.parameters()]))
+        torch.testing.assert_close(grads[0][0], grads[1][0], rtol=1e-5, atol=1e-6)
+        for g0, g1 in zip(grads[0][1], grads[1][1]):
+            torch.testing.assert_close(g0, g1, rtol=1e-4, atol=1e-6)
+    with pytest.raises(ValueError, match="needs TrainStep"):
+        TrainStep(model, RGSiamLoss())(b)
+
+
+def test_pair_forward_with_a_negative_matches_the_model():
+    torch.manual_seed(0)
+    model = SiameseNet(backbone="compact", hidden=32).eval()
+    stem = FrozenStem(model.backbone, 1)
+    a, b, c = (torch.randn(2, 3, 32, 32) for _ in range(3))
+    want, got = model(a, b, c), pair_forward(model, stem, stem.stem(a), stem.stem(b), stem.stem(c))
+    for w, g in zip((want.neg.x, want.neg.q, want.neg.feat, want.x_rel), (got.neg.x, got.neg.q, got.neg.feat,
+                                                                          got.x_rel)):
+        torch.testing.assert_close(g, w, rtol=1e-5, atol=1e-6)
+    with pytest.raises(ValueError, match="same shape"):
+        pair_forward(model, stem, stem.stem(a), stem.stem(b), stem.stem(c[:1]))
+
+
+def test_fit_with_stem_crops_trains_from_the_cache_only(monkeypatch):
+    """No training image is loaded after the cache is built, the frozen blocks stay as shipped, the run is
+    deterministic, and its loss falls."""
+    cfg = tiny(epochs=3, eval_every=1, pretrained=True, freeze_blocks=2, stem_crops=4)
+    shipped = SiameseNet(backbone="compact", pretrained=True).backbone.features.state_dict()
+    built = []
+    real = build.build_crop_cache
+
+    def spy(cfg_, stem, part):
+        cache = real(cfg_, stem, part)
+        built.append(cache)
+        monkeypatch.setattr(PairDataset, "__getitem__", lambda *a: pytest.fail("a training image was loaded"))
+        return cache
+
+    monkeypatch.setattr(train, "build_crop_cache", spy)
+    r = train.fit(cfg, progress=False)
+    monkeypatch.undo()
+    assert len(built) == 1 and built[0].crops == 4 and len(built[0]) == len(r["splits"].train)
+    after = r["model"].backbone.features.state_dict()
+    assert all(torch.equal(shipped[k], after[k]) for k in shipped if int(k.split(".")[0]) < 6)
+    again = train.fit(cfg, progress=False)
+    steps = [(s["step"], s["total"]) for s in r["history"]["steps"]]
+    assert steps == [(s["step"], s["total"]) for s in again["history"]["steps"]]
+    assert steps[-1][1] < steps[0][1]
+    assert r["metrics"]["val"]["median_pos"] == again["metrics"]["val"]["median_pos"]
+    plain = train.fit(cfg.replace(stem_crops=0), progress=False)
+    assert [s["total"] for s in plain["history"]["steps"]] != [t for _, t in steps]
+
+
+def test_resume_with_stem_crops_reproduces_the_uninterrupted_run(tmp_path):
+    cfg = tiny(epochs=3, eval_every=1, pretrained=True, freeze_blocks=1, stem_crops=2, pairs="random")
+    full = train.fit(cfg, out_dir=tmp_path / "full", progress=False)
+    assert full["metrics"]["steps"] >= 6
+    train.fit(cfg.replace(max_steps=4), out_dir=tmp_path / "cut", progress=False)
+    resumed = train.fit(cfg, out_dir=tmp_path / "cut", resume=True, progress=False)
+    a = [(s["step"], s["lr"], s["total"]) for s in full["history"]["steps"]]
+    assert a == [(s["step"], s["lr"], s["total"]) for s in resumed["history"]["steps"]]
+    for (k, v), w in zip(full["model"].state_dict().items(), resumed["model"].state_dict().values()):
+        assert torch.equal(v, w), k
+    with pytest.raises(train.CheckpointError, match="stem_crops"):
+        train.fit(cfg.replace(stem_crops=3), out_dir=tmp_path / "cut", resume=True, progress=False)
+
+
+@pytest.mark.parametrize("bad, message", [
+    ({"stem_crops": 4}, "needs freeze_blocks >= 1"),
+    ({"stem_crops": -1, "freeze_blocks": 1}, "must be >= 0"),
+    ({"stem_crops": 4, "freeze_blocks": 2, "jitter": 0.2}, "use jitter=0"),
+])
+def test_stem_crops_refuses_what_it_cannot_cache(bad, message):
+    with pytest.raises(ValueError, match=message):
+        tiny(**bad)
+
+
+def test_the_cli_passes_stem_crops():
+    from rgsiam.arguments import build_parser
+    from rgsiam.cli import config_from_args
+
+    a = build_parser().parse_args(["train", "--preset", "tiny", "--freeze-blocks", "2", "--stem-crops", "6"])
+    cfg = config_from_args(a)
+    assert cfg.freeze_blocks == 2 and cfg.stem_crops == 6
