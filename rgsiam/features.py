@@ -141,12 +141,14 @@ class CropFeatureCache:
 
             chunks = tqdm(chunks, desc="cache stem features", leave=False)
         device = next(iter(stem.frozen.parameters()), torch.empty(0)).device  # the stem's (CPU when empty)
-        out = []
+        f = None  # filled in place, chunk by chunk: the peak memory is the cache itself, not twice it
         for s in chunks:
             sl = slice(s, s + batch)
             img = crop_images(bank, flat_idx[sl], self.top.flatten()[sl], self.left.flatten()[sl], size)
-            out.append(stem.stem(img.to(device)).to(dtype))
-        f = torch.cat(out)
+            out = stem.stem(img.to(device)).to(dtype)
+            if f is None:
+                f = torch.empty(n * crops, *out.shape[1:], dtype=dtype, device=device)
+            f[sl] = out
         self.feats = f.view(n, crops, *f.shape[1:])
 
     def __len__(self) -> int:
