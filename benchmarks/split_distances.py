@@ -33,14 +33,14 @@ def nearest_training_distances(train, other, max_deg: float = 30.0):
     return d.min(1).values, torch.where(ang < max_deg, d, far).min(1).values
 
 
-# The scenes the demo-levers study trained on: the demo's 6 sequences, 8 (rounds 4-6) and 12 (round 4).
-# Sequences 1-6 are the same frames in all three; the validation sequence is 5 and the test split 3 and 6.
+# The scenes the demo-levers study trained on: the demo's 6 sequences, 8 (rounds 4-8), 12 (rounds 4, 7-9) and
+# 16 (round 9). Sequences 1-6 are the same frames in all of them; the validation sequence is 5 and the test split 3 and 6.
 def _more(n: int) -> dict:
     return {"scene_params": {"width": 96, "height": 72, "sequences": n}, "val_sequences": [5]}
 
 
-SCENES = {"6 sequences (the demo as it stood)": {}, "8 sequences (rounds 4-6)": _more(8),
-          "12 sequences (round 4)": _more(12)}
+SCENES = {"6 sequences (the demo as it stood)": {}, "8 sequences (rounds 4-8)": _more(8),
+          "12 sequences (rounds 4, 7-9)": _more(12), "16 sequences (round 9)": _more(16)}
 
 
 def main() -> int:

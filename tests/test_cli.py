@@ -105,7 +105,7 @@ def test_demo_config_is_the_protocols_validation_choice():
     protocol's stages A and B chose on validation (results/selection.json), never on test."""
     from pathlib import Path
 
-    from rgsiam.cli import DEMO_CHOSEN, demo_config
+    from rgsiam.cli import DEMO_CHOSEN, DEMO_LEVERS, demo_config
     from rgsiam.protocol import PROTOCOL, choose
 
     sel = json.loads((Path(__file__).parents[1] / "results" / "selection.json").read_text())
@@ -113,7 +113,8 @@ def test_demo_config_is_the_protocols_validation_choice():
     assert chosen == DEMO_CHOSEN
     cfg, full = demo_config("cpu"), Config.preset("cpu")
     assert (cfg.lr, cfg.alpha, cfg.pretrained) == (chosen["lr"], chosen["alpha"], chosen["pretrained"])
-    assert (cfg.epochs, cfg.schedule, cfg.terms, cfg.metric) == (full.epochs, "cosine", "G+C+R+M", "md")
+    epochs = DEMO_LEVERS.get("epochs", full.epochs)  # the levers' length, chosen on validation too
+    assert (cfg.epochs, cfg.schedule, cfg.terms, cfg.metric) == (epochs, "cosine", "G+C+R+M", "md")
 
 
 def test_generate_tiny_is_idempotent(tmp_path, capsys):
