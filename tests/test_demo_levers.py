@@ -142,7 +142,7 @@ def test_run_trains_the_demo_as_it_stood_plus_overrides(tmp_path):
     cpu = Config.preset("cpu")
     before = Config.preset("cpu", seed=3, **DEMO_BASE)  # the demo without its levers
     assert DEMO_LEVERS and seen[0] == before
-    assert set(seen[0].diff(demo_config("cpu", seed=3))) == set(DEMO_LEVERS)
+    assert set(seen[0].diff(demo_config("cpu", seed=3), ignore=())) == set(DEMO_LEVERS)
     assert Config.from_dict(rec["config"]) == seen[0] and rec["seed"] == 3 and len(rec["commit"]) >= 7
     m.run("pool", {"pool": 2}, 3, 1, tmp_path, fit=fake_fit)
     assert seen[1].pool == 2 and seen[1].freeze_blocks == cpu.freeze_blocks
