@@ -119,7 +119,7 @@ class CropFeatureCache:
     once over ``N * crops`` crops. The images are resized once and stored as uint8 before cropping
     (:func:`resized_bank`), where the uncached transform resizes in float: the crops differ from it by that
     rounding, at most 1/510 of the intensity range. Memory: ``N * crops * C * h * w`` values of ``dtype``
-    (the demo's scene, 2 frozen blocks, 8 crops: 2,500 x 8 x 64 x 16 x 16 float16 = 0.66 GB).
+    (the demo's scene, 2 frozen blocks, 8 crops: 6,500 x 8 x 64 x 16 x 16 float16 = 1.7 GB).
     """
 
     def __init__(self, dataset, stem: FrozenStem, crops: int = 8, size: int = 64, resize: int = 72, seed: int = 0,

@@ -118,6 +118,28 @@ def test_more_sequences_leave_the_first_ones_bit_identical(tmp_path, kind):
     assert len([d for d in b.iterdir() if d.is_dir()]) == 5  # two sequences more
 
 
+@pytest.mark.parametrize("kind", ["indoor", "outdoor"])
+def test_rendering_in_worker_processes_writes_the_same_bytes(tmp_path, kind):
+    """Sequences rendered side by side in two spawned workers give the serial render's files, byte for byte,
+    and the same scene.json apart from the timing and the process count; small scenes stay in-process."""
+    from rgsiam.data import synthetic
+
+    scene = SyntheticScene(kind, "tiny", **SMALL)
+    serial = scene.write(tmp_path / "serial", processes=1)
+    parallel = scene.write(tmp_path / "parallel", processes=2)
+    a, b = tmp_path / "serial", tmp_path / "parallel"
+    files = sorted(p.relative_to(a).as_posix() for p in a.rglob("*") if p.is_file() and p.name != "scene.json")
+    assert len(files) >= 3 * SMALL["frames"]
+    assert files == sorted(p.relative_to(b).as_posix() for p in b.rglob("*") if p.is_file() and p.name != "scene.json")
+    for n in files:
+        assert (b / n).read_bytes() == (a / n).read_bytes(), n
+    assert (serial["processes"], parallel["processes"]) == (1, 2)
+    drop = ("generation_seconds", "processes")
+    assert {k: v for k, v in serial.items() if k not in drop} == {k: v for k, v in parallel.items() if k not in drop}
+    auto = scene.write(tmp_path / "auto")  # a tiny scene is far below PARALLEL_PIXELS: no workers
+    assert auto["processes"] == 1 and 3 * SMALL["frames"] * 32 * 24 < synthetic.PARALLEL_PIXELS
+
+
 def test_broken_scene_is_regenerated_and_races_end_valid(tmp_path):
     sc = SyntheticScene("indoor", "tiny", **SMALL)
     path = sc.ensure(tmp_path)

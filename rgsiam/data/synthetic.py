@@ -232,42 +232,32 @@ class SyntheticScene:
                 out[i] = (noisy.clamp(0, 1) * 255).round().to(torch.uint8).reshape(k["height"], k["width"], 3).numpy()
         return out
 
-    def write(self, path: Path, progress: bool = False) -> dict:
-        """Render every sequence into ``path`` in the dataset layout and write ``scene.json``; returns the meta."""
+    def write(self, path: Path, progress: bool = False, processes: int | None = None) -> dict:
+        """Render every sequence into ``path`` in the dataset layout and write ``scene.json``; returns the meta.
+
+        ``processes``: sequences rendered side by side in that many worker processes. The default (``None``)
+        is one per CPU core, at most one per sequence, for a scene of at least :data:`PARALLEL_PIXELS` pixels in
+        all (a worker costs a few seconds to start), else 1: this process. The renderer gains nothing from a
+        second torch thread, so this is how a scene uses a multi-core machine. Each sequence depends on the
+        seed and its own number alone, so the files are byte-identical for every ``processes`` (tested)."""
         t0 = time.perf_counter()
         path = Path(path)
         path.mkdir(parents=True, exist_ok=True)
         meta = self._meta()
         trajs = self.trajectories()
+        jobs = [(s, C, ypr, "test" if s in meta["test_sequences"] else "train")
+                for s, (C, ypr) in enumerate(trajs, start=1)]
+        if processes is None:
+            pixels = sum(len(C) for _, C, _, _ in jobs) * self.intrinsics["width"] * self.intrinsics["height"]
+            processes = (os.cpu_count() or 1) if pixels >= PARALLEL_PIXELS else 1
+        n = max(1, min(len(jobs), processes))
         thumbs, poses, split = [], [], []
         rows = {"train": [], "test": []}
-        for s, (C, ypr) in enumerate(trajs, start=1):
-            imgs = self.render_sequence(s, C, ypr)
-            Rm = scenes.camera_matrix(ypr)
-            part = "test" if s in meta["test_sequences"] else "train"
-            if self.kind == "indoor":
-                d = path / f"seq-{s:02d}"
-                d.mkdir()
-                for i in range(len(C)):
-                    Image.fromarray(imgs[i]).save(d / f"frame-{i:06d}.color.png")
-                    M = np.eye(4)
-                    M[:3, :3], M[:3, 3] = Rm[i], C[i]
-                    (d / f"frame-{i:06d}.pose.txt").write_text(
-                        "".join("\t".join(_fmt7(v) for v in row) + "\t\n" for row in M))
-            else:
-                d = path / f"seq{s}"
-                d.mkdir()
-                # Cambridge stores world-to-camera (R^T); the loader conjugates it back to camera-to-world R
-                qw2c = matrix_to_quat(torch.from_numpy(Rm.transpose(0, 2, 1).copy())).numpy()
-                for i in range(len(C)):
-                    rel = f"seq{s}/frame{i + 1:05d}.png"
-                    Image.fromarray(imgs[i]).save(path / rel)
-                    rows[part].append(f"{rel} " + " ".join(f"{v:.6f}" for v in (*C[i], *qw2c[i])))
-            small = torch.nn.functional.adaptive_avg_pool2d(torch.from_numpy(imgs).float().permute(0, 3, 1, 2),
-                                                            (12, 16))
-            thumbs.append(small.flatten(1))
-            poses.append((torch.from_numpy(C).float(), matrix_to_quat(torch.from_numpy(Rm).float())))
-            split += [part] * len(C)
+        for s, (thumb, pose, part, lines) in _map_sequences(self, path, jobs, n):
+            thumbs.append(thumb)
+            poses.append(pose)
+            split += [part] * len(pose[0])
+            rows[part] += lines
             if progress:
                 print(f"{self.name}: sequence {s}/{len(trajs)} done ({time.perf_counter() - t0:.1f} s)", flush=True)
         if self.kind == "indoor":
@@ -284,10 +274,64 @@ class SyntheticScene:
         meta["textures"] = texture_sources()
         meta["generation_seconds"] = round(time.perf_counter() - t0, 2)
         meta["torch_threads"] = torch.get_num_threads()
+        meta["processes"] = n
         meta["torch"] = torch.__version__
         meta["complete"] = True
         (path / "scene.json").write_text(json.dumps(meta, indent=1))
         return meta
+
+
+# Rendering takes about a microsecond a pixel on one core; a spawned worker about 5 s to start (it imports
+# torch). Below this many pixels in all (about 20 s of rendering) a scene renders in the calling process.
+PARALLEL_PIXELS = 20_000_000
+
+
+def _write_sequence(scene: SyntheticScene, path: Path, s: int, C: np.ndarray, ypr: np.ndarray, part: str):
+    """Render sequence ``s`` of ``scene`` and write its frames under ``path``; returns ``(s, (thumbnails
+    (n, 576), (positions (n, 3), quaternions (n, 4))), part, Cambridge list lines)``."""
+    imgs = scene.render_sequence(s, C, ypr)
+    Rm = scenes.camera_matrix(ypr)
+    lines = []
+    if scene.kind == "indoor":
+        d = path / f"seq-{s:02d}"
+        d.mkdir()
+        for i in range(len(C)):
+            Image.fromarray(imgs[i]).save(d / f"frame-{i:06d}.color.png")
+            M = np.eye(4)
+            M[:3, :3], M[:3, 3] = Rm[i], C[i]
+            (d / f"frame-{i:06d}.pose.txt").write_text(
+                "".join("\t".join(_fmt7(v) for v in row) + "\t\n" for row in M))
+    else:
+        d = path / f"seq{s}"
+        d.mkdir()
+        # Cambridge stores world-to-camera (R^T); the loader conjugates it back to camera-to-world R
+        qw2c = matrix_to_quat(torch.from_numpy(Rm.transpose(0, 2, 1).copy())).numpy()
+        for i in range(len(C)):
+            rel = f"seq{s}/frame{i + 1:05d}.png"
+            Image.fromarray(imgs[i]).save(path / rel)
+            lines.append(f"{rel} " + " ".join(f"{v:.6f}" for v in (*C[i], *qw2c[i])))
+    small = torch.nn.functional.adaptive_avg_pool2d(torch.from_numpy(imgs).float().permute(0, 3, 1, 2), (12, 16))
+    pose = (torch.from_numpy(C).float(), matrix_to_quat(torch.from_numpy(Rm).float()))
+    return s, (small.flatten(1), pose, part, lines)
+
+
+def _write_job(args):
+    return _write_sequence(*args)
+
+
+def _map_sequences(scene: SyntheticScene, path: Path, jobs: list, processes: int):
+    """``_write_sequence`` over ``jobs`` in order: in this process, or in ``processes`` spawned workers (each
+    on one torch thread; "spawn", because a forked child may inherit a locked OpenMP pool)."""
+    args = [(scene, path, *job) for job in jobs]
+    if processes <= 1:
+        yield from map(_write_job, args)
+        return
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor
+
+    with ProcessPoolExecutor(processes, mp_context=mp.get_context("spawn"), initializer=torch.set_num_threads,
+                             initargs=(1,)) as pool:
+        yield from pool.map(_write_job, args)
 
 
 def _retrieval_stats(thumbs, x, q, split, kind) -> dict:
