@@ -99,8 +99,9 @@ class Config:
     dict), ``freeze_blocks`` (the first k of the compact CNN's 4 blocks frozen: weights and BatchNorm
     statistics, ``rgsiam.features.FrozenStem``), ``stem_crops`` (with ``freeze_blocks`` > 0: the frozen blocks'
     output is computed once for this many fixed random crops per training image and training draws among them,
-    ``rgsiam.features.CropFeatureCache``; 0 = a fresh random crop through the frozen blocks every step), ``pool`` (the compact CNN's pooling grid side, 1 = global average
-    pooling: ``rgsiam.model.CompactCNN``), ``hidden`` (GPRU/RPRU width), ``dropout``.
+    ``rgsiam.features.CropFeatureCache``; 0 = a fresh random crop through the frozen blocks every step),
+    ``pool`` (the compact CNN's pooling grid side, 1 = global average pooling: ``rgsiam.model.CompactCNN``),
+    ``hidden`` (GPRU/RPRU width), ``dropout``.
     Loss (eq. final_loss): ``terms`` ("G", "G+C", ..., "G+C+R+M"), ``metric`` (one of :data:`METRICS`),
     ``alpha`` (MDLoss), ``margin`` (Siamese/triplet), ``s_x``, ``s_q`` (initial learned weights).
     Optimiser (Adam): ``lr``, ``weight_decay`` (network weights only), ``betas``, ``batch_size`` (pairs/step).
@@ -250,8 +251,8 @@ class Config:
         if self.freeze_blocks and self.backbone != "compact":
             raise ValueError(f"freeze_blocks needs backbone='compact' (got {self.backbone!r})")
         if self.stem_crops < 0 or (self.stem_crops and not self.freeze_blocks):
-            raise ValueError(f"stem_crops caches the frozen blocks' output: it needs freeze_blocks >= 1 and must be "
-                             f">= 0; got stem_crops={self.stem_crops} with freeze_blocks={self.freeze_blocks}")
+            raise ValueError(f"stem_crops caches the frozen blocks' output: it needs freeze_blocks >= 1 and "
+                             f"must be >= 0; got stem_crops={self.stem_crops} with freeze_blocks={self.freeze_blocks}")
         if self.stem_crops and self.jitter:
             raise ValueError(f"stem_crops would cache one jitter draw per crop for the whole run; use jitter=0 "
                              f"with it (got jitter={self.jitter})")

@@ -159,7 +159,8 @@ class CropFeatureCache:
         return self.feats[idx.to(self.feats.device), k.to(self.feats.device)].float()
 
 
-def pair_forward(model: SiameseNet, stem: FrozenStem, f: Tensor, f_ref: Tensor, f_neg: Tensor | None = None) -> PairOut:
+def pair_forward(model: SiameseNet, stem: FrozenStem, f: Tensor, f_ref: Tensor,
+                 f_neg: Tensor | None = None) -> PairOut:
     """``model(img, img_ref[, img_neg])`` from the frozen stem's outputs ``f``, ``f_ref`` (and ``f_neg``, the
     triplet loss's negative), e.g. from a :class:`CropFeatureCache`: one trunk call on the concatenated streams,
     the GPRU on every stream, the RPRU on ``[feat, feat_ref]``. Same outputs as :meth:`SiameseNet.forward` on
@@ -187,7 +188,8 @@ def cached_pair_batch(cache: CropFeatureCache, pairs, idx: Tensor) -> dict:
     from .geometry import relative_pose
 
     if len(cache) != len(pairs):
-        raise ValueError(f"the cache holds {len(cache)} images but the pairs {len(pairs)}: build both on one dataset")
+        raise ValueError(f"the cache holds {len(cache)} images but the pairs {len(pairs)}: "
+                         "build both on one dataset")
     idx = torch.as_tensor(idx, dtype=torch.long)
     ref = pairs.ref_index[idx]
     x, q, x_ref, q_ref = pairs.x[idx], pairs.q[idx], pairs.x[ref], pairs.q[ref]

@@ -16,9 +16,9 @@ class TrainStep(nn.Module):
     loss (the pose units and the loss run in float32). Holds the model and the loss so that one DDP wrapper
     averages the gradients of both parameter sets (the network and s_x, s_q).
 
-    A batch of cached stem features (``feat``, ``feat_ref``, ``feat_neg``: :func:`rgsiam.features.cached_pair_batch`)
-    in place of images goes through ``stem``'s trunk (:func:`rgsiam.features.pair_forward`); ``stem`` is the
-    run's :class:`rgsiam.features.FrozenStem`."""
+    A batch of cached stem features (``feat``, ``feat_ref``, ``feat_neg``:
+    :func:`rgsiam.features.cached_pair_batch`) in place of images goes through ``stem``'s trunk
+    (:func:`rgsiam.features.pair_forward`); ``stem`` is the run's :class:`rgsiam.features.FrozenStem`."""
 
     def __init__(self, model: SiameseNet, loss_fn: RGSiamLoss, device_type: str = "cpu", amp: bool = False,
                  stem=None):
@@ -33,7 +33,8 @@ class TrainStep(nn.Module):
 
                 if self.stem is None:
                     raise ValueError("a batch of cached stem features needs TrainStep(..., stem=FrozenStem)")
-                out = pair_forward(self.model, self.stem, batch["feat"], batch["feat_ref"], batch.get("feat_neg"))
+                out = pair_forward(self.model, self.stem, batch["feat"], batch["feat_ref"],
+                                   batch.get("feat_neg"))
             else:
                 out = self.model(batch["image"], batch["image_ref"], batch.get("image_neg"))
         return self.loss_fn(out, batch)

@@ -128,14 +128,18 @@ def test_rendering_in_worker_processes_writes_the_same_bytes(tmp_path, kind):
     serial = scene.write(tmp_path / "serial", processes=1)
     parallel = scene.write(tmp_path / "parallel", processes=2)
     a, b = tmp_path / "serial", tmp_path / "parallel"
-    files = sorted(p.relative_to(a).as_posix() for p in a.rglob("*") if p.is_file() and p.name != "scene.json")
-    assert len(files) >= 3 * SMALL["frames"]
-    assert files == sorted(p.relative_to(b).as_posix() for p in b.rglob("*") if p.is_file() and p.name != "scene.json")
+    def listing(root):
+        return sorted(p.relative_to(root).as_posix() for p in root.rglob("*")
+                      if p.is_file() and p.name != "scene.json")
+
+    files = listing(a)
+    assert len(files) >= 3 * SMALL["frames"] and files == listing(b)
     for n in files:
         assert (b / n).read_bytes() == (a / n).read_bytes(), n
     assert (serial["processes"], parallel["processes"]) == (1, 2)
     drop = ("generation_seconds", "processes")
-    assert {k: v for k, v in serial.items() if k not in drop} == {k: v for k, v in parallel.items() if k not in drop}
+    same = lambda meta: {k: v for k, v in meta.items() if k not in drop}  # noqa: E731
+    assert same(serial) == same(parallel)
     auto = scene.write(tmp_path / "auto")  # a tiny scene is far below PARALLEL_PIXELS: no workers
     assert auto["processes"] == 1 and 3 * SMALL["frames"] * 32 * 24 < synthetic.PARALLEL_PIXELS
 

@@ -9,7 +9,8 @@ import torch
 from rgsiam import build, train
 from rgsiam.config import Config
 from rgsiam.data import PairDataset
-from rgsiam.features import CropFeatureCache, FrozenStem, cached_pair_batch, crop_images, pair_forward, resized_bank
+from rgsiam.features import CropFeatureCache, FrozenStem, cached_pair_batch, crop_images, pair_forward
+from rgsiam.features import resized_bank
 from rgsiam.losses import RGSiamLoss
 from rgsiam.model import SiameseNet
 from rgsiam.step import TrainStep
@@ -80,8 +81,8 @@ def test_a_cached_step_is_the_step_on_the_crops_it_cached(cached):
     for metric in ("md", "triplet"):
         loss = RGSiamLoss(metric=metric, alpha=100.0)
         grads = []
-        for batch in ({k: v for k, v in b.items()}, {**{k: v for k, v in b.items() if not k.startswith("feat")},
-                                                        **images}):
+        labels = {k: v for k, v in b.items() if not k.startswith("feat")}
+        for batch in (b, {**labels, **images}):
             model.zero_grad()
             total, parts = TrainStep(model, loss, stem=stem)(batch)
             total.backward()
