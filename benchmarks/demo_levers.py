@@ -90,7 +90,8 @@ def run(name: str, overrides: dict, seed: int, threads: int, out: Path, fit=None
     return rec
 
 
-SPEED_LEVERS = ("freeze_blocks", "stem_crops")  # adopted when faster and within SPEED_SLACK, on validation, of what they speed up
+# Adopted when faster and within SPEED_SLACK, on validation, of what they speed up.
+SPEED_LEVERS = ("freeze_blocks", "stem_crops")
 SPEED_SLACK = 0.07  # m: half the seed-to-seed range of the full model's validation error (results/regime.md)
 
 

@@ -34,7 +34,8 @@ def nearest_training_distances(train, other, max_deg: float = 30.0):
 
 
 # The scenes the demo-levers study trained on: the demo's 6 sequences, 8 (rounds 4-8), 12 (rounds 4, 7-9) and
-# 16 (round 9). Sequences 1-6 are the same frames in all of them; the validation sequence is 5 and the test split 3 and 6.
+# 16 (round 9). Sequences 1-6 are the same frames in all of them; the validation sequence is 5 and the test
+# split 3 and 6.
 def _more(n: int) -> dict:
     return {"scene_params": {"width": 96, "height": 72, "sequences": n}, "val_sequences": [5]}
 

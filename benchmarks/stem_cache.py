@@ -2,11 +2,11 @@
 
     python benchmarks/stem_cache.py [--epochs 3] [--threads 1] [--crops 8]
 
-The demo's configuration (``rgsiam.cli.demo_config("cpu")``: two frozen blocks, the 8-sequence scene) trains
-``--epochs`` epochs uncached and then cached (``stem_crops=--crops``), each under ``max_steps`` so the cosine
-schedule is the 30-epoch run's; it prints the seconds per optimiser step of each, their ratio, the seconds to
-build the cache once, and the projection to the demo's 30 epochs. The scene is rendered first if missing.
-Run it on an idle machine: a neighbouring process changes both numbers.
+The demo's configuration (``rgsiam.cli.demo_config("cpu")``: two frozen blocks, the 16-sequence scene)
+trains ``--epochs`` epochs uncached and then cached (``stem_crops=--crops``), each under ``max_steps`` so the
+cosine schedule is the demo's whole run's; it prints the seconds per optimiser step of each, their ratio, the
+seconds to build the cache once, and the projection to the demo's epochs. The scene is rendered first if
+missing. Run it on an idle machine: a neighbouring process changes both numbers.
 """
 
 from __future__ import annotations
@@ -22,8 +22,8 @@ if str(ROOT) not in sys.path:
 
 
 def measure(epochs: int, crops: int, root=None) -> dict:
-    """``{"uncached", "cached"}`` seconds per step over ``epochs`` epochs, ``cache_seconds`` (building the cache
-    once), ``steps_per_epoch`` and ``epochs`` (the demo's)."""
+    """``{"uncached", "cached"}`` seconds per step over ``epochs`` epochs, ``cache_seconds`` (building the
+    cache once), ``steps_per_epoch`` and ``epochs`` (the demo's)."""
     from rgsiam import build, train
     from rgsiam.cli import demo_config
 

@@ -121,9 +121,9 @@ def freeze(cfg: Config, model: SiameseNet):
 
 def build_crop_cache(cfg: Config, stem, train):
     """The :class:`rgsiam.features.CropFeatureCache` of the training part ``train`` for ``cfg.stem_crops`` > 0
-    (``cfg.stem_crops`` fixed crops per image, positions drawn from ``cfg.seed``, through the frozen ``stem``);
-    ``None`` otherwise. Its crops replace the random crop of the training transform: each step draws one of
-    each image's cached crops, so the frozen blocks never run during training."""
+    (``cfg.stem_crops`` fixed crops per image, positions drawn from ``cfg.seed``, through the frozen
+    ``stem``); ``None`` otherwise. Its crops replace the random crop of the training transform: each step
+    draws one of each image's cached crops, so the frozen blocks never run during training."""
     if not cfg.stem_crops:
         return None
     from .features import CropFeatureCache

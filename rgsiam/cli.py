@@ -63,10 +63,11 @@ DEMO_BASE = dict(DEMO_CHOSEN, scene_params=DEMO_SCENE)
 def demo_config(preset: str = "cpu", **overrides) -> Config:
     """The demo's run: the full model (G+C+R+M, MDLoss, next pairs) on the synthetic indoor scene.
 
-    ``cpu``: the preset's cosine run from the pretrained backbone, at the lr and alpha chosen on the validation
-    split (:data:`DEMO_CHOSEN`), with the levers chosen on validation (:data:`DEMO_LEVERS`: the scene, its
-    validation sequence, the frozen and cached first two blocks, the number of epochs). The final model is
-    reported; it is the one the cosine schedule leaves at lr 0, chosen by no split. ``tiny``: 4 epochs."""
+    ``cpu``: the preset's cosine run from the pretrained backbone, at the lr and alpha chosen on the
+    validation split (:data:`DEMO_CHOSEN`), with the levers chosen on validation (:data:`DEMO_LEVERS`: the
+    scene, its validation sequence, the frozen and cached first two blocks, the number of epochs). The final
+    model is reported; it is the one the cosine schedule leaves at lr 0, chosen by no split. ``tiny``: 4
+    epochs."""
     base = {"cpu": {**DEMO_BASE, **DEMO_LEVERS}, "tiny": dict(epochs=4, eval_every=2)}.get(preset, {})
     base.update(overrides)
     return Config.preset(preset, **base)
@@ -324,6 +325,9 @@ def main(argv=None) -> int:
     """Run ``python -m rgsiam`` with ``argv``; returns the exit status (2: an expected error, one line)."""
     a = build_parser().parse_args(argv)
     a.argv = sys.argv[1:] if argv is None else list(argv)  # the command line, for pretrain's recipe
+    from .data import synthetic
+
+    before, synthetic.RENDER_PROCESSES = synthetic.RENDER_PROCESSES, "auto"  # scenes use every core here
     try:
         return int(COMMANDS[a.command](a) or 0)
     except KeyboardInterrupt:
@@ -333,3 +337,5 @@ def main(argv=None) -> int:
         if os.environ.get("RGSIAM_DEBUG"):  # RGSIAM_DEBUG=1 shows the full traceback
             raise
         return _fail(a.command, err)
+    finally:
+        synthetic.RENDER_PROCESSES = before

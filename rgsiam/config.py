@@ -97,9 +97,10 @@ class Config:
     sequence; ``()`` = no validation; e.g. ``(5,)``), ``cache``, ``num_workers``.
     Model: ``backbone`` (one of :data:`BACKBONES`), ``pretrained``, ``weights_path`` (a local torchvision state
     dict), ``freeze_blocks`` (the first k of the compact CNN's 4 blocks frozen: weights and BatchNorm
-    statistics, ``rgsiam.features.FrozenStem``), ``stem_crops`` (with ``freeze_blocks`` > 0: the frozen blocks'
-    output is computed once for this many fixed random crops per training image and training draws among them,
-    ``rgsiam.features.CropFeatureCache``; 0 = a fresh random crop through the frozen blocks every step),
+    statistics, ``rgsiam.features.FrozenStem``), ``stem_crops`` (with ``freeze_blocks`` > 0: the frozen
+    blocks' output is computed once for this many fixed random crops per training image and training draws
+    among them, ``rgsiam.features.CropFeatureCache``; 0 = a fresh random crop through the frozen blocks every
+    step),
     ``pool`` (the compact CNN's pooling grid side, 1 = global average pooling: ``rgsiam.model.CompactCNN``),
     ``hidden`` (GPRU/RPRU width), ``dropout``.
     Loss (eq. final_loss): ``terms`` ("G", "G+C", ..., "G+C+R+M"), ``metric`` (one of :data:`METRICS`),
@@ -250,12 +251,14 @@ class Config:
             raise ValueError(f"jitter must be in [0, 1); got {self.jitter}")
         if self.freeze_blocks and self.backbone != "compact":
             raise ValueError(f"freeze_blocks needs backbone='compact' (got {self.backbone!r})")
-        if self.stem_crops < 0 or (self.stem_crops and not self.freeze_blocks):
-            raise ValueError(f"stem_crops caches the frozen blocks' output: it needs freeze_blocks >= 1 and "
-                             f"must be >= 0; got stem_crops={self.stem_crops} with freeze_blocks={self.freeze_blocks}")
+        if self.stem_crops < 0:
+            raise ValueError(f"stem_crops must be >= 0 (0: no cache); got {self.stem_crops}")
+        if self.stem_crops and not self.freeze_blocks:
+            raise ValueError(f"stem_crops caches the frozen blocks' output: it needs freeze_blocks >= 1; got "
+                             f"stem_crops={self.stem_crops} with freeze_blocks=0")
         if self.stem_crops and self.jitter:
-            raise ValueError(f"stem_crops would cache one jitter draw per crop for the whole run; use jitter=0 "
-                             f"with it (got jitter={self.jitter})")
+            raise ValueError(f"stem_crops would cache one jitter draw per crop for the whole run; use "
+                             f"jitter=0 with it (got jitter={self.jitter})")
         if self.alpha < 0 or self.margin < 0:
             raise ValueError(f"alpha and margin must be >= 0; got alpha={self.alpha}, margin={self.margin}")
         self.terms = "+".join(parse_terms(self.terms))

@@ -25,7 +25,8 @@ from torch import Tensor, nn
 from .data.transforms import IMAGENET_MEAN, IMAGENET_STD
 from .model import CompactCNN, PairOut, PoseOut, SiameseNet, _no_autocast
 
-__all__ = ["FrozenStem", "CropFeatureCache", "resized_bank", "crop_images", "pair_forward", "cached_pair_batch"]
+__all__ = ["FrozenStem", "CropFeatureCache", "resized_bank", "crop_images", "pair_forward",
+           "cached_pair_batch"]
 
 _LAYERS_PER_BLOCK = 3  # Conv -> BatchNorm -> ReLU
 
@@ -115,11 +116,11 @@ class CropFeatureCache:
         dtype: storage type (float16 halves the memory; the trunk gets float32).
 
     ``feats`` ``(N, crops, C, h, w)``, on the stem's device; ``sample(idx, generator)`` -> ``(B, C, h, w)``
-    float32, one crop drawn per index (``generator=None``: torch's default generator). Building it runs the stem
-    once over ``N * crops`` crops. The images are resized once and stored as uint8 before cropping
+    float32, one crop drawn per index (``generator=None``: torch's default generator). Building it runs the
+    stem once over ``N * crops`` crops. The images are resized once and stored as uint8 before cropping
     (:func:`resized_bank`), where the uncached transform resizes in float: the crops differ from it by that
-    rounding, at most 1/510 of the intensity range. Memory: ``N * crops * C * h * w`` values of ``dtype``
-    (the demo's scene, 2 frozen blocks, 8 crops: 6,500 x 8 x 64 x 16 x 16 float16 = 1.7 GB).
+    rounding, at most 1/510 of the intensity range. Memory: ``N * crops * C * h * w`` values of ``dtype`` (the
+    demo's scene, 2 frozen blocks, 8 crops: 6,500 x 8 x 64 x 16 x 16 float16 = 1.7 GB).
     """
 
     def __init__(self, dataset, stem: FrozenStem, crops: int = 8, size: int = 64, resize: int = 72, seed: int = 0,
@@ -162,9 +163,9 @@ class CropFeatureCache:
 def pair_forward(model: SiameseNet, stem: FrozenStem, f: Tensor, f_ref: Tensor,
                  f_neg: Tensor | None = None) -> PairOut:
     """``model(img, img_ref[, img_neg])`` from the frozen stem's outputs ``f``, ``f_ref`` (and ``f_neg``, the
-    triplet loss's negative), e.g. from a :class:`CropFeatureCache`: one trunk call on the concatenated streams,
-    the GPRU on every stream, the RPRU on ``[feat, feat_ref]``. Same outputs as :meth:`SiameseNet.forward` on
-    the images the features came from."""
+    triplet loss's negative), e.g. from a :class:`CropFeatureCache`: one trunk call on the concatenated
+    streams, the GPRU on every stream, the RPRU on ``[feat, feat_ref]``. Same outputs as
+    :meth:`SiameseNet.forward` on the images the features came from."""
     streams = (f, f_ref) if f_neg is None else (f, f_ref, f_neg)
     if any(s.shape != f.shape for s in streams):
         raise ValueError(f"pair features must have the same shape, got {[tuple(s.shape) for s in streams]}")

@@ -40,7 +40,7 @@ class Run:
     step_fn: nn.Module | None = None  # TrainStep, in DDP with several ranks
     scheduler: Any = None  # LambdaLR for "cosine", None for "constant"
     stem: Any = None  # rgsiam.features.FrozenStem of cfg.freeze_blocks, None when nothing is frozen
-    crop_cache: Any = None  # rgsiam.features.CropFeatureCache of the training part (cfg.stem_crops > 0), else None
+    crop_cache: Any = None  # rgsiam.features.CropFeatureCache of the training part (cfg.stem_crops > 0)
     pairs: Any = None  # the training PairDataset (on the training part only)
     splits: Any = None  # rgsiam.build.Splits: train, val, test, train_eval
     steps_per_epoch: int = 0

@@ -194,7 +194,8 @@ def _train(run: Run, progress: bool) -> None:
 
 def _epoch_loader(run: Run):
     """This rank's batches of epoch ``run.epoch``, without those a resumed run has already trained on: a
-    DataLoader of images, or with ``cfg.stem_crops`` a generator of cached-feature batches in the same order."""
+    DataLoader of images, or with ``cfg.stem_crops`` a generator of cached-feature batches in the same
+    order."""
     cfg = run.cfg
     run.pairs.set_epoch(run.epoch)
     sampler = EpochSampler(len(run.pairs), cfg.seed, run.epoch, run.rank, run.world,

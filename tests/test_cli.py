@@ -366,3 +366,20 @@ def test_pretrain_command_writes_weights_with_its_recipe(tmp_path, monkeypatch, 
     assert f"wrote {tmp_path / 'w.pt'}" in capsys.readouterr().out and (tmp_path / "w.pt").is_file()
     meta = json.loads((tmp_path / "w.json").read_text())
     assert meta["recipe"] == "python -m rgsiam pretrain " + " ".join(argv[1:])
+
+
+def test_the_cli_renders_with_every_core_and_restores_the_library_default(tmp_path, monkeypatch):
+    """``python -m rgsiam`` renders scenes with ``processes="auto"`` (its entry point is guarded, so spawned
+    workers are safe); library calls keep rendering in-process."""
+    from rgsiam.data import synthetic
+
+    seen = []
+    real = synthetic.SyntheticScene.write
+
+    def spy(self, path, progress=False, processes=None):
+        seen.append(synthetic.RENDER_PROCESSES)
+        return real(self, path, progress, processes)
+
+    monkeypatch.setattr(synthetic.SyntheticScene, "write", spy)
+    assert main(["generate", "--scene", "indoor", "--size", "tiny", "--root", str(tmp_path)]) == 0
+    assert seen == ["auto"] and synthetic.RENDER_PROCESSES == 1

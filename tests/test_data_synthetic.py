@@ -119,14 +119,26 @@ def test_more_sequences_leave_the_first_ones_bit_identical(tmp_path, kind):
 
 
 @pytest.mark.parametrize("kind", ["indoor", "outdoor"])
-def test_rendering_in_worker_processes_writes_the_same_bytes(tmp_path, kind):
+def test_rendering_in_worker_processes_writes_the_same_bytes(tmp_path, kind, monkeypatch):
     """Sequences rendered side by side in two spawned workers give the serial render's files, byte for byte,
     and the same scene.json apart from the timing and the process count; small scenes stay in-process."""
+    import concurrent.futures
+
     from rgsiam.data import synthetic
 
+    pools = []
+
+    class Spy(concurrent.futures.ProcessPoolExecutor):
+        def __init__(self, n, **kw):
+            pools.append(n)
+            super().__init__(n, **kw)
+
+    monkeypatch.setattr(concurrent.futures, "ProcessPoolExecutor", Spy)
     scene = SyntheticScene(kind, "tiny", **SMALL)
     serial = scene.write(tmp_path / "serial", processes=1)
+    assert pools == []
     parallel = scene.write(tmp_path / "parallel", processes=2)
+    assert pools == [2]  # the workers were used
     a, b = tmp_path / "serial", tmp_path / "parallel"
     def listing(root):
         return sorted(p.relative_to(root).as_posix() for p in root.rglob("*")
@@ -140,8 +152,12 @@ def test_rendering_in_worker_processes_writes_the_same_bytes(tmp_path, kind):
     drop = ("generation_seconds", "processes")
     same = lambda meta: {k: v for k, v in meta.items() if k not in drop}  # noqa: E731
     assert same(serial) == same(parallel)
-    auto = scene.write(tmp_path / "auto")  # a tiny scene is far below PARALLEL_PIXELS: no workers
-    assert auto["processes"] == 1 and 3 * SMALL["frames"] * 32 * 24 < synthetic.PARALLEL_PIXELS
+    auto = scene.write(tmp_path / "auto", processes="auto")  # a tiny scene is far below PARALLEL_PIXELS
+    assert auto["processes"] == 1 and pools == [2]
+    assert 3 * SMALL["frames"] * 32 * 24 < synthetic.PARALLEL_PIXELS
+    assert synthetic.RENDER_PROCESSES == 1 and scene.write(tmp_path / "default")["processes"] == 1
+    with pytest.raises(ValueError, match="processes must be"):
+        scene.write(tmp_path / "bad", processes=0)
 
 
 def test_broken_scene_is_regenerated_and_races_end_valid(tmp_path):

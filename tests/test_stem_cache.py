@@ -1,4 +1,4 @@
-"""Training on cached frozen-stem features (``Config.stem_crops``): the batches, the step, fit, resume, errors.
+"""Training on cached frozen-stem features (``Config.stem_crops``): batches, step, fit, resume, errors.
 
 The tiny scene (32-pixel crops of 36) trains on sequence 1 and validates on 2.
 """
@@ -55,6 +55,15 @@ def test_cached_batches_carry_the_pair_datasets_labels(cached):
     torch.manual_seed(1)
     again = cached_pair_batch(cache, pairs, idx)
     assert all(torch.equal(again[k], b[k]) for k in b)  # the crops come from torch's default generator
+    # every cached crop gets drawn, and the current and reference crops are drawn independently
+    many = cached_pair_batch(cache, pairs, torch.zeros(300, dtype=torch.long))
+    r = int(pairs.ref_index[0])
+    def crop_of(f, i):
+        return next(k for k in range(cache.crops) if torch.equal(f, cache.feats[i, k]))
+
+    k_cur, k_ref = [crop_of(f, 0) for f in many["feat"]], [crop_of(f, r) for f in many["feat_ref"]]
+    assert set(k_cur) == set(k_ref) == set(range(cache.crops))
+    assert 0.15 < sum(a == b for a, b in zip(k_cur, k_ref)) / 300 < 0.55  # about 1/3 if independent
     with pytest.raises(ValueError, match="build both on one dataset"):
         cached_pair_batch(cache, PairDataset(train_part.base), idx)
 
@@ -86,9 +95,11 @@ def test_a_cached_step_is_the_step_on_the_crops_it_cached(cached):
             model.zero_grad()
             total, parts = TrainStep(model, loss, stem=stem)(batch)
             total.backward()
-            grads.append((total.detach(), [p.grad.clone() for p in model.gpru.parameters()]))
+            grads.append((total.detach(), [p.grad.clone() for p in model.parameters() if p.requires_grad]))
         torch.testing.assert_close(grads[0][0], grads[1][0], rtol=1e-5, atol=1e-6)
+        assert len(grads[0][1]) > len(list(model.gpru.parameters()))  # the trunk and the RPRU too
         for g0, g1 in zip(grads[0][1], grads[1][1]):
+            assert g0.abs().sum() > 0  # every trainable tensor gets a gradient
             torch.testing.assert_close(g0, g1, rtol=1e-4, atol=1e-6)
     with pytest.raises(ValueError, match="needs TrainStep"):
         TrainStep(model, RGSiamLoss())(b)
@@ -127,6 +138,7 @@ def test_fit_with_stem_crops_trains_from_the_cache_only(monkeypatch):
     assert len(built) == 1 and built[0].crops == 4 and len(built[0]) == len(r["splits"].train)
     after = r["model"].backbone.features.state_dict()
     assert all(torch.equal(shipped[k], after[k]) for k in shipped if int(k.split(".")[0]) < 6)
+    assert any(not torch.equal(shipped[k], after[k]) for k in shipped if int(k.split(".")[0]) >= 6)
     again = train.fit(cfg, progress=False)
     steps = [(s["step"], s["total"]) for s in r["history"]["steps"]]
     assert steps == [(s["step"], s["total"]) for s in again["history"]["steps"]]
@@ -152,7 +164,7 @@ def test_resume_with_stem_crops_reproduces_the_uninterrupted_run(tmp_path):
 
 @pytest.mark.parametrize("bad, message", [
     ({"stem_crops": 4}, "needs freeze_blocks >= 1"),
-    ({"stem_crops": -1, "freeze_blocks": 1}, "must be >= 0"),
+    ({"stem_crops": -1, "freeze_blocks": 1}, "stem_crops must be >= 0"),
     ({"stem_crops": 4, "freeze_blocks": 2, "jitter": 0.2}, "use jitter=0"),
 ])
 def test_stem_crops_refuses_what_it_cannot_cache(bad, message):

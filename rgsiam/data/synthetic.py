@@ -232,14 +232,15 @@ class SyntheticScene:
                 out[i] = (noisy.clamp(0, 1) * 255).round().to(torch.uint8).reshape(k["height"], k["width"], 3).numpy()
         return out
 
-    def write(self, path: Path, progress: bool = False, processes: int | None = None) -> dict:
-        """Render every sequence into ``path`` in the dataset layout and write ``scene.json``; returns the meta.
+    def write(self, path: Path, progress: bool = False, processes: int | str | None = None) -> dict:
+        """Render every sequence into ``path`` in the dataset layout, write ``scene.json``, return the meta.
 
-        ``processes``: sequences rendered side by side in that many worker processes. The default (``None``)
-        is one per CPU core, at most one per sequence, for a scene of at least :data:`PARALLEL_PIXELS` pixels in
-        all (a worker costs a few seconds to start), else 1: this process. The renderer gains nothing from a
-        second torch thread, so this is how a scene uses a multi-core machine. Each sequence depends on the
-        seed and its own number alone, so the files are byte-identical for every ``processes`` (tested)."""
+        ``processes``: sequences rendered side by side in that many spawned worker processes; ``"auto"``:
+        one per usable CPU core, at most one per sequence, for a scene of at least :data:`PARALLEL_PIXELS`
+        pixels in all (a worker costs seconds to start), else 1; ``None``: :data:`RENDER_PROCESSES`. The
+        renderer gains little from a second torch thread, so this is how a scene uses a multi-core machine
+        (``benchmarks/stem_cache.md``, "Rendering"). Each sequence depends on the seed and its own number
+        alone, so the files are byte-identical for every ``processes`` (tested)."""
         t0 = time.perf_counter()
         path = Path(path)
         path.mkdir(parents=True, exist_ok=True)
@@ -247,10 +248,13 @@ class SyntheticScene:
         trajs = self.trajectories()
         jobs = [(s, C, ypr, "test" if s in meta["test_sequences"] else "train")
                 for s, (C, ypr) in enumerate(trajs, start=1)]
-        if processes is None:
+        processes = RENDER_PROCESSES if processes is None else processes
+        if processes == "auto":
             pixels = sum(len(C) for _, C, _, _ in jobs) * self.intrinsics["width"] * self.intrinsics["height"]
-            processes = (os.cpu_count() or 1) if pixels >= PARALLEL_PIXELS else 1
-        n = max(1, min(len(jobs), processes))
+            processes = _usable_cores() if pixels >= PARALLEL_PIXELS else 1
+        if isinstance(processes, bool) or not isinstance(processes, int) or processes < 1:
+            raise ValueError(f"processes must be a positive int, 'auto' or None, got {processes!r}")
+        n = min(len(jobs), processes)
         thumbs, poses, split = [], [], []
         rows = {"train": [], "test": []}
         for s, (thumb, pose, part, lines) in _map_sequences(self, path, jobs, n):
@@ -282,8 +286,21 @@ class SyntheticScene:
 
 
 # Rendering takes about a microsecond a pixel on one core; a spawned worker about 5 s to start (it imports
-# torch). Below this many pixels in all (about 20 s of rendering) a scene renders in the calling process.
+# torch). Below this many pixels in all (about 20 s of rendering) "auto" renders in the calling process.
 PARALLEL_PIXELS = 20_000_000
+
+# What SyntheticScene.write uses when not told: 1 (in-process) for library calls, because a spawned worker
+# re-imports the caller's main script, and a script without an ``if __name__ == "__main__":`` guard would run
+# again in it (and wait on the scene's lock). ``python -m rgsiam`` (guarded) sets "auto" while it runs.
+RENDER_PROCESSES: int | str = 1
+
+
+def _usable_cores() -> int:
+    """CPU cores this process may run on (the affinity mask where the OS has one, e.g. in a container)."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # macOS, Windows
+        return os.cpu_count() or 1
 
 
 def _write_sequence(scene: SyntheticScene, path: Path, s: int, C: np.ndarray, ypr: np.ndarray, part: str):
@@ -310,7 +327,8 @@ def _write_sequence(scene: SyntheticScene, path: Path, s: int, C: np.ndarray, yp
             rel = f"seq{s}/frame{i + 1:05d}.png"
             Image.fromarray(imgs[i]).save(path / rel)
             lines.append(f"{rel} " + " ".join(f"{v:.6f}" for v in (*C[i], *qw2c[i])))
-    small = torch.nn.functional.adaptive_avg_pool2d(torch.from_numpy(imgs).float().permute(0, 3, 1, 2), (12, 16))
+    small = torch.nn.functional.adaptive_avg_pool2d(torch.from_numpy(imgs).float().permute(0, 3, 1, 2),
+                                                    (12, 16))
     pose = (torch.from_numpy(C).float(), matrix_to_quat(torch.from_numpy(Rm).float()))
     return s, (small.flatten(1), pose, part, lines)
 
