@@ -100,9 +100,8 @@ class Config:
     statistics, ``rgsiam.features.FrozenStem``), ``stem_crops`` (with ``freeze_blocks`` > 0: the frozen
     blocks' output is computed once for this many fixed random crops per training image and training draws
     among them, ``rgsiam.features.CropFeatureCache``; 0 = a fresh random crop through the frozen blocks every
-    step),
-    ``pool`` (the compact CNN's pooling grid side, 1 = global average pooling: ``rgsiam.model.CompactCNN``),
-    ``hidden`` (GPRU/RPRU width), ``dropout``.
+    step), ``pool`` (the compact CNN's pooling grid side, 1 = global average pooling:
+    ``rgsiam.model.CompactCNN``), ``hidden`` (GPRU/RPRU width), ``dropout``.
     Loss (eq. final_loss): ``terms`` ("G", "G+C", ..., "G+C+R+M"), ``metric`` (one of :data:`METRICS`),
     ``alpha`` (MDLoss), ``margin`` (Siamese/triplet), ``s_x``, ``s_q`` (initial learned weights).
     Optimiser (Adam): ``lr``, ``weight_decay`` (network weights only), ``betas``, ``batch_size`` (pairs/step).

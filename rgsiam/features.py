@@ -23,7 +23,7 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 
 from .data.transforms import IMAGENET_MEAN, IMAGENET_STD
-from .model import CompactCNN, PairOut, PoseOut, SiameseNet, _no_autocast
+from .model import CompactCNN, PairOut, SiameseNet
 
 __all__ = ["FrozenStem", "CropFeatureCache", "resized_bank", "crop_images", "pair_forward",
            "cached_pair_batch"]
@@ -169,14 +169,7 @@ def pair_forward(model: SiameseNet, stem: FrozenStem, f: Tensor, f_ref: Tensor,
     streams = (f, f_ref) if f_neg is None else (f, f_ref, f_neg)
     if any(s.shape != f.shape for s in streams):
         raise ValueError(f"pair features must have the same shape, got {[tuple(s.shape) for s in streams]}")
-    feat = stem.trunk(torch.cat(streams))
-    with _no_autocast(feat):  # the pose units run in float32, as in SiameseNet.forward
-        feat = feat.float()
-        x, q = model.gpru(feat)
-        fs, xs, qs = feat.chunk(len(streams)), x.chunk(len(streams)), q.chunk(len(streams))
-        x_rel, q_rel = model.rpru(torch.cat((fs[0], fs[1]), dim=1))
-    neg = PoseOut(xs[2], qs[2], fs[2]) if f_neg is not None else None
-    return PairOut(PoseOut(xs[0], qs[0], fs[0]), PoseOut(xs[1], qs[1], fs[1]), x_rel, q_rel, neg)
+    return model.pair_heads(stem.trunk(torch.cat(streams)), len(streams))
 
 
 def cached_pair_batch(cache: CropFeatureCache, pairs, idx: Tensor) -> dict:

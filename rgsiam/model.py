@@ -268,15 +268,19 @@ class SiameseNet(nn.Module):
         imgs = [img, img_ref] + ([img_neg] if img_neg is not None else [])
         if any(t.shape != img.shape for t in imgs):
             raise ValueError(f"pair images must have the same shape, got {[tuple(t.shape) for t in imgs]}")
-        n = len(imgs)
-        f_all = self.backbone(torch.cat(imgs))  # one backbone call: (n * B, D)
+        return self.pair_heads(self.backbone(torch.cat(imgs)), len(imgs))  # one backbone call: (n * B, D)
+
+    def pair_heads(self, f_all: Tensor, n: int) -> PairOut:
+        """The pose units on the stacked features ``f_all`` ``(n * B, D)`` of ``n`` streams (current,
+        reference and, for n = 3, the triplet negative): one GPRU call for every stream, the RPRU on
+        ``[f, f_ref]``, all in float32. :func:`rgsiam.features.pair_forward` shares it."""
         with _no_autocast(f_all):
             f_all = f_all.float()
             x_all, q_all = self.gpru(f_all)  # one GPRU call for every stream (shared weights)
             f, x, q = f_all.chunk(n), x_all.chunk(n), q_all.chunk(n)
             x_rel, q_rel = self.rpru(torch.cat((f[0], f[1]), dim=1))  # RPRU input [f, f_ref]: (B, 2D)
         streams = [PoseOut(x[i], q[i], f[i]) for i in range(n)]
-        return PairOut(streams[0], streams[1], x_rel, q_rel, streams[2] if img_neg is not None else None)
+        return PairOut(streams[0], streams[1], x_rel, q_rel, streams[2] if n == 3 else None)
 
 
 def count_parameters(module: nn.Module) -> int:
