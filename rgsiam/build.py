@@ -119,17 +119,18 @@ def freeze(cfg: Config, model: SiameseNet):
     return FrozenStem(model.backbone, cfg.freeze_blocks)
 
 
-def build_crop_cache(cfg: Config, stem, train):
+def build_crop_cache(cfg: Config, stem, train, amp: bool = False):
     """The :class:`rgsiam.features.CropFeatureCache` of the training part ``train`` for ``cfg.stem_crops`` > 0
     (``cfg.stem_crops`` fixed crops per image, positions drawn from ``cfg.seed``, through the frozen
     ``stem``); ``None`` otherwise. Its crops replace the random crop of the training transform: each step
-    draws one of each image's cached crops, so the frozen blocks never run during training."""
+    draws one of each image's cached crops, so the frozen blocks never run during training. ``amp``: the
+    run's resolved bf16 autocast (``rgsiam.runtime.resolve_amp``), under which the stem then runs."""
     if not cfg.stem_crops:
         return None
     from .features import CropFeatureCache
 
     return CropFeatureCache(train, stem, crops=cfg.stem_crops, size=cfg.image_size, resize=cfg.resize,
-                            seed=cfg.seed)
+                            seed=cfg.seed, amp=amp)
 
 
 def build_loss(cfg: Config) -> RGSiamLoss:

@@ -96,10 +96,15 @@ def resized_bank(dataset, resize: int) -> Tensor:
 def crop_images(bank: Tensor, idx: Tensor, top: Tensor, left: Tensor, size: int) -> Tensor:
     """Crops ``(B, 3, size, size)`` of ``bank[idx]`` at ``(top, left)`` (each ``(B,)``), as float in [0, 1]
     with the ImageNet normalisation of the paper's recipe."""
-    rows = top[:, None] + torch.arange(size)  # (B, size)
-    cols = left[:, None] + torch.arange(size)
-    img = bank[idx[:, None, None, None], torch.arange(3)[None, :, None, None], rows[:, None, :, None],
-               cols[:, None, None, :]].float() / 255.0
+    H, W = bank.shape[2:]
+    if len(idx) and (top.min() < 0 or left.min() < 0 or top.max() + size > H or left.max() + size > W):
+        raise ValueError(f"crops of {size} px at rows {top.tolist()}, columns {left.tolist()} leave the "
+                         f"{H}x{W} images")
+    if not len(idx):
+        return torch.empty(0, bank.shape[1], size, size)
+    # one view per crop, then one copy: faster than one advanced-indexing gather (benchmarks/stem_cache.md)
+    img = torch.stack([bank[i, :, t:t + size, l:l + size]
+                       for i, t, l in zip(idx.tolist(), top.tolist(), left.tolist())]).float() / 255.0
     mean = torch.tensor(IMAGENET_MEAN).view(1, 3, 1, 1)
     std = torch.tensor(IMAGENET_STD).view(1, 3, 1, 1)
     return (img - mean) / std
@@ -114,6 +119,8 @@ class CropFeatureCache:
         crops: crops per image (drawn uniformly among every ``size`` x ``size`` position, from ``seed``).
         size, resize: crop side and shorter side before cropping (the ``image_size``/``resize`` of the config).
         dtype: storage type (float16 halves the memory; the trunk gets float32).
+        amp: run the stem under bf16 autocast, as the uncached training step does under ``Config.amp``
+            (:class:`rgsiam.step.TrainStep`), so that cached and uncached steps see the same stem arithmetic.
 
     ``feats`` ``(N, crops, C, h, w)``, on the stem's device; ``sample(idx, generator)`` -> ``(B, C, h, w)``
     float32, one crop drawn per index (``generator=None``: torch's default generator). Building it runs the
@@ -124,7 +131,7 @@ class CropFeatureCache:
     """
 
     def __init__(self, dataset, stem: FrozenStem, crops: int = 8, size: int = 64, resize: int = 72, seed: int = 0,
-                 dtype: torch.dtype = torch.float16, batch: int = 256, progress: bool = False):
+                 dtype: torch.dtype = torch.float16, batch: int = 256, progress: bool = False, amp: bool = False):
         if crops < 1:
             raise ValueError(f"crops must be >= 1, got {crops}")
         bank = resized_bank(dataset, resize)
@@ -146,7 +153,8 @@ class CropFeatureCache:
         for s in chunks:
             sl = slice(s, s + batch)
             img = crop_images(bank, flat_idx[sl], self.top.flatten()[sl], self.left.flatten()[sl], size)
-            out = stem.stem(img.to(device)).to(dtype)
+            with torch.autocast(device.type, dtype=torch.bfloat16, enabled=amp):
+                out = stem.stem(img.to(device)).to(dtype)
             if f is None:
                 f = torch.empty(n * crops, *out.shape[1:], dtype=dtype, device=device)
             f[sl] = out

@@ -13,6 +13,7 @@ from rgsiam.features import CropFeatureCache, FrozenStem, cached_pair_batch, cro
 from rgsiam.features import resized_bank
 from rgsiam.losses import RGSiamLoss
 from rgsiam.model import SiameseNet
+from rgsiam.runtime import resolve_amp
 from rgsiam.step import TrainStep
 
 
@@ -126,8 +127,9 @@ def test_fit_with_stem_crops_trains_from_the_cache_only(monkeypatch):
     built = []
     real = build.build_crop_cache
 
-    def spy(cfg_, stem, part):
-        cache = real(cfg_, stem, part)
+    def spy(cfg_, stem, part, **kw):
+        assert kw == {"amp": resolve_amp(cfg.amp, torch.device("cpu"))}  # the run's autocast
+        cache = real(cfg_, stem, part, **kw)
         built.append(cache)
         monkeypatch.setattr(PairDataset, "__getitem__", lambda *a: pytest.fail("a training image was loaded"))
         return cache
@@ -179,3 +181,33 @@ def test_the_cli_passes_stem_crops():
     a = build_parser().parse_args(["train", "--preset", "tiny", "--freeze-blocks", "2", "--stem-crops", "6"])
     cfg = config_from_args(a)
     assert cfg.freeze_blocks == 2 and cfg.stem_crops == 6
+
+
+def test_crop_images_is_the_slice_of_each_crop_and_refuses_crops_outside_the_images():
+    bank = torch.randint(0, 256, (5, 3, 12, 16), dtype=torch.uint8)
+    idx, top, left = torch.tensor([4, 0, 4, 2]), torch.tensor([0, 4, 2, 1]), torch.tensor([8, 0, 3, 5])
+    img = crop_images(bank, idx, top, left, 8)
+    mean, std = torch.tensor([0.485, 0.456, 0.406]).view(3, 1, 1), torch.tensor([0.229, 0.224, 0.225]).view(3, 1, 1)
+    for j in range(4):
+        i, t, l = int(idx[j]), int(top[j]), int(left[j])
+        assert torch.equal(img[j], (bank[i, :, t:t + 8, l:l + 8].float() / 255.0 - mean) / std)
+    assert crop_images(bank, idx[:0], top[:0], left[:0], 8).shape == (0, 3, 8, 8)
+    for t, l in ((5, 0), (0, 9), (-1, 0)):
+        with pytest.raises(ValueError, match="leave the 12x16 images"):
+            crop_images(bank, torch.tensor([0]), torch.tensor([t]), torch.tensor([l]), 8)
+
+
+def test_the_cache_runs_the_stem_under_the_runs_autocast(cached):
+    """``amp=True``: the features are the stem's output under bf16 autocast (what the uncached step computes),
+    not the float32 one."""
+    train_part, _, model, stem, _ = cached
+    kw = dict(crops=2, size=32, resize=36, seed=3, dtype=torch.float32)
+    plain, bf16 = CropFeatureCache(train_part, stem, **kw), CropFeatureCache(train_part, stem, amp=True, **kw)
+    bank = resized_bank(train_part, 36)
+    rows = torch.arange(len(bank))
+    img = crop_images(bank, rows, bf16.top[:, 1], bf16.left[:, 1], 32)
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        want = stem.stem(img).float()
+    assert torch.equal(bf16.feats[:, 1], want)
+    assert not torch.allclose(plain.feats, bf16.feats, rtol=0, atol=1e-4)
+    torch.testing.assert_close(plain.feats, bf16.feats, rtol=0.05, atol=0.05)
