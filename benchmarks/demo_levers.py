@@ -100,13 +100,13 @@ def load(out: Path = OUT) -> list[dict]:
     return sorted((json.loads(p.read_text()) for p in Path(out).glob("*.json")), key=lambda r: (r["date"], r["name"]))
 
 
-def _grouped(records: list[dict]) -> tuple[dict[int, dict], dict[str, list[dict]]]:
-    """``(reference run by seed, runs by lever)``: the runs without overrides keyed by seed (two of one seed
-    are a ValueError), the others grouped by their overrides."""
+def _grouped(records: list[dict], base: dict | None = None) -> tuple[dict[int, dict], dict[str, list[dict]]]:
+    """``(reference run by seed, runs by lever)``: the runs whose overrides are ``base`` (default: none) keyed
+    by seed (two of one seed are a ValueError), the others grouped by their overrides."""
     ref: dict[int, dict] = {}
     by_lever: dict[str, list[dict]] = {}
     for r in records:
-        if r["overrides"]:
+        if r["overrides"] != (base or {}):
             by_lever.setdefault(json.dumps(r["overrides"], sort_keys=True), []).append(r)
         elif r["seed"] in ref:
             raise ValueError(f"two reference runs of seed {r['seed']}: {ref[r['seed']]['name']}, {r['name']}")
@@ -158,6 +158,35 @@ def choose(records: list[dict]) -> dict:
     return min(faster, key=lambda t: t[0])[1] if faster else winner
 
 
+# Round 10 (demo_levers.md): speed levers on the demo round 9 adopted, every run on one machine.
+ROUND10 = OUT / "round10"
+ROUND10_BASE = {"freeze_blocks": 2, "stem_crops": 8, "scene_params": {"width": 96, "height": 72, "sequences": 16},
+                "val_sequences": [5], "epochs": 50}
+ROUND10_SPEED = ("freeze_blocks", "stem_crops", "epochs")
+ROUND10_SLACK = 0.09  # relative: 0.07 m was 9 % of the validation error it was set at (amendment 1)
+
+
+def choose_speed(records: list[dict], base: dict = ROUND10_BASE) -> dict:
+    """Round 10's rule on validation medians alone: the overrides the demo adopts, ``base`` when no lever passes.
+
+    A lever is a run whose overrides are ``base``'s except in :data:`ROUND10_SPEED` fields. It passes when, on
+    every seed it ran, ``base`` ran too, it trained in fewer seconds than that run and its validation error is at
+    most ``1 + ROUND10_SLACK`` times that run's; of those that pass, the lowest mean per-seed ratio of training
+    seconds wins. Runs that change anything else (diagnostics) choose nothing; two base runs of one seed are a
+    ValueError."""
+    ref, by_lever = _grouped(records, base)
+    rest = lambda over: {k: v for k, v in over.items() if k not in ROUND10_SPEED}  # noqa: E731
+    passing = []
+    for runs in by_lever.values():
+        over = runs[0]["overrides"]
+        if rest(over) != rest(base):
+            continue
+        if all(r["seed"] in ref and r["train_seconds"] < ref[r["seed"]]["train_seconds"]
+               and r["val"]["pos"] <= (1 + ROUND10_SLACK) * ref[r["seed"]]["val"]["pos"] for r in runs):
+            passing.append((sum(r["train_seconds"] / ref[r["seed"]]["train_seconds"] for r in runs) / len(runs), over))
+    return min(passing, key=lambda t: t[0])[1] if passing else base
+
+
 def label(overrides: dict) -> str:
     """``"pool=2, jitter=0.2"``; a ``scene_params`` override shows only what it changes in the demo's scene
     (``scene: sequences=8``)."""
@@ -175,36 +204,49 @@ def label(overrides: dict) -> str:
     return ", ".join(parts)
 
 
-def report(out: Path) -> str:
+def report(out: Path, base: dict | None = None) -> str:
+    """The table of the runs recorded in ``out``, their paired ratios and the rule's choice: ``choose``, or with
+    ``base`` (round 10) :func:`choose_speed` against the runs of ``base``, each run labelled by what it changes."""
     rows = load(out)
     fmt = lambda s: f"{s['pos']:.3f} m, {s['rot']:.1f}°"  # noqa: E731
     lines = ["| run | overrides | seed | train | val | test (once, chooses nothing) | val curve (epoch: m) | "
              "train s | wall s |", "|:---|:---|---:|:---|:---|:---|:---|---:|---:|"]
     for r in rows:
-        over = label(r["overrides"]) or "(demo as it stood)"
+        over = label(_changes(r["overrides"], base)) or ("(demo as it stood)" if base is None else "(round 9's demo)")
         curve = ", ".join(f"{e}: {p:.3f}" for e, p in r["val_curve"])
         lines.append(f"| {r['name']} | {over} | {r['seed']} | {fmt(r['train'])} | {fmt(r['val'])} | "
                      f"{fmt(r['test'])} | {curve} | {r['train_seconds']:.0f} | {r['wall_seconds']:.0f} |")
-    lines += ["", *paired_markdown(rows)]
-    lines.append(f"\nThe selection rule on these records (`choose`): {choose(rows) or 'the demo as it stood'}.")
+    lines += ["", *paired_markdown(rows, base)]
+    if base is None:
+        lines.append(f"\nThe selection rule on these records (`choose`): {choose(rows) or 'the demo as it stood'}.")
+    else:
+        lines.append(f"\nThe selection rule on these records (`choose_speed`): {choose_speed(rows, base)}.")
     return "\n".join(lines)
 
 
-def paired_markdown(rows: list[dict]) -> list[str]:
+def _changes(over: dict, base: dict | None) -> dict:
+    """What ``over`` sets differently from ``base`` (all of it without a base)."""
+    return {k: v for k, v in over.items() if base is None or base.get(k) != v}
+
+
+def paired_markdown(rows: list[dict], base: dict | None = None) -> list[str]:
     """Per-seed ratios lever / reference of the median position error, for the levers run at more than one
-    seed: mean ± std and a 95 % t interval (``rgsiam.protocol_report.t_interval``), validation and test."""
+    seed: mean ± std and a 95 % t interval (``rgsiam.protocol_report.t_interval``), validation and test. The
+    reference is the runs without overrides, or those of ``base`` (then training seconds too)."""
     from rgsiam.protocol_report import t_interval
 
-    ref, levers = _grouped(rows)
-    out = ["| lever / demo as it stood | split | seeds | per seed | mean ± std | 95 % interval |",
+    ref, levers = _grouped(rows, base)
+    head = "demo as it stood" if base is None else "round 9's demo"
+    out = [f"| lever / {head} | split | seeds | per seed | mean ± std | 95 % interval |",
            "|:---|:---|:---|:---|:---|:---|"]
     for runs in levers.values():
         runs = [r for r in runs if r["seed"] in ref]
         if len(runs) < 2:
             continue
-        name = label(runs[0]["overrides"])
-        for split in ("val", "test"):
-            v = [r[split]["pos"] / ref[r["seed"]][split]["pos"] for r in runs]
+        name = label(_changes(runs[0]["overrides"], base))
+        for split in ("val", "test") if base is None else ("val", "test", "train_seconds"):
+            get = (lambda r: r[split]) if split == "train_seconds" else (lambda r: r[split]["pos"])  # noqa: E731
+            v = [get(r) / get(ref[r["seed"]]) for r in runs]
             mean, std, lo, hi = t_interval(v)
             out.append(f"| {name} | {split} | {', '.join(str(r['seed']) for r in runs)} | "
                        f"{', '.join(f'{x:.3f}' for x in v)} | {mean:.3f} ± {std:.3f} | [{lo:.3f}, {hi:.3f}] |")
@@ -219,9 +261,12 @@ def main(argv=None) -> int:
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--out", default=str(OUT))
     ap.add_argument("--report", action="store_true", help="print the table of the recorded runs")
+    ap.add_argument("--round10", action="store_true",
+                    help="round 10: records in demo_levers_runs/round10 (unless --out), the report's rule choose_speed")
     a = ap.parse_args(argv)
+    out = Path(ROUND10 if a.round10 and a.out == str(OUT) else a.out)
     if a.report:
-        print(report(Path(a.out)))
+        print(report(out, ROUND10_BASE if a.round10 else None))
         return 0
     if not a.name:
         ap.error("--name is required for a run")
@@ -233,9 +278,9 @@ def main(argv=None) -> int:
         lever_config(overrides, a.seed)
     except ValueError as e:
         ap.error(str(e))
-    if (Path(a.out) / f"{a.name}.json").exists():
-        ap.error(f"{Path(a.out) / (a.name + '.json')} exists: records are never overwritten")
-    rec = run(a.name, overrides, a.seed, a.threads, Path(a.out))
+    if (out / f"{a.name}.json").exists():
+        ap.error(f"{out / (a.name + '.json')} exists: records are never overwritten")
+    rec = run(a.name, overrides, a.seed, a.threads, out)
     print(json.dumps({k: rec[k] for k in ("name", "train", "val", "test", "train_seconds")}))
     return 0
 

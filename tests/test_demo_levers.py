@@ -86,6 +86,43 @@ def test_a_speed_lever_is_checked_against_the_lever_it_speeds_up():
     assert m.choose(ref + won + diag) == acc
 
 
+def test_round10_speed_rule_reads_validation_against_its_base_on_every_seed():
+    m = _module()
+    base_over = m.ROUND10_BASE
+    base = [_rec(f"b{s}", base_over, s, 0.30, seconds=100.0) for s in (0, 1)]
+    f3 = {**base_over, "freeze_blocks": 3}
+    e30 = {**base_over, "freeze_blocks": 3, "epochs": 30}
+    limit = 0.30 * (1 + m.ROUND10_SLACK)
+    ok3 = [_rec(f"h{s}", f3, s, limit - 0.001, seconds=70.0, test=9.0) for s in (0, 1)]
+    assert m.choose_speed(base) == base_over  # nothing else ran: the base stands
+    assert m.choose_speed(base + ok3) == f3
+    far = [_rec("h0", f3, 0, limit - 0.001, seconds=70.0), _rec("h1", f3, 1, limit + 0.001, seconds=70.0)]
+    assert m.choose_speed(base + far) == base_over  # one seed beyond the slack
+    slow = [_rec(f"s{s}", f3, s, 0.20, seconds=100.0) for s in (0, 1)]
+    assert m.choose_speed(base + slow) == base_over  # better but not faster: no speed lever
+    faster = [_rec(f"j{s}", e30, s, limit - 0.002, seconds=40.0) for s in (0, 1)]
+    assert m.choose_speed(base + ok3 + faster) == e30 == m.choose_speed(base + faster + ok3)  # fewest seconds
+    orphan = [_rec("o", {**base_over, "freeze_blocks": 4}, 5, 0.1, seconds=1.0)]
+    assert m.choose_speed(base + ok3 + orphan) == f3  # no base run of its seed
+    diag = [_rec(f"g{s}", {**f3, "terms": "G"}, s, 0.1, seconds=1.0) for s in (0, 1)]
+    assert m.choose_speed(base + ok3 + diag) == f3  # changes more than speed fields: chooses nothing
+    with pytest.raises(ValueError, match="two reference runs"):
+        m.choose_speed(base + [_rec("again", base_over, 0, 0.3)])
+
+
+def test_round10_report_labels_what_each_run_changes(tmp_path):
+    m = _module()
+    f4 = {**m.ROUND10_BASE, "freeze_blocks": 4}
+    rows = [_rec("b0", m.ROUND10_BASE, 0, 0.30, seconds=100.0), _rec("b1", m.ROUND10_BASE, 1, 0.30, seconds=100.0),
+            _rec("i0", f4, 0, 0.31, seconds=50.0), _rec("i1", f4, 1, 0.30, seconds=40.0)]
+    for r in rows:
+        (tmp_path / f"{r['name']}.json").write_text(json.dumps(r))
+    text = m.report(tmp_path, m.ROUND10_BASE)
+    assert "| b0 | (round 9's demo) | 0 |" in text and "| i0 | freeze_blocks=4 | 0 |" in text
+    assert "| freeze_blocks=4 | train_seconds | 0, 1 | 0.500, 0.400 | 0.450 ± 0.071 |" in text
+    assert text.rstrip().endswith(f"(`choose_speed`): {f4}.")
+
+
 def test_report_and_records_round_trip(tmp_path):
     m = _module()
     for r in (_rec("ref", {}, 0, 0.6, date="2026-12-18 17:00 UTC"), _rec("a", {"pool": 2}, 0, 0.5, date="2026-12-18 17:10 UTC")):
