@@ -160,6 +160,7 @@ def choose(records: list[dict]) -> dict:
 
 # Round 10 (demo_levers.md): speed levers on the demo round 9 adopted, every run on one machine.
 ROUND10 = OUT / "round10"
+ROUND10_AMD = ROUND10 / "amd"  # the runs after the machine changed (round 10 amendment)
 ROUND10_BASE = {"freeze_blocks": 2, "stem_crops": 8, "scene_params": {"width": 96, "height": 72, "sequences": 16},
                 "val_sequences": [5], "epochs": 50}
 ROUND10_SPEED = ("freeze_blocks", "stem_crops", "epochs")

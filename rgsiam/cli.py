@@ -86,9 +86,7 @@ def cmd_demo(a) -> int:
           f"({cfg.scene_size}), terms {cfg.terms}, {cfg.epochs} epochs -> {out}")
     run = fit(cfg, out_dir=out / "run", resume=a.resume, progress=not a.no_progress)
     m = run["metrics"]
-    from .build import build_splits
-
-    splits = build_splits(cfg)
+    splits = run["splits"]
     test = splits.test
     ev = run["evaluation"] or E.evaluate(run["model"], test)  # None only when a finished run was resumed
     train_ds = splits.train

@@ -156,7 +156,10 @@ def test_demo_adopts_what_the_committed_runs_chose():
     m = _module()
     records = m.load()
     assert len(records) >= 3 and any(not r["overrides"] for r in records)
-    assert m.choose(records) == DEMO_LEVERS
+    assert m.choose(records) == m.ROUND10_BASE == DEMO_LEVERS  # rounds 1-9 chose round 10's base
+    for folder in (m.ROUND10, m.ROUND10_AMD):  # round 10, one folder per machine: no speed lever passed
+        assert len(m.load(folder)) >= 2
+        assert m.choose_speed(m.load(folder)) == DEMO_LEVERS
     cfg = demo_config("cpu").to_dict()  # JSON types, as in the records
     assert all(cfg[k] == v for k, v in DEMO_LEVERS.items())
 
@@ -191,6 +194,9 @@ def test_the_committed_report_is_the_records():
     """benchmarks/demo_levers.md quotes the table that --report prints from the committed records."""
     m = _module()
     text = (ROOT / "benchmarks" / "demo_levers.md").read_text()
-    for line in m.report(m.OUT).splitlines():
+    lines = m.report(m.OUT).splitlines()
+    for folder in (m.ROUND10, m.ROUND10_AMD):
+        lines += m.report(folder, m.ROUND10_BASE).splitlines()
+    for line in lines:
         if line.startswith("|"):
             assert line in text, line
