@@ -1,0 +1,36 @@
+"""benchmarks/stem_cache.py: its markdown row, with and without the uncached step, and its command line."""
+
+import importlib.util
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _module():
+    spec = importlib.util.spec_from_file_location("stem_cache_bench", ROOT / "benchmarks" / "stem_cache.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def _measured(uncached):
+    return {"cache_seconds": 16.06, "steps_per_epoch": 204, "epochs": 50, "crops": 8, "freeze": 3, "bf16": True,
+            "uncached": uncached, "cached": 0.0284}
+
+
+def test_row_projects_the_demo_epochs_and_the_ratio():
+    row = _module().row(_measured(0.0786), threads=2)
+    # 204 x 50 = 10,200 steps: 0.0786 s -> 802 s, 0.0284 s -> 290 s; ratio 0.0284 / 0.0786 = 0.361
+    assert row == "| 2 | 3 | bf16 | 78.6 | 28.4 | 0.361 | 802 s | 290 s | 16.1 s |"
+
+
+def test_row_without_the_uncached_step_leaves_its_cells_empty():
+    row = _module().row({**_measured(None), "bf16": False}, threads=1)
+    assert row == "| 1 | 3 | fp32 | - | 28.4 | - | - | 290 s | 16.1 s |"
+
+
+def test_command_line_refuses_an_unknown_precision():
+    with pytest.raises(SystemExit):
+        _module().main(["--amp", "fp16"])
