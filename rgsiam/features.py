@@ -97,9 +97,11 @@ def crop_images(bank: Tensor, idx: Tensor, top: Tensor, left: Tensor, size: int)
     """Crops ``(B, 3, size, size)`` of ``bank[idx]`` at ``(top, left)`` (each ``(B,)``), as float in [0, 1]
     with the ImageNet normalisation of the paper's recipe."""
     H, W = bank.shape[2:]
-    if len(idx) and (top.min() < 0 or left.min() < 0 or top.max() + size > H or left.max() + size > W):
-        raise ValueError(f"crops of {size} px at rows {top.tolist()}, columns {left.tolist()} leave the "
-                         f"{H}x{W} images")
+    bad = (top < 0) | (left < 0) | (top + size > H) | (left + size > W)
+    if bad.any():
+        j = int(bad.nonzero()[0])
+        raise ValueError(f"{int(bad.sum())} of {len(idx)} crops of {size} px leave the {H}x{W} images, the first "
+                         f"at row {int(top[j])}, column {int(left[j])}")
     if not len(idx):
         return torch.empty(0, bank.shape[1], size, size)
     # one view per crop, then one copy: faster than one advanced-indexing gather (benchmarks/stem_cache.md)

@@ -193,8 +193,10 @@ def test_crop_images_is_the_slice_of_each_crop_and_refuses_crops_outside_the_ima
         assert torch.equal(img[j], (bank[i, :, t:t + 8, l:l + 8].float() / 255.0 - mean) / std)
     assert crop_images(bank, idx[:0], top[:0], left[:0], 8).shape == (0, 3, 8, 8)
     for t, l in ((5, 0), (0, 9), (-1, 0)):
-        with pytest.raises(ValueError, match="leave the 12x16 images"):
+        with pytest.raises(ValueError, match="1 of 1 crops of 8 px leave the 12x16 images"):
             crop_images(bank, torch.tensor([0]), torch.tensor([t]), torch.tensor([l]), 8)
+    with pytest.raises(ValueError, match="2 of 4 crops .* the first at row 5, column 0"):
+        crop_images(bank, idx, torch.tensor([0, 5, 2, 0]), torch.tensor([0, 0, 3, 9]), 8)
 
 
 def test_the_cache_runs_the_stem_under_the_runs_autocast(cached):
