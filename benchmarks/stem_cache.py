@@ -7,7 +7,7 @@ The demo's configuration (``rgsiam.cli.demo_config("cpu")``: the 16-sequence sce
 ``--freeze``) trains ``--epochs`` epochs uncached and then cached (``stem_crops=--crops``), each under
 ``max_steps`` so the cosine schedule is the demo's whole run's; it prints, for each number of frozen blocks and
 each ``amp`` setting, the seconds per optimiser step of each, their ratio, the seconds to build the cache once
-(under the run's autocast, as the trainer builds it) and the projection to the demo's epochs. The scene is
+(under the run's autocast, as the trainer does) and the projection to the demo's epochs. The scene is
 rendered first if missing. Run it on an idle machine: a neighbouring process changes every number.
 """
 

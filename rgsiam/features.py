@@ -122,7 +122,7 @@ class CropFeatureCache:
         size, resize: crop side and shorter side before cropping (the ``image_size``/``resize`` of the config).
         dtype: storage type (float16 halves the memory; the trunk gets float32).
         amp: run the stem under bf16 autocast, as the uncached training step does under ``Config.amp``
-            (:class:`rgsiam.step.TrainStep`), so that cached and uncached steps see the same stem arithmetic.
+            (:class:`rgsiam.step.TrainStep`), so that cached and uncached steps see the stem at one precision.
 
     ``feats`` ``(N, crops, C, h, w)``, on the stem's device; ``sample(idx, generator)`` -> ``(B, C, h, w)``
     float32, one crop drawn per index (``generator=None``: torch's default generator). Building it runs the

@@ -100,7 +100,7 @@ def test_round10_speed_rule_reads_validation_against_its_base_on_every_seed():
     assert m.choose_speed(base + far) == base_over  # one seed beyond the slack
     slow = [_rec(f"s{s}", f3, s, 0.20, seconds=100.0) for s in (0, 1)]
     assert m.choose_speed(base + slow) == base_over  # better but not faster: no speed lever
-    faster = [_rec(f"j{s}", e30, s, limit - 0.002, seconds=40.0) for s in (0, 1)]
+    faster = [_rec(f"j{s}", e30, s, limit - 0.0005, seconds=40.0) for s in (0, 1)]  # worse than ok3, in slack
     assert m.choose_speed(base + ok3 + faster) == e30 == m.choose_speed(base + faster + ok3)  # fewest seconds
     orphan = [_rec("o", {**base_over, "freeze_blocks": 4}, 5, 0.1, seconds=1.0)]
     assert m.choose_speed(base + ok3 + orphan) == f3  # no base run of its seed
@@ -200,3 +200,12 @@ def test_the_committed_report_is_the_records():
     for line in lines:
         if line.startswith("|"):
             assert line in text, line
+
+
+def test_round10_command_line_reports_its_folder_with_its_rule(capsys):
+    m = _module()
+    assert m.main(["--round10", "--report"]) == 0
+    text = capsys.readouterr().out
+    assert "| base | (round 9's demo) |" in text and "base-amd" not in text and "(`choose_speed`)" in text
+    assert m.main(["--round10", "--out", str(m.ROUND10_AMD), "--report"]) == 0
+    assert "| base-amd | (round 9's demo) |" in capsys.readouterr().out

@@ -119,6 +119,23 @@ def test_pair_forward_with_a_negative_matches_the_model():
         pair_forward(model, stem, stem.stem(a), stem.stem(b), stem.stem(c[:1]))
 
 
+@pytest.mark.parametrize("bf16", [False, True])
+def test_fit_builds_the_cache_under_the_runs_resolved_autocast(monkeypatch, bf16):
+    """Whatever ``Config.amp`` resolves to on this machine (forced here both ways), the cache gets it."""
+
+    class Built(Exception):
+        pass
+
+    def spy(cfg_, stem, part, **kw):
+        raise Built(kw)
+
+    monkeypatch.setattr(train, "resolve_amp", lambda amp, device: bf16)
+    monkeypatch.setattr(train, "build_crop_cache", spy)
+    with pytest.raises(Built) as e:
+        train.fit(tiny(epochs=1, pretrained=True, freeze_blocks=2, stem_crops=2), progress=False)
+    assert e.value.args[0] == {"amp": bf16}
+
+
 def test_fit_with_stem_crops_trains_from_the_cache_only(monkeypatch):
     """No training image is loaded after the cache is built, the frozen blocks stay as shipped, the run is
     deterministic, and its loss falls."""

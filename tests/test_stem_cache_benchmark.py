@@ -16,21 +16,25 @@ def _module():
 
 
 def _measured(uncached):
-    return {"cache_seconds": 16.06, "steps_per_epoch": 204, "epochs": 50, "crops": 8, "freeze": 3, "bf16": True,
+    # made-up seconds near benchmarks/stem_cache.md's three-frozen-blocks row, rounded so the row is exact
+    return {"cache_seconds": 15.54, "steps_per_epoch": 204, "epochs": 50, "crops": 8, "freeze": 3, "bf16": True,
             "uncached": uncached, "cached": 0.0284}
 
 
 def test_row_projects_the_demo_epochs_and_the_ratio():
     row = _module().row(_measured(0.0786), threads=2)
     # 204 x 50 = 10,200 steps: 0.0786 s -> 802 s, 0.0284 s -> 290 s; ratio 0.0284 / 0.0786 = 0.361
-    assert row == "| 2 | 3 | bf16 | 78.6 | 28.4 | 0.361 | 802 s | 290 s | 16.1 s |"
+    assert row == "| 2 | 3 | bf16 | 78.6 | 28.4 | 0.361 | 802 s | 290 s | 15.5 s |"
 
 
 def test_row_without_the_uncached_step_leaves_its_cells_empty():
     row = _module().row({**_measured(None), "bf16": False}, threads=1)
-    assert row == "| 1 | 3 | fp32 | - | 28.4 | - | - | 290 s | 16.1 s |"
+    assert row == "| 1 | 3 | fp32 | - | 28.4 | - | - | 290 s | 15.5 s |"
 
 
-def test_command_line_refuses_an_unknown_precision():
-    with pytest.raises(SystemExit):
-        _module().main(["--amp", "fp16"])
+def test_command_line_refuses_an_unknown_precision(monkeypatch):
+    m = _module()
+    monkeypatch.setattr(m, "measure", lambda *a, **k: pytest.fail("measured despite a bad --amp"))
+    with pytest.raises(SystemExit) as e:
+        m.main(["--amp", "fp16"])
+    assert e.value.code == 2
