@@ -1,19 +1,13 @@
 """benchmarks/demo_levers.py: the selection rule on validation medians, and the demo adopting what it chose."""
 
-import importlib.util
 import json
-from pathlib import Path
 
 import pytest
-
-ROOT = Path(__file__).resolve().parents[1]
+from benchmark_script import ROOT, load
 
 
 def _module():
-    spec = importlib.util.spec_from_file_location("demo_levers", ROOT / "benchmarks" / "demo_levers.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return load("demo_levers")
 
 
 def _rec(name, over, seed, val, test=0.1, date="2026-12-18 17:00 UTC", seconds=10.0):

@@ -1,18 +1,11 @@
 """benchmarks/stem_cache.py: its markdown row, with and without the uncached step, and its command line."""
 
-import importlib.util
-from pathlib import Path
-
 import pytest
-
-ROOT = Path(__file__).resolve().parents[1]
+from benchmark_script import load
 
 
 def _module():
-    spec = importlib.util.spec_from_file_location("stem_cache_bench", ROOT / "benchmarks" / "stem_cache.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return load("stem_cache")
 
 
 def _measured(uncached):
