@@ -226,8 +226,11 @@ def report(out: Path, base: dict | None = None) -> str:
 
 
 def _changes(over: dict, base: dict | None) -> dict:
-    """What ``over`` sets differently from ``base`` (all of it without a base)."""
-    return {k: v for k, v in over.items() if base is None or base.get(k) != v}
+    """What ``over`` sets differently from ``base`` (all of it without a base); a field of ``base`` that
+    ``over`` leaves out shows as ``"default"``."""
+    if base is None:
+        return dict(over)
+    return {**{k: v for k, v in over.items() if base.get(k) != v}, **{k: "default" for k in base if k not in over}}
 
 
 def paired_markdown(rows: list[dict], base: dict | None = None) -> list[str]:

@@ -115,6 +115,8 @@ def test_round10_report_labels_what_each_run_changes(tmp_path):
     assert "| b0 | (round 9's demo) | 0 |" in text and "| i0 | freeze_blocks=4 | 0 |" in text
     assert "| freeze_blocks=4 | train_seconds | 0, 1 | 0.500, 0.400 | 0.450 ± 0.071 |" in text
     assert text.rstrip().endswith(f"(`choose_speed`): {f4}.")
+    short = {k: v for k, v in m.ROUND10_BASE.items() if k != "epochs"}  # a lever that leaves epochs at 30
+    assert m.label(m._changes(short, m.ROUND10_BASE)) == "epochs=default"
 
 
 def test_report_and_records_round_trip(tmp_path):
