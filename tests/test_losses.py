@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from rgsiam import losses as L
-from rgsiam.geometry import qconj, qhemisphere, qmul, qnormalize, quat_distance, relative_pose, rotation_error_deg
+from rgsiam.geometry import qconj, qhemisphere, qmul, qnormalize, relative_pose, rotation_error_deg
 from rgsiam.model import PairOut, PoseOut
 
 S = 1 / math.sqrt(2)
@@ -103,7 +103,10 @@ def test_relative_rotation_terms_use_quat_distance():
     q_rel_pred = torch.randn(16, 4, generator=g)
     x = torch.zeros(16, 3)
     _, Lrq = L.relative_regression_loss(x, q_rel_pred, x, q_rel)
-    assert Lrq.item() == pytest.approx(quat_distance(q_rel, qnormalize(q_rel_pred)).mean().item(), rel=1e-6)
+    u = q_rel_pred / q_rel_pred.norm(dim=1, keepdim=True)
+    expected_r = torch.minimum((q_rel - u).norm(dim=1), (q_rel + u).norm(dim=1)).mean()
+    assert Lrq.item() == pytest.approx(expected_r.item(), rel=1e-6)
+    assert ((u * q_rel).sum(1) < 0).any()  # some rows need the sign flip
     q, qr = torch.randn(16, 4, generator=g), torch.randn(16, 4, generator=g)
     _, Lcq = L.relative_pose_loss(x, q, x, qr, x, q_rel)
     q_hat = qmul(qconj(qnormalize(qr)), qnormalize(q))
@@ -171,7 +174,7 @@ def test_contrastive_loss_by_hand():
     assert L.contrastive_loss(f, f_ref, margin=4.0, y=y).item() == pytest.approx((0.25 + 1.0) / 4)
 
 
-def test_triplet_loss_by_hand_and_against_torch_where_they_agree():
+def test_triplet_loss_by_hand():
     fa = torch.tensor([[0.0, 0], [0.0, 0]])
     fp = torch.tensor([[1.0, 0], [2.0, 0]])
     fn = torch.tensor([[0.0, 2], [0.0, 1]])
@@ -181,10 +184,21 @@ def test_triplet_loss_by_hand_and_against_torch_where_they_agree():
     a, p, n = torch.tensor([[1.0, 0, 0]]), torch.tensor([[0.0, 1, 0]]), torch.tensor([[-1.0, 0, 1]])
     assert L.triplet_loss(a, p, n, margin=0.1).item() == pytest.approx(0.0)
     assert L.triplet_loss(a, n, p, margin=0.1).item() == pytest.approx(3.1)
-    # torch's TripletMarginLoss: unsquared distances (same sum over the batch here)
-    d_pos, d_neg = (fa - fp).norm(dim=1), (fa - fn).norm(dim=1)
-    tm = torch.nn.TripletMarginLoss(margin=0.5, p=2, eps=0.0, reduction="sum")
-    assert tm(fa, fp, fn).item() == pytest.approx(torch.clamp(d_pos - d_neg + 0.5, min=0).sum().item())
+
+
+def test_triplet_loss_on_a_random_batch_against_plain_python():
+    """Eq. triplet on a random (8, 5) batch, written out in plain Python floats: squared distances, hinge, sum
+    (not mean). The margin is large enough that some hinges are active and some are not."""
+    g = torch.Generator().manual_seed(4)
+    fa, fp, fn = (torch.randn(8, 5, generator=g, dtype=torch.float64) for _ in range(3))
+    margin = 1.5
+    terms = []
+    for a, p, n in zip(fa.tolist(), fp.tolist(), fn.tolist()):
+        pos = sum((ai - pi) ** 2 for ai, pi in zip(a, p))
+        neg = sum((ai - ni) ** 2 for ai, ni in zip(a, n))
+        terms.append(max(pos - neg + margin, 0.0))
+    assert 0 < sum(t == 0.0 for t in terms) < len(terms)  # both sides of the hinge are exercised
+    assert L.triplet_loss(fa, fp, fn, margin=margin).item() == pytest.approx(sum(terms), rel=1e-12)
 
 
 def _pair_batch(B=6, D=8, dtype=torch.float64, neg=True, zero_q=False):
