@@ -27,14 +27,26 @@ def test_the_protocol_has_the_runs_of_protocol_md():
         protocol_jobs(["indoor"], Protocol(seeds={"losses": 2}))
 
 
-def _sel(stage, kind, vals):
-    return {"runs": {selection_id(stage, kind, s): {"val": {"median_pos": v}} for s, v in vals}}
+def _sel(stage, kind, vals, test=None):
+    """A selection.json: validation medians ``vals``; ``test`` (optional) the record's own top-level
+    ``median_pos``, the test-split median that a selection run also stores."""
+    runs = {selection_id(stage, kind, s): {"val": {"median_pos": v}} for s, v in vals}
+    for s, t in test or ():
+        runs[selection_id(stage, kind, s)]["median_pos"] = t
+    return {"runs": runs}
 
 
 def test_choose_takes_the_lowest_validation_error_and_the_earlier_entry_on_a_tie():
     grid = [{"lr": 1e-3}, {"lr": 2e-3}, {"lr": 5e-4}]
     assert choose(_sel("A", "indoor", zip(grid, [0.6, 0.5, 0.7])), "A", "indoor", grid) == {"lr": 2e-3}
-    assert choose(_sel("A", "indoor", zip(grid, [0.5001, 0.5004, 0.7])), "A", "indoor", grid) == {"lr": 1e-3}
+    # 0.5004 and 0.5001 are both 0.500 to the millimetre: a tie, which the earlier entry wins although the later
+    # one is lower before rounding
+    assert choose(_sel("A", "indoor", zip(grid, [0.5004, 0.5001, 0.7])), "A", "indoor", grid) == {"lr": 1e-3}
+    # one millimetre apart is no tie: the later, lower one wins
+    assert choose(_sel("A", "indoor", zip(grid, [0.5014, 0.5001, 0.7])), "A", "indoor", grid) == {"lr": 2e-3}
+    # the test-split median of a record is never looked at: lr 5e-4 has by far the lowest test error
+    sel = _sel("A", "indoor", zip(grid, [0.6, 0.5, 0.7]), test=zip(grid, [0.9, 0.8, 0.1]))
+    assert choose(sel, "A", "indoor", grid) == {"lr": 2e-3}
     assert choose(_sel("A", "indoor", zip(grid[:2], [0.6, 0.5])), "A", "indoor", grid) is None  # one missing
     assert selection_id("A", "outdoor", {"pretrained": True, "lr": 5e-4}) == "A/outdoor/lr0.0005-pretrained"
 
