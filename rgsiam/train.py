@@ -167,6 +167,8 @@ def _train(run: Run, progress: bool) -> None:
     bar = _progress_bar(run) if progress and run.main else None
     run.rng_after_step = rng_raw() if run.out is not None else None
     run.model.train()
+    if run.epoch_step == 0 and _validation_due(run):  # a Ctrl-C during this epoch's validation left it undone
+        _validate(run)
     t_start = time.perf_counter() - run.train_seconds
     try:
         while run.epoch < run.cfg.epochs and not run.stop_reached():
@@ -278,11 +280,17 @@ def _show(bar, entry: dict | None) -> None:
 def _end_epoch(run: Run) -> None:
     """After a complete epoch: count it, validate every ``eval_every`` epochs (not after the last: ``_finish``
     does), checkpoint."""
-    cfg = run.cfg
     run.epoch, run.epoch_step = run.epoch + 1, 0
-    if cfg.eval_every and run.epoch % cfg.eval_every == 0 and run.epoch < cfg.epochs and not run.stop_reached():
+    if _validation_due(run):
         _validate(run)
     _save_last(run)
+
+
+def _validation_due(run: Run) -> bool:
+    """Whether the epoch just completed (``run.epoch``) is validated: every ``eval_every`` epochs, not after the
+    last one or a ``max_steps`` stop (``_finish`` validates those)."""
+    cfg, e = run.cfg, run.epoch
+    return bool(cfg.eval_every) and e > 0 and e % cfg.eval_every == 0 and e < cfg.epochs and not run.stop_reached()
 
 
 def _summary(run: Run, dataset) -> tuple[dict, dict]:

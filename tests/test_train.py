@@ -339,3 +339,33 @@ def test_ddp_two_cpu_ranks_end_with_identical_weights(tmp_path, terms):
         assert torch.equal(a[k], b[k]), k
     assert a["loss.weighting.s_x"] != 0.0  # the learned weights moved (their gradients are averaged too)
     assert torch.load(tmp_path / "last.pt", weights_only=True)["step"] == 3  # written by rank 0
+
+
+def test_ctrl_c_during_validation_then_resume_validates_that_epoch(tmp_path, monkeypatch):
+    """A Ctrl-C while epoch 1's validation runs saves last.pt at the end of epoch 1 without that evaluation; the
+    resumed run must do it before training on, so that its evaluations, best.pt and weights are those of the
+    uninterrupted run."""
+    cfg = tiny(epochs=3, eval_every=1)
+    full = train.fit(cfg, out_dir=tmp_path / "full", progress=False)
+    assert [e["epoch"] for e in full["history"]["evals"]] == [1, 2, 3]
+    orig = train._summary
+
+    def interrupted(run, dataset):
+        if dataset is run.splits.val:
+            raise KeyboardInterrupt
+        return orig(run, dataset)
+
+    monkeypatch.setattr(train, "_summary", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        train.fit(cfg, out_dir=tmp_path / "cut", progress=False)
+    monkeypatch.setattr(train, "_summary", orig)
+    saved = train.load_checkpoint(tmp_path / "cut" / "last.pt")[2]
+    assert saved["epoch"] == 1 and saved["history"]["evals"] == []
+    resumed = train.fit(cfg, out_dir=tmp_path / "cut", resume=True, progress=False)
+    assert resumed["history"]["evals"] == full["history"]["evals"]
+    best = [torch.load(d / "best.pt", weights_only=False) for d in (tmp_path / "full", tmp_path / "cut")]
+    assert best[0]["step"] == best[1]["step"]
+    for (k, v), w in zip(best[0]["model"].items(), best[1]["model"].values()):
+        assert torch.equal(v, w), k
+    for (k, v), w in zip(full["model"].state_dict().items(), resumed["model"].state_dict().values()):
+        assert torch.equal(v, w), k
