@@ -15,3 +15,13 @@ torch.set_num_threads(min(2, os.cpu_count() or 1))
 def _seed():
     torch.manual_seed(0)
     yield
+
+
+@pytest.fixture(autouse=True)
+def _restore_threads():
+    """Give torch's global thread count back after each test: a test (or the CLI, pretrain.run, a benchmark's
+    run) that sets it would otherwise change the results of every later test, which then depend on the order."""
+    before = torch.get_num_threads()
+    yield
+    if torch.get_num_threads() != before:
+        torch.set_num_threads(before)

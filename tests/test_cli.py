@@ -205,14 +205,10 @@ def test_ablate_shard_only_set_threads(tmp_path, monkeypatch):
         return real(cfg, *a, **k)
 
     monkeypatch.setattr(T, "fit", fit)
-    threads = torch.get_num_threads()
-    try:
-        code = main(["ablate", "--preset", "tiny", "--seeds", "2", "--scenes", "indoor", "--tables", "loss",
-                     "--max-steps", "1", "--out", str(tmp_path / "r"), "--runs", str(tmp_path / "runs"),
-                     "--only", "G|-|next", "G+C|-|next", "--shard", "1/2", "--threads", "1",
-                     "--set", "alpha=100", "lr=3e-4", "--no-progress"])
-    finally:
-        torch.set_num_threads(threads)
+    code = main(["ablate", "--preset", "tiny", "--seeds", "2", "--scenes", "indoor", "--tables", "loss",
+                 "--max-steps", "1", "--out", str(tmp_path / "r"), "--runs", str(tmp_path / "runs"),
+                 "--only", "G|-|next", "G+C|-|next", "--shard", "1/2", "--threads", "1",
+                 "--set", "alpha=100", "lr=3e-4", "--no-progress"])  # conftest restores the thread count
     assert code == 0
     # jobs in suite order: G/s0, G+C/s0, G/s1, G+C/s1; shard 1 of 2 takes the 2nd and 4th
     assert calls == [("G+C", 0, 100.0, 3e-4, 1), ("G+C", 1, 100.0, 3e-4, 1)]

@@ -38,11 +38,9 @@ def _losses(model, crit, batches) -> dict[str, float]:
 @pytest.fixture
 def one_thread():
     """One torch thread for this test: the model is small, and a second thread only adds synchronisation (on a
-    busy machine it multiplies the run time); the thread count of the other tests is restored afterwards."""
-    before = torch.get_num_threads()
+    busy machine it multiplies the run time); conftest's autouse fixture restores the count afterwards."""
     torch.set_num_threads(1)
     yield
-    torch.set_num_threads(before)
 
 
 def test_overfits_two_fixed_batches(one_thread):
