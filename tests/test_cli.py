@@ -298,12 +298,21 @@ def test_profile_overhead_lists_what_only_the_siamese_step_runs(capsys):
     spec = importlib.util.spec_from_file_location("profile_overhead", path)
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
-    assert mod.main(["--preset", "tiny", "--steps", "1", "--top", "40"]) == 0
+    # --top above any operator count: every operator is listed, so no row can fall off the end with timing noise
+    assert mod.main(["--preset", "tiny", "--steps", "1", "--top", "100000"]) == 0
     out = capsys.readouterr().out
     assert "self CPU time per step: Siamese" in out
-    # the dropout mask and the heads' matrix products exist only in the Siamese step
-    rows = {line.split()[1]: line.split() for line in out.splitlines()[3:] if len(line.split()) >= 4}
-    assert rows["aten::bernoulli_"][-1] == "0" and rows["aten::addmm"][-1] == "0"
+    # rows: extra ms, operator name (may hold spaces), calls per step Siamese, plain; only the call counts are
+    # asserted, they do not depend on timing
+    rows = {}
+    for line in out.splitlines()[3:]:
+        parts = line.split()
+        rows[" ".join(parts[1:-2])] = (float(parts[-2]), float(parts[-1]))
+    # the dropout mask and the heads' matrix products exist only in the Siamese step; both steps run the
+    # backbone's convolutions
+    assert rows["aten::bernoulli_"][0] >= 1 and rows["aten::bernoulli_"][1] == 0
+    assert rows["aten::addmm"][0] >= 1 and rows["aten::addmm"][1] == 0
+    assert rows["aten::convolution"][0] >= 1 and rows["aten::convolution"][1] >= 1
 
 
 def test_ctrl_c_exits_130_and_says_how_to_resume(tmp_path, monkeypatch, capsys):
