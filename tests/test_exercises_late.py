@@ -363,6 +363,8 @@ def test_10_4_rejects_wrong_block_energies(capsys, fn, words):
 README = (__import__("pathlib").Path(__file__).resolve().parents[1] / "notebooks" / "README.md").read_text()
 # the paper, in the shared folder beside the checkout (there for developers and CI; a plain clone lacks it)
 PAPER = __import__("pathlib").Path(__file__).resolve().parents[2] / "shared" / "paper" / "000_f506f80eb3f51b2f.txt"
+# its equation labels, vendored (tests/data/paper_equation_labels.txt says how it was generated)
+PAPER_LABELS = __import__("pathlib").Path(__file__).resolve().parent / "data" / "paper_equation_labels.txt"
 
 
 def test_teacher_readme_lists_every_exercise_in_the_table_and_the_syllabus():
@@ -381,10 +383,12 @@ def test_teacher_readme_indexes_every_equation_label():
               "loss:relativeConstancy_ort", "loss:relative regression loss", "direc_rel_pos_loss",
               "direc_rel_ort_loss", "e:metric_distance_loss", "init_overall_loss", "loss:trains", "loss_pos",
               "loss_ort", "final_loss", "siamese", "triplet"]
-    if PAPER.is_file():  # the paper's own list of equation labels, when the shared folder is there
+    vendored = [line for line in PAPER_LABELS.read_text().splitlines() if line and not line.startswith("#")]
+    assert vendored == labels  # the paper's equation labels, in its order
+    if PAPER.is_file():  # and the LaTeX itself, when the shared folder is there
         text = PAPER.read_text()
         eq = re.findall(r"\\begin\{equation\}\\label\{([^}]*)\}", text)
-        assert sorted(eq) == sorted(labels)
+        assert eq == vendored
     index = README[README.index("## Equation index"):README.index("## Reading the paper critically")]
     for label in labels:
         assert f"| `{label}` |" in index, label
