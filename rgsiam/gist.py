@@ -62,7 +62,13 @@ def gabor_bank(n: int, orientations: tuple[int, ...] = ORIENTATIONS) -> Tensor:
     Filter ``(scale i, orientation j)`` (from 0): ``exp(-10 a (fr / n / f0 - 1)^2 - 2 b pi t^2)`` with
     ``a = 0.35``, ``f0 = 0.3 / 1.85^i`` cycles per pixel, ``b = 16 o^2 / 32^2`` and ``t`` the frequency angle plus
     ``pi j / o`` wrapped to [-pi, pi].
+
+    ``n`` must be even (``ValueError`` otherwise): ``createGabor``'s grid ``-n/2 : n/2-1`` holds the integer
+    frequencies, with DC at ``fftshift``'s [0, 0], only for an even ``n``; for an odd one it is a grid of
+    half-integers with no DC sample, not a Gabor bank, so there is no LMgist result to reproduce.
     """
+    if n < 2 or n % 2:
+        raise ValueError(f"n must be even and >= 2 (LMgist's createGabor grid -n/2:n/2-1), got {n}")
     fy, fx = torch.meshgrid(torch.arange(-n // 2, n - n // 2, dtype=torch.float64),
                             torch.arange(-n // 2, n - n // 2, dtype=torch.float64), indexing="ij")
     fr = torch.fft.ifftshift(torch.sqrt(fx**2 + fy**2))
@@ -150,7 +156,7 @@ def gist(images: Tensor, size: int = 128, orientations: tuple[int, ...] = ORIENT
 
     Args:
         images: ``(B, C, H, W)`` with C in (1, 3), or ``(B, H, W)``; values in [0, 1], or ImageNet-normalised.
-        size: side of the square the images are resized and cropped to.
+        size: side of the square the images are resized and cropped to; even (see :func:`gabor_bank`).
         orientations: Gabor orientations per scale (LMgist: 8 at each of 4 scales).
         blocks: the descriptor averages each response over a ``blocks`` x ``blocks`` grid.
         fc: cut-off of ``prefilt``'s whitening, cycles per image.
@@ -163,8 +169,8 @@ def gist(images: Tensor, size: int = 128, orientations: tuple[int, ...] = ORIENT
         ``(B, sum(orientations) * blocks^2)`` descriptors, ``(B, 512)`` by default. Exact to float32 rounding:
         spectrum lines where a filter is below 1e-6 of its peak are skipped.
     """
-    if size < 16:
-        raise ValueError(f"size must be >= 16, got {size}")
+    if size < 16 or size % 2:
+        raise ValueError(f"size must be even and >= 16 (LMgist's Gabor grid needs an even side), got {size}")
     if not 0 <= boundary <= size:
         raise ValueError(f"boundary must be in [0, size], got {boundary}")
     x = _to_grey_square(images, size, normalized)

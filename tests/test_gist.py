@@ -171,3 +171,26 @@ def test_next_pairs_are_more_similar_than_random_on_a_synthetic_scene():
     s_next = G.pair_similarity(base, "next", **kw)
     s_random = G.pair_similarity(data.PairDataset(base, "random", seed=0), **kw)
     assert 0 < s_next < s_random
+
+
+def test_odd_sizes_are_rejected_like_lmgist_defines_them():
+    # createGabor's grid -n/2:n/2-1 is integer-valued with DC at fftshift's [0, 0] only for an even n: an odd
+    # size used to give a bank one frequency too large ((32, 10, 10) for n = 9) and an index error in gist
+    for n in (9, 33, 65):
+        with pytest.raises(ValueError, match="even"):
+            G.gabor_bank(n)
+    with pytest.raises(ValueError, match="even"):
+        G.gist(torch.rand(1, 3, 40, 40), size=33, boundary=8)
+
+
+def test_even_gabor_bank_has_dc_at_the_origin_and_the_fft_symmetry():
+    n = 48
+    bank = G.gabor_bank(n).double()
+    assert bank.shape == (32, n, n)
+    k = torch.fft.fftfreq(n, d=1.0 / n, dtype=torch.float64)  # integer frequencies in fft layout, DC first
+    fy, fx = torch.meshgrid(k, k, indexing="ij")
+    fr = torch.sqrt(fx**2 + fy**2)
+    want = torch.exp(-10 * 0.35 * (fr / n / 0.3 - 1) ** 2 - 2 * (16 * 64 / 32**2) * np.pi * torch.atan2(fy, fx) ** 2)
+    assert torch.allclose(bank[0], want, atol=1e-6)  # scale 0, orientation 0, from fftfreq's own layout
+    flip = torch.roll(bank[0].flip(0), 1, 0)  # ky -> -ky (mod n): orientation 0 is symmetric about fy = 0
+    assert torch.allclose(bank[0], flip, atol=1e-7)
