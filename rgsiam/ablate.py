@@ -25,13 +25,15 @@ import contextlib
 import json
 import os
 import platform
+import shutil
+import sys
 import time
 from pathlib import Path
 from typing import Sequence
 
 import torch
 
-from .config import Config, atomic_write_text
+from .config import IO_FIELDS, Config, atomic_write_text
 from .report import RATIOS, ablation_figure, ablation_table, headline_ratios, mean_std_text, write_report
 from .runtime import cpu_info
 from .scene_checks import (ALIAS_MIN_DISTANCE, aliased_pair, aliasing_figure, mean_pose_rows, similarity_figure,
@@ -96,12 +98,28 @@ def _meta(preset: str, seeds: int) -> dict:
 
 
 def _is_recorded(rec: dict | None, cfg: Config) -> bool:
-    """Whether ``rec`` was trained with ``cfg``: the same settings outside the runtime fields, and the same
-    training length (``epochs``, ``max_steps``)."""
+    """Whether ``rec`` was trained with ``cfg``: every setting equal but those of ``IO_FIELDS`` (so the
+    initialisation, the precision and the training length count)."""
     if rec is None:
         return False
-    old = Config.from_dict(rec["config"])
-    return not old.diff(cfg) and (old.epochs, old.max_steps) == (cfg.epochs, cfg.max_steps)
+    return not Config.from_dict(rec["config"]).diff(cfg, ignore=IO_FIELDS)
+
+
+def _clear_stale(run_dir: Path, cfg: Config) -> None:
+    """Remove ``run_dir`` when the run it holds cannot be a part of ``cfg``'s: other settings outside
+    ``IO_FIELDS`` and ``max_steps``, or more steps than ``cfg.max_steps``. Resuming it would continue (another
+    cosine schedule) or report (a longer run) another run's training under ``cfg``'s name."""
+    path = run_dir / "config.json"
+    if not path.is_file():
+        return
+    old = Config.from_json(path)
+    changed = sorted(old.diff(cfg, ignore=IO_FIELDS | {"max_steps"}))
+    if cfg.max_steps is not None and (old.max_steps is None or old.max_steps > cfg.max_steps):
+        changed.append("max_steps")
+    if changed:
+        print(f"{run_dir} holds a run with other settings ({', '.join(changed)}): training it afresh",
+              file=sys.stderr)
+        shutil.rmtree(run_dir)
 
 
 def run_suite(preset: str = "cpu", seeds: int = 3, scenes: Sequence[str] = ("indoor", "outdoor"),
@@ -173,6 +191,7 @@ def train_items(results: dict, json_path: Path, items: list, runs_dir: Path, pro
                 if bar is not None:
                     bar.set_postfix_str(rid)
                 t = time.perf_counter()
+                _clear_stale(runs_dir / rid, cfg)
                 res = fit(cfg, out_dir=runs_dir / rid, resume=True, progress=False)
                 m = res["metrics"]
                 rec = {**info, "config": cfg.to_dict(),

@@ -31,8 +31,8 @@ def _add(sub, name: str, help_: str) -> argparse.ArgumentParser:
 
 
 def _add_demo(sub) -> None:
-    d = _add(sub, "demo", "generate the synthetic indoor scene if missing, train the full model briefly, evaluate, "
-                          "print the error table and write figures")
+    d = _add(sub, "demo", "render the synthetic indoor scene if missing, train the full model (cpu: 50 epochs "
+                          "from the pretrained backbone, minutes), evaluate, print the error table and write figures")
     d.add_argument("--preset", choices=["cpu", "tiny"], default="cpu", help="cpu (default, minutes) or tiny (seconds)")
     d.add_argument("--epochs", type=_positive, help="override the demo's number of epochs")
     d.add_argument("--out", default="runs/demo", help="folder for the run, table.md and figures (default runs/demo)")
@@ -82,7 +82,8 @@ def _add_train(sub) -> None:
     t.add_argument("--num-workers", dest="num_workers", type=int)
     t.add_argument("--weights", dest="weights_path", help="local ImageNet backbone weights (torchvision state dict)")
     t.add_argument("--pretrained", dest="pretrained", action=argparse.BooleanOptionalAction, default=None,
-                   help="ImageNet-initialise the backbone (paper preset: on)")
+                   help="start from pretrained weights: ImageNet for a ResNet, the shipped family-pretrained "
+                        "weights for the compact CNN (on in every preset)")
     t.add_argument("--amp", choices=["auto", "bf16", "off"], help="bf16 autocast (auto: where it pays)")
     t.add_argument("--device", help="auto (CUDA, MPS, CPU), cpu, cuda, cuda:1, mps")
     t.add_argument("--out", help="run folder (default runs/<data>-<scene>-<preset>-<terms>-<metric>-<pairs>)")

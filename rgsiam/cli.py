@@ -16,12 +16,14 @@ from pathlib import Path
 from .arguments import build_parser
 from .config import PRESETS, Config
 from .train import NonFiniteLossError
+from .weights import WeightsChecksumError, WeightsUnavailableError
 
 __all__ = ["main", "build_parser", "config_from_args", "demo_config"]
 
 # Failures that are the user's to fix (bad arguments or config values, a missing dataset or checkpoint, a
 # checkpoint from another run, a diverged run): one line. Anything else is a bug and keeps its traceback.
-_EXPECTED = (FileNotFoundError, NotADirectoryError, ValueError, NonFiniteLossError)
+_EXPECTED = (FileNotFoundError, NotADirectoryError, ValueError, NonFiniteLossError, TimeoutError,
+             WeightsChecksumError, WeightsUnavailableError)
 
 
 def _fail(cmd: str, err: BaseException) -> int:
@@ -88,7 +90,7 @@ def cmd_demo(a) -> int:
     m = run["metrics"]
     splits = run["splits"]
     test = splits.test
-    ev = run["evaluation"] or E.evaluate(run["model"], test)  # None only when a finished run was resumed
+    ev = run["evaluation"] or E.evaluate(run["model"], test, nan="inf")  # None: a finished run was resumed
     train_ds = splits.train
     rows = {f"synthetic {cfg.scene}": {"G+C+R+M (ours)": (m["median_pos"], m["median_rot"]),
                                        "mean-pose baseline": E.mean_pose_baseline(train_ds, test)}}
@@ -187,6 +189,9 @@ def _checkpoint_path(a) -> Path:
     """The checkpoint ``evaluate`` reads: a file as given, or a run folder's last.pt (its best.pt with --best)."""
     path = Path(a.checkpoint)
     if path.is_dir():
+        if a.best and not (path / "best.pt").is_file() and (path / "last.pt").is_file():
+            raise FileNotFoundError(f"{path} has no best.pt: the run had no validation split (or has not validated "
+                                    "yet), so nothing was selected; evaluate its final model without --best")
         return path / ("best.pt" if a.best else "last.pt")
     if a.best:
         raise ValueError(f"--best takes a run folder (it picks its best.pt), got the file {path}")
@@ -279,6 +284,10 @@ def _settings(items) -> dict:
     return out
 
 
+# What the suite sets for each of its runs (rgsiam.suite.job_config): not an override.
+_SUITE_FIELDS = ("data", "scene", "terms", "metric", "pairs", "seed")
+
+
 def cmd_ablate(a) -> int:
     from .ablate import run_suite
 
@@ -289,7 +298,12 @@ def cmd_ablate(a) -> int:
         over["epochs"] = a.epochs
     if a.device:
         over["device"] = a.device
-    over.update(_settings(a.set or []))
+    sets = _settings(a.set or [])
+    taken = sorted(set(sets) & set(_SUITE_FIELDS))
+    if taken:
+        raise ValueError(f"--set {', '.join(taken)}: the suite sets these for each of its runs; choose them with "
+                         "--seeds, --scenes and --tables")
+    over.update(sets)
     shard = (0, 1)
     if a.shard:
         try:
@@ -315,6 +329,15 @@ def cmd_ablate(a) -> int:
     return 0
 
 
+def _how_to_continue(command: str) -> str:
+    """What continues an interrupted ``command``: train and demo take --resume, ablate resumes by itself."""
+    if command in ("train", "demo"):
+        return "the same command with --resume continues the run"
+    if command == "ablate":
+        return "the same command continues: finished runs are kept, the interrupted one resumes"
+    return "nothing was saved"
+
+
 COMMANDS = {"demo": cmd_demo, "generate": cmd_generate, "train": cmd_train, "evaluate": cmd_evaluate,
             "pretrain": cmd_pretrain, "similarity": cmd_similarity, "bench": cmd_bench, "ablate": cmd_ablate}
 
@@ -329,7 +352,7 @@ def main(argv=None) -> int:
     try:
         return int(COMMANDS[a.command](a) or 0)
     except KeyboardInterrupt:
-        print(f"\nrgsiam {a.command}: interrupted (a train/demo/ablate run continues with --resume)", file=sys.stderr)
+        print(f"\nrgsiam {a.command}: interrupted ({_how_to_continue(a.command)})", file=sys.stderr)
         return 130
     except _EXPECTED as err:
         if os.environ.get("RGSIAM_DEBUG"):  # RGSIAM_DEBUG=1 shows the full traceback

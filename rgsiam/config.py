@@ -47,7 +47,7 @@ from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 from typing import Any, Optional  # Optional, not X | None: get_type_hints must read it on Python 3.9
 
-__all__ = ["Config", "preset", "PRESETS", "RUNTIME_FIELDS", "BACKBONES", "METRICS", "TERMS", "parse_terms",
+__all__ = ["Config", "preset", "PRESETS", "RUNTIME_FIELDS", "IO_FIELDS", "BACKBONES", "METRICS", "TERMS", "parse_terms",
            "atomic_write_text"]
 
 DATA = ("synthetic", "7scenes", "cambridge")
@@ -68,6 +68,10 @@ RUNTIME_FIELDS = frozenset({
     "epochs", "max_steps", "eval_every", "log_every", "num_workers", "cache", "device", "amp", "channels_last",
     "root", "weights_path", "pretrained",
 })
+
+# Fields that change where a run reads and writes, how often it logs and how it loads, never what it trains:
+# a recorded run whose settings differ only in these is the same run (``rgsiam.ablate`` reuses it).
+IO_FIELDS = frozenset({"log_every", "num_workers", "cache", "device", "root"})
 
 
 def parse_terms(terms: str) -> tuple[str, ...]:

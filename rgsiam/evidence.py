@@ -130,7 +130,7 @@ def run_evidence(result: dict, splits) -> dict:
     from . import evaluate as E
 
     cfg, model = result["config"], result["model"]
-    ev = result.get("evaluation") or E.evaluate(model, splits.test, batch_size=max(64, cfg.batch_size))
+    ev = result.get("evaluation") or E.evaluate(model, splits.test, batch_size=max(64, cfg.batch_size), nan="inf")
     key = (cfg.data, cfg.root, cfg.scene, cfg.scene_size, repr(sorted(cfg.scene_params.items())),
            splits.val_sequences)
     mask = lookalike_mask(cfg.scene, splits.train_eval, splits.test, key=key)

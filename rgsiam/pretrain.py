@@ -22,7 +22,10 @@ rooms and streets weigh alike; orientation as a unit quaternion, sign-invariant)
 Deterministic: the crops, batches and initial weights come from ``seed`` alone; on one thread the weights are
 bit-identical between runs (tests/test_pretrain.py).
 
-CLI: ``python -m rgsiam pretrain [--out PATH] [--threads N] [--steps N] ...`` (:func:`main`).
+CLI: ``python -m rgsiam pretrain [--out PATH] [--force] [--threads N] [--steps N] ...`` (:func:`main`). It writes
+to ``runs/pretrain/`` by default and never overwrites a file without ``--force``: the shipped weights
+(``rgsiam/weights/compact_pretrained.pt``, which every cpu/tiny run starts from) change only when asked to, with
+``--out rgsiam/weights/compact_pretrained.pt --force`` and the recipe recorded in the JSON beside them.
 """
 
 from __future__ import annotations
@@ -30,6 +33,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import sys
 import time
 from pathlib import Path
@@ -37,13 +41,15 @@ from pathlib import Path
 import torch
 from torch import Tensor, nn
 
+from .config import atomic_write_text
 from .features import crop_images, resized_bank
 from .geometry import qconj, qhemisphere, qmul, qnormalize, qrotate, quat_distance
 from .model import CompactCNN
 
-__all__ = ["pretrain", "main", "FamilyBank", "save_weights", "DEFAULT_OUT"]
+__all__ = ["pretrain", "main", "FamilyBank", "save_weights", "DEFAULT_OUT", "SHIPPED_OUT"]
 
-DEFAULT_OUT = Path(__file__).resolve().parent / "weights" / "compact_pretrained.pt"
+DEFAULT_OUT = Path("runs") / "pretrain" / "compact_pretrained.pt"  # relative to the working directory
+SHIPPED_OUT = Path(__file__).resolve().parent / "weights" / "compact_pretrained.pt"
 OBJECTIVES = ("pose", "relative")
 
 
@@ -195,19 +201,24 @@ def save_weights(result: dict, path, recipe: str) -> Path:
 
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    torch.save(result["state_dict"], path)
+    part = path.with_name(path.name + ".part")  # then one rename: a cut write never leaves a broken file
+    torch.save(result["state_dict"], part)
+    os.replace(part, path)
     n = min(50, len(result["losses"]))
     meta = dict(sha256=sha256_of(path), recipe=recipe, backbone="compact", objective=result["objective"],
                 steps=result["steps"], batch_size=result["batch_size"], lr=result["lr"], seed=result["seed"],
                 members=result["members"], final_loss=round(sum(result["losses"][-n:]) / n, 4),
                 torch=torch.__version__, threads=torch.get_num_threads(), seconds=round(result["seconds"], 1))
-    path.with_suffix(".json").write_text(json.dumps(meta, indent=1) + "\n")
+    atomic_write_text(path.with_suffix(".json"), json.dumps(meta, indent=1) + "\n")
     return path
 
 
 def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
     p = parser or argparse.ArgumentParser(prog="python -m rgsiam pretrain", description=__doc__.splitlines()[0])
-    p.add_argument("--out", default=str(DEFAULT_OUT), help="weights file (a .json with its checksum goes beside it)")
+    p.add_argument("--out", default=str(DEFAULT_OUT),
+                   help=f"weights file (default {DEFAULT_OUT}; a .json with its checksum goes beside it)")
+    p.add_argument("--force", action="store_true",
+                   help=f"overwrite an existing --out (needed to replace the shipped {SHIPPED_OUT.name})")
     p.add_argument("--threads", type=int, default=None, help="torch threads (1 gives bit-identical weights)")
     p.add_argument("--steps", type=int, default=1500)
     p.add_argument("--batch-size", type=int, default=64)
@@ -231,6 +242,10 @@ def run(args: argparse.Namespace, argv=None) -> Path:
     """Run the pretraining an argparse ``Namespace`` of :func:`build_parser` describes (for the CLI)."""
     from .data.family import family
 
+    out = Path(args.out)
+    if out.exists() and not args.force:  # before the pretraining, not after it
+        shipped = " (the shipped weights every cpu/tiny run starts from)" if out.resolve() == SHIPPED_OUT else ""
+        raise ValueError(f"{out} exists{shipped}: pass --force to overwrite it, or another --out")
     if args.threads is not None:
         torch.set_num_threads(args.threads)
     res = pretrain(family(args.indoor, args.outdoor), steps=args.steps, batch_size=args.batch_size, lr=args.lr,
@@ -239,7 +254,7 @@ def run(args: argparse.Namespace, argv=None) -> Path:
     if argv[:1] == ["pretrain"]:  # called from `python -m rgsiam pretrain ...`
         argv = argv[1:]
     recipe = "python -m rgsiam pretrain " + " ".join(a for a in argv)
-    out = save_weights(res, args.out, recipe.strip())
+    out = save_weights(res, out, recipe.strip())
     print(f"wrote {out} ({res['seconds']:.0f} s, final loss {sum(res['losses'][-50:]) / min(50, len(res['losses'])):.3f})")
     return out
 

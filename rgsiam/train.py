@@ -66,7 +66,8 @@ def fit(cfg: Config, out_dir=None, resume: bool = False, progress: bool = True) 
     Args:
         cfg: a :class:`rgsiam.config.Config` (e.g. ``Config.preset("tiny")``).
         out_dir: folder for config.json, history.json, metrics.json, last.pt, best.pt. ``None``: keep
-            everything in memory (notebooks), write nothing.
+            everything in memory (notebooks), write nothing. A fresh start removes the best.pt and metrics.json
+            an earlier run left there, so that the folder never shows another run's selection or result.
         resume: continue from ``out_dir/last.pt`` if it exists (otherwise start fresh). The checkpoint's
             configuration must match ``cfg`` outside RUNTIME_FIELDS, else :class:`CheckpointError`.
         progress: show a tqdm.auto bar with the loss and its parts.
@@ -108,9 +109,14 @@ def _build(run: Run, resume: bool) -> None:
     if resume and run.last_path.is_file():  # refuse a mismatching checkpoint before building anything
         ckpt = read_checkpoint(run.last_path)
         check_compatible(Config.from_dict(ckpt["config"]), cfg, run.last_path)
+    elif run.main and run.out is not None:  # a fresh start: nothing in the folder may speak for this run
+        for name in ("best.pt", "metrics.json"):
+            (run.out / name).unlink(missing_ok=True)
     seed_everything(cfg.seed)
     run.splits = build_splits(cfg)
-    run.model, run.loss_fn = build_model(cfg), build_loss(cfg)
+    # resuming loads the weights: building them from ImageNet would download what is then overwritten
+    run.model = build_model(cfg if ckpt is None else cfg.replace(pretrained=False, weights_path=None))
+    run.loss_fn = build_loss(cfg)
     from .data import PairDataset
 
     run.pairs = PairDataset(run.splits.train, strategy=cfg.pairs, seed=cfg.seed,

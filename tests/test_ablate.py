@@ -151,3 +151,38 @@ def test_similarity_figure_has_ours_and_the_papers_averages(tmp_path):
                                                   for r in rows}}
     md = ablate.write_report(res, tmp_path, tables=["similarity"], seeds=1).read_text()
     assert "![Paired-image similarity](ablation_similarity.png)" in md and (tmp_path / "ablation_similarity.png").is_file()
+
+
+def test_a_record_is_reused_only_for_the_same_training():
+    """Reuse ignores where a run reads and writes and how it logs, never its initialisation, precision, length."""
+    cfg = suite.job_config("tiny", "indoor", FULL, 0, overrides={"max_steps": 1})
+    rec = {"config": cfg.to_dict()}
+    assert ablate._is_recorded(rec, cfg.replace(device="cpu", log_every=7, num_workers=0, root="elsewhere"))
+    for change in ({"pretrained": not cfg.pretrained}, {"amp": "off" if cfg.amp != "off" else "auto"},
+                   {"epochs": cfg.epochs + 1}, {"max_steps": 2}, {"lr": cfg.lr * 2}):
+        assert not ablate._is_recorded(rec, cfg.replace(**change)), change
+    assert not ablate._is_recorded(None, cfg)
+
+
+def test_a_run_folder_of_other_settings_is_trained_afresh(tmp_path, capsys):
+    """A finished 3-step run in the job's folder must not be reported as the 2-step job it is asked for; a
+    longer budget continues the folder's run instead."""
+    from rgsiam.train import fit
+
+    cfg = suite.job_config("tiny", "indoor", Run("G"), 0, overrides={"max_steps": 3, "eval_every": 0})
+    rid, path = "indoor/G-next/seed0", tmp_path / "ablation.json"
+    res = ablate.load_results(path)
+
+    def train(c):
+        ablate.train_items(res, path, [(rid, {"seed": 0}, c)], tmp_path / "runs", False, "test")
+        return res["runs"][rid]
+
+    train(cfg)
+    short = train(cfg.replace(max_steps=2))
+    assert "training it afresh" in capsys.readouterr().err
+    fresh = fit(cfg.replace(max_steps=2), progress=False)["metrics"]
+    assert short["steps"] == 2 and short["median_pos"] == fresh["median_pos"]
+    longer = train(cfg.replace(max_steps=4))  # the 2-step run is the beginning of the 4-step one: resumed
+    assert "afresh" not in capsys.readouterr().err
+    assert longer["steps"] == 4
+    assert longer["median_pos"] == fit(cfg.replace(max_steps=4), progress=False)["metrics"]["median_pos"]

@@ -388,3 +388,60 @@ def test_the_cli_renders_with_every_core_and_restores_the_library_default(tmp_pa
     monkeypatch.setattr(synthetic.SyntheticScene, "write", spy)
     assert main(["generate", "--scene", "indoor", "--size", "tiny", "--root", str(tmp_path)]) == 0
     assert seen == ["auto"] and synthetic.RENDER_PROCESSES == 1
+
+
+def test_ablate_refuses_to_override_what_the_suite_sets(capsys):
+    code = main(["ablate", "--preset", "tiny", "--set", "seed=1", "--out", "unused", "--no-progress"])
+    err = capsys.readouterr().err
+    assert code == 2 and "--set seed" in err and "--seeds" in err and "Traceback" not in err
+
+
+def test_evaluate_best_on_a_run_without_validation_says_why(tmp_path, capsys):
+    from rgsiam import train
+
+    train.fit(Config.preset("tiny", max_steps=1, eval_every=0, val_sequences=()), out_dir=tmp_path / "run",
+              progress=False)
+    code = main(["evaluate", "--checkpoint", str(tmp_path / "run"), "--best", "--no-progress"])
+    err = capsys.readouterr().err
+    assert code == 2 and "has no best.pt" in err and "no validation split" in err
+
+
+@pytest.mark.parametrize("command, hint", [("train", "--resume"), ("ablate", "finished runs are kept")])
+def test_ctrl_c_says_how_each_command_continues(monkeypatch, capsys, command, hint):
+    from rgsiam import cli
+
+    def interrupted(a):
+        raise KeyboardInterrupt
+
+    monkeypatch.setitem(cli.COMMANDS, command, interrupted)
+    assert main([command, "--preset", "tiny"]) == 130
+    err = capsys.readouterr().err
+    assert hint in err and ("--resume" in err) == (command == "train")
+
+
+@pytest.mark.parametrize("error", ["WeightsUnavailableError", "WeightsChecksumError"])
+def test_weights_errors_are_one_line(monkeypatch, capsys, error):
+    from rgsiam import cli, weights
+
+    def failing(a):
+        raise getattr(weights, error)("could not obtain the weights: see the README")
+
+    monkeypatch.setitem(cli.COMMANDS, "train", failing)
+    assert main(["train", "--preset", "tiny"]) == 2
+    err = capsys.readouterr().err
+    assert err.strip() == "rgsiam train: error: could not obtain the weights: see the README"
+
+
+def test_pretrain_never_overwrites_weights_unasked(tmp_path, monkeypatch, capsys):
+    """An existing --out (above all the shipped weights, the default of no run) is refused before any
+    pretraining, with the flag that would overwrite it."""
+    import rgsiam.pretrain as P
+
+    monkeypatch.setattr(P, "pretrain", lambda *a, **k: pytest.fail("pretrained before refusing"))
+    assert P.DEFAULT_OUT != P.SHIPPED_OUT and not P.DEFAULT_OUT.is_absolute()
+    assert main(["pretrain", "--out", str(P.SHIPPED_OUT), "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert "shipped weights" in err and "--force" in err
+    (tmp_path / "w.pt").write_text("an earlier file")
+    assert main(["pretrain", "--out", str(tmp_path / "w.pt"), "--no-progress"]) == 2
+    assert "--force" in capsys.readouterr().err and (tmp_path / "w.pt").read_text() == "an earlier file"

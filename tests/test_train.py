@@ -3,6 +3,7 @@
 Every run uses the tiny preset cut to a few optimiser steps, so the whole file takes seconds on 2 cores.
 """
 
+import json
 import math
 import os
 import socket
@@ -369,3 +370,33 @@ def test_ctrl_c_during_validation_then_resume_validates_that_epoch(tmp_path, mon
         assert torch.equal(v, w), k
     for (k, v), w in zip(full["model"].state_dict().items(), resumed["model"].state_dict().values()):
         assert torch.equal(v, w), k
+
+
+def test_a_fresh_start_clears_an_earlier_runs_selection_and_result(tmp_path):
+    """A run without validation selects nothing: a best.pt or metrics.json left in its folder by an earlier run
+    must not survive its fresh start (the folder would show another run's selection)."""
+    for name in ("best.pt", "metrics.json"):
+        (tmp_path / name).write_text("an earlier run's")
+    train.fit(tiny(max_steps=1, eval_every=0, val_sequences=()), out_dir=tmp_path, progress=False)
+    assert not (tmp_path / "best.pt").exists()
+    assert json.loads((tmp_path / "metrics.json").read_text())["steps"] == 1
+
+
+def test_resuming_does_not_build_pretrained_weights_it_overwrites(tmp_path, monkeypatch):
+    """Only a fresh start builds the pretrained initialisation (for a ResNet, an ImageNet download); a resumed
+    run takes every weight from last.pt."""
+    built = []
+    real = train.build_model
+
+    def recording(cfg):
+        built.append(cfg.pretrained)
+        return real(cfg)
+
+    monkeypatch.setattr(train, "build_model", recording)
+    cfg = tiny(max_steps=2, eval_every=0)
+    assert cfg.pretrained
+    first = train.fit(cfg, out_dir=tmp_path, progress=False)
+    longer = train.fit(cfg.replace(max_steps=3), out_dir=tmp_path, resume=True, progress=False)
+    assert built == [True, False] and longer["metrics"]["steps"] == 3
+    plain = train.fit(cfg.replace(max_steps=3), progress=False)
+    assert longer["metrics"]["median_pos"] == plain["metrics"]["median_pos"] != first["metrics"]["median_pos"]

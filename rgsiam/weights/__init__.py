@@ -13,7 +13,7 @@ from pathlib import Path
 
 import torch
 
-__all__ = ["SHIPPED", "shipped_path", "load_shipped", "sha256_of", "WeightsChecksumError"]
+__all__ = ["SHIPPED", "shipped_path", "load_shipped", "sha256_of", "WeightsChecksumError", "WeightsUnavailableError"]
 
 HERE = Path(__file__).resolve().parent
 SHIPPED = {"compact": "compact_pretrained.pt"}  # backbone name -> file in this folder
@@ -21,6 +21,11 @@ SHIPPED = {"compact": "compact_pretrained.pt"}  # backbone name -> file in this 
 
 class WeightsChecksumError(RuntimeError):
     """The weights file does not match the checksum recorded beside it (corrupt, truncated or replaced)."""
+
+
+class WeightsUnavailableError(RuntimeError):
+    """Pretrained weights that would have to be downloaded could not be obtained (offline); the message says
+    where to get the file and how to pass it."""
 
 
 def sha256_of(path) -> str:
@@ -38,7 +43,8 @@ def shipped_path(backbone: str = "compact") -> Path:
     path = HERE / SHIPPED[backbone]
     if not path.is_file():
         raise FileNotFoundError(f"shipped weights {path} are missing; recreate them with "
-                                "`python -m rgsiam pretrain` (see rgsiam/pretrain.py)")
+                                "`python -m rgsiam pretrain --threads 1 --steps 1500 --out rgsiam/weights/compact_pretrained.pt` "
+                                "(the recipe in compact_pretrained.json; see rgsiam/pretrain.py)")
     return path
 
 
