@@ -13,8 +13,10 @@ Equation labels refer to the paper's LaTeX source. Conventions (docs/design.md):
 * Every per-sample L2 norm loss is averaged over the batch. The metric distance loss (eq.
   ``e:metric_distance_loss``) and the Siamese loss (eq. ``siamese``) keep the paper's ``1/(2N)`` sum; the
   triplet loss (eq. ``triplet``) is the paper's plain sum over the batch.
-* Norms use ``torch.linalg.vector_norm``, whose gradient at a zero vector is 0 (finite), so a prediction that is
-  exactly right, or a zero quaternion, gives finite losses and gradients.
+* Norms use ``torch.linalg.vector_norm``, whose gradient at a zero vector is 0 (its subgradient), so a
+  prediction that is exactly right gives finite losses and gradients. A zero predicted quaternion gives finite
+  losses too, but :func:`rgsiam.geometry.qnormalize` divides it by ``eps = 1e-8`` there, so its gradient is
+  finite yet of order ``1/eps`` (``-1e8`` times the label, over the batch size, for ``L_Gq``).
 """
 
 from __future__ import annotations
@@ -74,6 +76,8 @@ def global_loss(x_pred: Tensor, q_pred: Tensor, x: Tensor, q: Tensor) -> tuple[T
     _check_pose(x_pred, q_pred, "x_pred", "q_pred")
     _check_pose(x, q, "x", "q")
     _check_same(x_pred, x, "x_pred", "x")
+    # eq. global_pos_loss: L_Gx = mean ||x - x_pred||;
+    # eq. global_ort_loss: L_Gq = mean ||q - q_pred / ||q_pred|| ||
     return _l2(x, x_pred).mean(), _l2(q, qnormalize(q_pred)).mean()
 
 
@@ -92,6 +96,16 @@ class LearnedWeighting(nn.Module):
         self.s_q = nn.Parameter(torch.tensor(float(s_q)))
 
     def forward(self, L_x: Tensor, L_q: Tensor) -> Tensor:
+        """The weighted sum of eq. ``final_Globalloss``.
+
+        Args:
+            L_x, L_q: position and orientation losses, scalar (0-dim) tensors (any shape broadcasting against
+                the scalar ``s_x``, ``s_q``).
+
+        Returns:
+            ``L_x exp(-s_x) + s_x + L_q exp(-s_q) + s_q``, a tensor of the inputs' (broadcast) shape.
+        """
+        # eq. final_Globalloss: L = L_x exp(-s_x) + s_x + L_q exp(-s_q) + s_q
         return L_x * torch.exp(-self.s_x) + self.s_x + L_q * torch.exp(-self.s_q) + self.s_q
 
     def extra_repr(self) -> str:
@@ -131,8 +145,13 @@ def relative_pose_loss(x_pred: Tensor, q_pred: Tensor, x_ref_pred: Tensor, q_ref
     _check_pose(x_pred, q_pred, "x_pred", "q_pred")
     _check_pose(x_ref_pred, q_ref_pred, "x_ref_pred", "q_ref_pred")
     _check_pose(x_rel, q_rel, "x_rel", "q_rel")
+    _check_same(x_pred, x_ref_pred, "x_pred", "x_ref_pred")  # no silent broadcasting of one reference
+    _check_same(q_pred, q_ref_pred, "q_pred", "q_ref_pred")
+    # eq. e:rel_pos: x_rel_hat = x_pred - x_ref_pred; eq. e:rel_ort: q_rel_hat = conj(q_ref_pred) * q_pred
     x_rel_hat, q_rel_hat = relative_pose(x_pred, qnormalize(q_pred), x_ref_pred, qnormalize(q_ref_pred))
     _check_same(x_rel_hat, x_rel, "x_pred", "x_rel")
+    # eq. loss:relativeConstancy_pos: L_Cx = mean ||x_rel_hat - x_rel||;
+    # eq. loss:relativeConstancy_ort (sign-invariant): L_Cq = mean min(||q_rel_hat -+ q_rel||)
     return _l2(x_rel_hat, x_rel).mean(), quat_distance(q_rel_hat, q_rel).mean()
 
 
@@ -159,6 +178,8 @@ def relative_regression_loss(x_rel_pred: Tensor, q_rel_pred: Tensor, x_rel: Tens
     _check_pose(x_rel_pred, q_rel_pred, "x_rel_pred", "q_rel_pred")
     _check_pose(x_rel, q_rel, "x_rel", "q_rel")
     _check_same(x_rel_pred, x_rel, "x_rel_pred", "x_rel")
+    # eq. direc_rel_pos_loss: L_Rx = mean ||x_rel - x_rel_pred||;
+    # eq. direc_rel_ort_loss (sign-invariant): L_Rq = mean min(||q_rel -+ q_rel_pred / ||q_rel_pred|| ||)
     return _l2(x_rel, x_rel_pred).mean(), quat_distance(q_rel, qnormalize(q_rel_pred)).mean()
 
 
@@ -177,9 +198,14 @@ def metric_distance_loss(f: Tensor, f_ref: Tensor, x: Tensor, q: Tensor, x_ref: 
     margin near 20 with alpha = 10) instead of near 0. Where both labels are on the same side
     (``<q, q_ref> >= 0``) the two formulas agree.
 
+    When ``f == f_ref`` exactly (and the margin is positive) the hinge is active, yet the gradient with respect
+    to ``f`` is 0: it is the norm's subgradient at a zero vector, so such a pair is not pushed apart.
+
     Args:
         f, f_ref: ``(B, D)`` backbone features of the current and reference images.
         x, x_ref: ``(B, 3)`` ground-truth camera centres; q, q_ref: ``(B, 4)`` ground-truth unit quaternions.
+            Exactly these 2-D shapes (``ValueError`` otherwise): ``(B, 1, 3)`` poses would broadcast the
+            ``(B, 1)`` margin against the ``(B,)`` feature distances into a ``(B, B)`` hinge.
         alpha: weight of ``d_q`` in the margin (10 in the paper).
 
     Returns:
@@ -188,13 +214,16 @@ def metric_distance_loss(f: Tensor, f_ref: Tensor, x: Tensor, q: Tensor, x_ref: 
     _check_features(f, f_ref, "f", "f_ref")
     _check_pose(x, q, "x", "q")
     _check_pose(x_ref, q_ref, "x_ref", "q_ref")
+    for t, n, name in ((x, 3, "x"), (q, 4, "q"), (x_ref, 3, "x_ref"), (q_ref, 4, "q_ref")):
+        if t.dim() != 2:
+            raise ValueError(f"{name} must have shape (B, {n}), got {tuple(t.shape)}")
     if x.shape[0] != f.shape[0]:
         raise ValueError(f"features {tuple(f.shape)} and poses {tuple(x.shape)} have different batch sizes")
     _check_same(x, x_ref, "x", "x_ref")  # with the two _check_pose calls, q and q_ref then match too
     d_q = quat_distance(q, q_ref)  # sign-invariant: q and -q are one rotation
-    margin = _l2(x, x_ref) + alpha * d_q
-    hinge = torch.clamp(margin - _l2(f, f_ref), min=0)
-    return hinge.pow(2).sum() / (2 * f.shape[0])
+    margin = _l2(x, x_ref) + alpha * d_q  # eq. e:metric_distance_loss: margin = d_x + alpha d_q
+    hinge = torch.clamp(margin - _l2(f, f_ref), min=0)  # max(d_x + alpha d_q - ||f - f_ref||, 0)
+    return hinge.pow(2).sum() / (2 * f.shape[0])  # L_MD = 1/(2N) sum_n hinge^2
 
 
 def contrastive_loss(f: Tensor, f_ref: Tensor, margin: float = 1e-3, y: Tensor | float = 1.0) -> Tensor:
@@ -204,13 +233,20 @@ def contrastive_loss(f: Tensor, f_ref: Tensor, margin: float = 1e-3, y: Tensor |
     (the two images of a pair are never from the same place), so only the hinge acts, with a *fixed* margin
     ``m`` (0.001 in the paper) instead of MDLoss's pose-dependent one.
 
-    Args: ``f, f_ref``: ``(B, D)``; ``y``: scalar or ``(B,)`` in {0, 1}.
+    Args:
+        f, f_ref: ``(B, D)`` features of the two images of each pair.
+        margin: the fixed margin ``m``.
+        y: scalar or ``(B,)`` in {0, 1}: 1 for a pair of different places.
+
+    Returns:
+        A scalar tensor.
     """
     _check_features(f, f_ref, "f", "f_ref")
     d = _l2(f, f_ref)
     y = torch.as_tensor(y, dtype=d.dtype, device=d.device).expand_as(d)
+    # eq. siamese: (1 - y) d^2 + y max(m - d, 0)^2 per pair
     per = (1 - y) * d.pow(2) + y * torch.clamp(margin - d, min=0).pow(2)
-    return per.sum() / (2 * f.shape[0])
+    return per.sum() / (2 * f.shape[0])  # eq. siamese: 1/(2N) sum_n
 
 
 def triplet_loss(f_a: Tensor, f_p: Tensor, f_n: Tensor, margin: float = 1e-3) -> Tensor:
@@ -220,12 +256,18 @@ def triplet_loss(f_a: Tensor, f_p: Tensor, f_n: Tensor, margin: float = 1e-3) ->
     paper's choice). Squared distances and a plain sum over the batch, exactly as written; this differs from
     ``torch.nn.TripletMarginLoss`` (unsquared distances, mean), which agrees only up to those two changes.
 
-    Args: ``f_a, f_p, f_n``: ``(B, D)``.
+    Args:
+        f_a, f_p, f_n: ``(B, D)`` features of the anchor, positive and negative images.
+        margin: the margin ``m``.
+
+    Returns:
+        A scalar tensor.
     """
     _check_features(f_a, f_p, "f_a", "f_p")
     _check_features(f_a, f_n, "f_a", "f_n")
     pos = (f_a - f_p).pow(2).sum(-1)
     neg = (f_a - f_n).pow(2).sum(-1)
+    # eq. triplet: sum_n [ ||f_a - f_p||^2 - ||f_a - f_n||^2 + m ]_+
     return torch.clamp(pos - neg + margin, min=0).sum()
 
 
@@ -290,6 +332,19 @@ class RGSiamLoss(nn.Module):
         return f"terms={'+'.join(self.terms)}, metric={self.metric}, alpha={self.alpha}, margin={self.margin}"
 
     def forward(self, out: Any, batch: Mapping[str, Tensor]) -> tuple[Tensor, dict[str, Tensor]]:
+        """The comprehensive loss of one batch, eq. ``final_loss``.
+
+        Args:
+            out: a ``PairOut`` whose ``cur``/``ref`` (and ``neg`` for the triplet metric) are ``PoseOut`` with
+                ``x`` ``(B, 3)``, ``q`` ``(B, 4)`` and ``feat`` ``(B, D)``, and ``x_rel`` ``(B, 3)``, ``q_rel``
+                ``(B, 4)`` from the RPRU; or, for ``terms="G"`` only, one ``PoseOut``.
+            batch: ``x`` ``(B, 3)``, ``q`` ``(B, 4)``; for pairs also ``x_ref``, ``x_rel`` ``(B, 3)`` and
+                ``q_ref``, ``q_rel`` ``(B, 4)``.
+
+        Returns:
+            ``(total, parts)``: ``total`` a scalar tensor (with gradient); ``parts`` each component, ``L_x``,
+            ``L_q``, ``s_x``, ``s_q`` and ``total`` as detached 0-dim tensors.
+        """
         single = not hasattr(out, "cur")
         if single and self.needs_pairs:
             raise ValueError(f"terms {'+'.join(self.terms)} need a pair output (model(img, img_ref))")

@@ -350,3 +350,31 @@ def test_bad_metric_and_shapes():
     with pytest.raises(ValueError, match="q_ref"):
         L.metric_distance_loss(torch.zeros(2, 4), torch.zeros(2, 4), torch.zeros(2, 3), torch.zeros(2, 4),
                                torch.zeros(2, 3), torch.zeros(1, 4))
+
+
+def test_metric_distance_loss_rejects_poses_that_are_not_2d():
+    # (B, 1, 3) / (B, 1, 4) poses used to pass: the margin became (B, 1) and the hinge (B, B), a different loss
+    B = 3
+    f, f_ref = torch.randn(B, 5), torch.randn(B, 5)
+    x, x_ref = torch.randn(B, 3), torch.randn(B, 3)
+    q = qhemisphere(qnormalize(torch.randn(B, 4)))
+    q_ref = qhemisphere(qnormalize(torch.randn(B, 4)))
+    good = (x, q, x_ref, q_ref)
+    for k, name in ((0, "x"), (2, "x_ref")):  # a (B, 1, 3) position with its (B, 1, 4) quaternion
+        with pytest.raises(ValueError, match=rf"{name} must have shape \(B, 3\)"):
+            L.metric_distance_loss(f, f_ref, *(t[:, None] if j in (k, k + 1) else t for j, t in enumerate(good)))
+    with pytest.raises(ValueError, match=r"must have shape \(B, 3\)"):
+        L.metric_distance_loss(f, f_ref, *(t[:, None] for t in good))
+    # the 2-D call is the per-pair sum of the equation, pair by pair
+    per = [L.metric_distance_loss(f[i:i + 1], f_ref[i:i + 1], x[i:i + 1], q[i:i + 1], x_ref[i:i + 1], q_ref[i:i + 1])
+           for i in range(B)]
+    assert L.metric_distance_loss(f, f_ref, *good).item() == pytest.approx(sum(p.item() for p in per) / B, rel=1e-6)
+
+
+def test_relative_pose_loss_checks_the_two_predicted_poses_against_each_other():
+    x, q = torch.randn(4, 3), torch.randn(4, 4)
+    x_rel, q_rel = torch.randn(4, 3), qhemisphere(qnormalize(torch.randn(4, 4)))
+    with pytest.raises(ValueError, match="x_pred and x_ref_pred must have the same shape"):
+        L.relative_pose_loss(x, q, x[:1], q[:1], x_rel, q_rel)  # one reference would broadcast over the batch
+    with pytest.raises(ValueError, match="x_pred and x_ref_pred"):
+        L.relative_pose_loss(x[:1], q[:1], x, q, x_rel[:1], q_rel[:1])
