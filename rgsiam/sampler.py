@@ -18,7 +18,9 @@ class EpochSampler(torch.utils.data.Sampler):
     """Shuffled indices of one epoch for one rank, without the first ``skip`` (those a resumed run has seen).
 
     As ``DistributedSampler``: the permutation of ``range(n)`` is seeded by ``(seed, epoch)``, padded with its
-    own first indices to a multiple of ``world``, and rank ``r`` takes every ``world``-th index from ``r``.
+    own first indices to a multiple of ``world`` (repeated as often as needed when ``n < world / 2``, so every
+    rank gets ``ceil(n / world)`` indices and no rank of a DDP run waits for another's extra step), and rank
+    ``r`` takes every ``world``-th index from ``r``.
     """
 
     def __init__(self, n: int, seed: int, epoch: int, rank: int = 0, world: int = 1, skip: int = 0):
@@ -26,8 +28,9 @@ class EpochSampler(torch.utils.data.Sampler):
 
     def _indices(self) -> list:
         idx = torch.randperm(self.n, generator=epoch_generator(self.seed, self.epoch)).tolist()
-        per_rank = math.ceil(self.n / self.world)
-        idx += idx[: per_rank * self.world - self.n]
+        pad = math.ceil(self.n / self.world) * self.world - self.n
+        if idx:  # the permutation repeated, then cut: its own first `pad` indices when pad <= n
+            idx += (idx * math.ceil(pad / len(idx)))[:pad]
         return idx[self.rank::self.world][self.skip:]
 
     def __iter__(self):
