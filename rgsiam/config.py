@@ -15,23 +15,22 @@ Presets
            0.2, "next" reference images and all four loss terms, at a constant lr (the Setup names no schedule).
            The paper trains "until converged"; 300 epochs is our cap, not the paper's number.
 ``cpu``    the same losses, optimiser, betas, weight decay, s_x/s_q, alpha, dropout and pairs on the synthetic
-           "cpu" scene with the compact CNN at 64x64 (crops of 72), started from the shipped family-pretrained
+           "cpu" scene with the compact CNN on 64x64 crops of images resized to 72, started from the shipped family-pretrained
            backbone (``rgsiam.pretrain``, the course's stand-in for ImageNet), lr 1e-3 decayed to 0 by a cosine
            over 30 epochs, validated on training sequence 5 every 5 epochs.
-``tiny``   the same again on the "tiny" scene at 32x32 (crops of 36), cosine from lr 1e-3 over 4 epochs,
+``tiny``   the same again on the "tiny" scene, 32x32 crops of images resized to 36, cosine from lr 1e-3 over 4 epochs,
            validated on training sequence 2: the notebooks and tests call it, so ``fit`` takes seconds. It shows
            the mechanics, not accuracy.
 
 Every preset holds out the dataset's default validation sequence (``val_sequences=None``,
 :func:`rgsiam.data.default_validation`): ``best.pt`` and every choice of setting are made on it, the test split
 is evaluated once, at the end. The cpu/tiny networks start from the shipped family-pretrained compact backbone
-(``pretrained=True``): the protocol's stage A (``results/protocol.md``, ``results/ablation.md``, "Settings
-chosen on validation") chose it over random weights for G on the validation split of both synthetic scenes.
-The cpu run's validation error is flat from about epoch 15 to 30 under the cosine schedule, which ends at lr 0
-so the final model does not move between its last evaluations (``benchmarks/regime_sweep.md``). lr 1e-3 is
-stage A's choice outdoors; indoors it chose 2e-3, which the demo uses (``rgsiam.cli.demo_config``). The earlier
-sweep behind lr 1e-3 (the paper's 1e-5 fine-tunes an ImageNet ResNet50 and barely moves a compact network) is
-``benchmarks/lr_sweep.md``.
+(``pretrained=True``), which the protocol's stage A chose over random weights on validation (the choices and
+their numbers: ``results/protocol.md``, ``results/ablation.md``). The cosine schedule ends at lr 0, so the
+final model does not move between its last evaluations (the curves: ``benchmarks/regime_sweep.md``). lr 1e-3
+is stage A's choice outdoors; indoors it chose 2e-3, which the demo uses (``rgsiam.cli.demo_config``). Why not
+the paper's 1e-5: it fine-tunes an ImageNet ResNet50 and barely moves a compact network
+(``benchmarks/lr_sweep.md``).
 """
 
 from __future__ import annotations
@@ -241,7 +240,8 @@ class Config:
         if not 0 <= self.dropout < 1:
             raise ValueError(f"dropout must be in [0, 1); got {self.dropout}")
         if self.eval_every < 0 or self.log_every < 1 or self.num_workers < 0:
-            raise ValueError("eval_every and num_workers must be >= 0, log_every >= 1")
+            raise ValueError(f"eval_every and num_workers must be >= 0, log_every >= 1; got eval_every="
+                             f"{self.eval_every}, num_workers={self.num_workers}, log_every={self.log_every}")
         if not 0 <= self.freeze_blocks <= COMPACT_BLOCKS:
             raise ValueError(f"freeze_blocks must be in 0..{COMPACT_BLOCKS}; got {self.freeze_blocks}")
         if self.pool < 1 or (self.pool > 1 and self.backbone != "compact"):

@@ -138,8 +138,8 @@ def run_protocol(preset: str = "cpu", scenes: Sequence[str] = ("indoor", "outdoo
 
     ``overrides`` go to every run (tests: ``{"max_steps": 2}``); ``shard=(i, n)`` as in
     :func:`rgsiam.ablate.run_suite`. ``scene_checks=False`` leaves out the mean-pose baseline, the aliased pair
-    and the similarity rows (GIST over every training frame: on the tiny scene slower than the tiny runs
-    themselves; notebook 09's live run reads them from the committed results instead)."""
+    and the similarity rows (GIST over every training frame, which on the tiny scene outweighs the tiny runs;
+    notebook 09's live run reads them from the committed results instead)."""
     from .ablate import _meta, _save, _scene_checks, load_results, train_items, write_report
 
     out, runs_dir = Path(out), Path(runs_dir) / preset
