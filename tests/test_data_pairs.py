@@ -81,10 +81,38 @@ def test_random_pairs_are_a_derangement_redrawn_per_epoch():
         PairDataset(base, "nearest")
 
 
+def _expected_negative(base, i, r):
+    """The negative of current frame ``i`` with reference ``r`` by the rule of ``negative_references``: of the
+    frames in ``r``'s sequence other than ``r`` and ``i``, the nearest to ``r`` in frame order, the later one
+    first at equal distance; ``r`` itself when there is none. Returns (index, which case applied)."""
+    g = sorted((j for j in range(len(base)) if base.seq[j] == base.seq[r]), key=lambda j: base.frame[j])
+    k = g.index(r)
+    cands = sorted((m for m in range(len(g)) if m != k and g[m] != i), key=lambda m: (abs(m - k), m < k))
+    if not cands:
+        return r, "reference"
+    m = cands[0]
+    return g[m], {k + 1: "after", k - 1: "before"}.get(m, "outwards")
+
+
+def test_negatives_in_short_sequences():
+    """Sequences of 2 and 1 frames with "next" pairs: the 2-frame sequence's last frame takes the frame before
+    it as reference, whose only neighbour is the current frame; the 1-frame sequence references itself. Both
+    fall back to the reference."""
+    base = FakeBase((3, 2, 1))
+    pd = PairDataset(base, "next", with_negative=True)
+    cases = set()
+    for i in range(len(pd)):
+        n, case = _expected_negative(base, i, int(pd.ref_index[i]))
+        assert int(pd.neg_index[i]) == n and pd[i]["neg_index"] == n
+        cases.add(case)
+    assert cases == {"after", "before", "outwards", "reference"}
+
+
 @pytest.mark.parametrize("strategy", ["next", "random"])
 def test_items_and_negatives(strategy):
     base = FakeBase((5, 4, 3))
     pd = PairDataset(base, strategy, with_negative=True)
+    cases = set()
     for i in range(len(pd)):
         it = pd[i]
         r, n = it["ref_index"], it["neg_index"]
@@ -94,13 +122,15 @@ def test_items_and_negatives(strategy):
         assert torch.allclose(it["x_rel"], base.x[i] - base.x[r])
         assert torch.equal(it["x_neg"], base.x[n]) and it["image_neg"].shape == it["image"].shape
         assert n != i and n != r and base.seq[n] == base.seq[r]
-        g = sorted((j for j in range(len(base)) if base.seq[j] == base.seq[r]), key=lambda j: base.frame[j])
-        k = g.index(r)
-        if k + 1 < len(g) and g[k + 1] != i:
-            assert n == g[k + 1]  # the image after the reference
-        elif k >= 1 and g[k - 1] != i:
-            assert n == g[k - 1]  # else the image before it
+        want, case = _expected_negative(base, i, r)
+        assert n == want, (i, r, case)
+        cases.add(case)
     assert torch.equal(pd.x, base.x) and torch.equal(pd.q, base.q)
+    if strategy == "next":  # r = i + 1: the frame after r; the last frame (r = i - 1, after r is i): the frame
+        # before r; the second-to-last frame (r = the last, before r is i): two frames back, further outwards
+        assert cases == {"after", "before", "outwards"}
+    else:
+        assert "after" in cases
 
 
 def test_pair_images_are_cropped_independently():
