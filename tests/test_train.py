@@ -233,21 +233,62 @@ def test_triplet_metric_feeds_a_negative_image(monkeypatch):
     assert r["history"]["steps"][-1]["L_metric"] > 0 and r["out_dir"] is None
 
 
-def test_devices_and_precision(monkeypatch):
-    assert train.resolve_device("cpu").type == "cpu"
-    want = "cuda" if torch.cuda.is_available() else "mps" if torch.backends.mps.is_available() else "cpu"
-    assert train.resolve_device("auto").type == want  # CUDA, then MPS, then CPU
-    with pytest.raises(ValueError):
+def _probes(monkeypatch, cuda=False, mps=False, onednn=True, flags=(), cuda_bf16=False):
+    """Set every probe rgsiam.runtime reads to a known answer: CUDA, MPS, the build's oneDNN bf16 kernels, the
+    CPU flags and the GPU's native bf16."""
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: cuda)
+    monkeypatch.setattr(torch.backends.mps, "is_available", lambda: mps)
+    if isinstance(onednn, Exception):
+        def probe():
+            raise onednn
+    else:
+        def probe():
+            return onednn
+    monkeypatch.setattr(torch.ops.mkldnn, "_is_mkldnn_bf16_supported", probe)
+    monkeypatch.setattr(runtime, "cpu_info", lambda: {"model": "test", "flags": set(flags)})
+    monkeypatch.setattr(torch.cuda, "is_bf16_supported", lambda including_emulation=True, device=None:
+                        cuda_bf16 and not including_emulation)
+
+
+@pytest.mark.parametrize("cuda, mps, want", [(True, True, "cuda"), (True, False, "cuda"), (False, True, "mps"),
+                                             (False, False, "cpu")])
+def test_auto_device_is_cuda_then_mps_then_cpu(monkeypatch, cuda, mps, want):
+    _probes(monkeypatch, cuda=cuda, mps=mps)
+    assert train.resolve_device("auto") == torch.device(want)
+    assert train.resolve_device("cpu") == torch.device("cpu")  # an explicit device is obeyed
+    for name, have in (("cuda", cuda), ("cuda:1", cuda), ("mps", mps)):
+        if have:
+            assert train.resolve_device(name) == torch.device(name)
+        else:
+            with pytest.raises(ValueError, match="not available"):
+                train.resolve_device(name)
+    with pytest.raises(ValueError, match="unknown device"):
         train.resolve_device("tpu")
+
+
+@pytest.mark.parametrize("onednn, flags, native", [
+    (True, {"avx512_bf16"}, True), (True, {"amx_bf16", "amx_tile"}, True), (True, {"avx2", "avx512f"}, False),
+    (False, {"avx512_bf16", "amx_bf16"}, False),  # the CPU has it, the build's oneDNN has no bf16 kernels
+    (RuntimeError("no mkldnn"), {"avx512_bf16"}, False),  # a build without the probe
+])
+def test_cpu_bf16_needs_the_flags_and_onednn(monkeypatch, onednn, flags, native):
+    _probes(monkeypatch, onednn=onednn, flags=flags)
     cpu = torch.device("cpu")
-    assert train.resolve_amp("off", cpu) is False and train.resolve_amp("bf16", cpu) is True
-    onednn = bool(torch.ops.mkldnn._is_mkldnn_bf16_supported())  # the build's oneDNN must have bf16 kernels too
-    for flags, native in (({"avx512_bf16"}, True), ({"amx_bf16", "amx_tile"}, True), ({"avx2", "avx512f"}, False)):
-        monkeypatch.setattr(runtime, "cpu_info", lambda f=flags: {"model": "test", "flags": f})
-        want = native and onednn
-        assert runtime.cpu_has_native_bf16() is want and train.resolve_amp("auto", cpu) is want
-    assert train.resolve_channels_last(None, cpu, False) is False
-    assert train.resolve_channels_last(False, cpu, True) is False
+    assert runtime.cpu_has_native_bf16() is native and train.resolve_amp("auto", cpu) is native
+    assert train.resolve_amp("off", cpu) is False and train.resolve_amp("bf16", cpu) is True  # obeyed
+    assert train.resolve_channels_last(None, cpu, native) is native  # NHWC on the CPU only with bf16
+
+
+@pytest.mark.parametrize("cuda_bf16", [True, False])
+def test_gpu_bf16_and_channels_last(monkeypatch, cuda_bf16):
+    _probes(monkeypatch, cuda=True, flags={"avx512_bf16"}, cuda_bf16=cuda_bf16)  # the host CPU's bf16 is moot
+    gpu, mps = torch.device("cuda"), torch.device("mps")
+    assert train.resolve_amp("auto", gpu) is cuda_bf16  # native bf16 only, emulation does not count
+    assert train.resolve_amp("auto", mps) is False and train.resolve_amp("bf16", mps) is True
+    assert train.resolve_amp("off", gpu) is False
+    assert train.resolve_channels_last(None, gpu, False) is True  # NHWC on CUDA, with or without bf16
+    assert train.resolve_channels_last(None, mps, True) is False
+    assert train.resolve_channels_last(False, gpu, True) is False and train.resolve_channels_last(True, mps, False)
 
 
 def test_cpu_info_reads_model_and_flags():
