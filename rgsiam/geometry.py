@@ -5,7 +5,8 @@ Conventions (the whole project follows them, see docs/design.md):
 * A quaternion is a tensor of shape ``(..., 4)``, **scalar first** ``(w, x, y, z)``, multiplied with the
   Hamilton product. Every function is batched over any number of leading dimensions.
 * A pose is ``(x, q)``: ``x`` ``(..., 3)`` is the camera centre in world coordinates and ``q`` ``(..., 4)`` its
-  orientation as stored by the dataset. Ground-truth quaternions are unit length and lie on the hemisphere
+  orientation, camera-to-world for every dataset (7-Scenes stores it so; Cambridge stores world-to-camera and
+  its loader conjugates on read). Ground-truth quaternions are unit length and lie on the hemisphere
   ``w >= 0`` (``q`` and ``-q`` are the same rotation, the "double cover").
 * The rotation matrix of ``q`` is the ``R`` with ``R @ v == q * (0, v) * conj(q)`` (active rotation).
 * Euler angles are ``(yaw, pitch, roll)`` in **radians**, intrinsic Z-Y'-X'' ("aerospace" order):
@@ -87,7 +88,8 @@ def qnormalize(q: Tensor, eps: float = 1e-8) -> Tensor:
 
     Args:
         q: ``(..., 4)`` quaternions, any norm.
-        eps: the smallest norm divided by; a zero quaternion stays zero (no NaN, finite gradient).
+        eps: the smallest norm divided by; a zero quaternion stays zero (no NaN). The gradient there is finite
+            but of order ``1 / eps`` (``1e8`` for the default): ``q / eps`` is differentiated.
 
     Returns:
         ``(..., 4)`` unit quaternions (zero where ``q`` is zero).
@@ -386,10 +388,17 @@ def euler_to_matrix(euler: Tensor) -> Tensor:
 
 
 def quat_to_euler(q: Tensor) -> Tensor:
-    """Euler angles (intrinsic Z-Y'-X'') of a quaternion (inverse of :func:`euler_to_quat`).
+    """Euler angles (intrinsic Z-Y'-X'') of a quaternion (inverse of :func:`euler_to_quat`, up to the
+    tolerance below and the ambiguity at gimbal lock).
 
     At gimbal lock (``|pitch| = pi/2``) only ``yaw - roll`` (pitch up) or ``yaw + roll`` (pitch down) is defined;
     this function then returns ``roll = 0`` and puts the whole rotation about the vertical axis into ``yaw``.
+    "At lock" means ``1 - |sin(pitch)| <= 4 eps`` of the dtype (``torch.finfo``), the rounding noise of
+    ``sin(pitch)`` at an exact lock: within ``sqrt(8 eps)`` radians of +-pi/2 (float64: 4e-8 rad; float32:
+    1e-3 rad, 0.06 degrees). Inside that band the angles describe the rotation only to about twice that angle
+    (roll is set to 0); outside it the general formulas hold, with errors of order ``eps / cos(pitch)``
+    radians (the two ``atan2`` arguments shrink with ``cos(pitch)``). So float64 angles describe the rotation
+    to about 1e-7 rad everywhere, while in float32 the general formulas themselves lose accuracy near the lock.
 
     Args:
         q: ``(..., 4)`` scalar-first quaternions, normalised here first.
@@ -404,7 +413,7 @@ def quat_to_euler(q: Tensor) -> Tensor:
     yaw = torch.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
     roll = torch.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
     # Near gimbal lock the two atan2 above are 0/0; use the one combination that is still defined.
-    locked = sinp.abs() > 1 - 1e-6
+    locked = 1 - sinp.abs() <= 4 * torch.finfo(sinp.dtype).eps  # rounding noise of sinp at an exact lock
     yaw_locked = torch.where(sinp > 0, -2 * torch.atan2(x, w), 2 * torch.atan2(x, w))
     yaw_locked = torch.atan2(torch.sin(yaw_locked), torch.cos(yaw_locked))
     yaw = torch.where(locked, yaw_locked, yaw)

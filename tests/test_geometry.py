@@ -269,3 +269,34 @@ def test_gradcheck_relative_pose_and_errors_float64():
 def test_bad_shapes_raise_value_error_with_shape(fn, args):
     with pytest.raises(ValueError, match=r"shape|Tensor|broadcast"):
         fn(*args)
+
+
+def test_quat_to_euler_near_gimbal_lock_matches_scipy_and_the_rotation():
+    # float64, 1e-3 .. 1e-7 rad from pitch = +-90 degrees: these used to take the gimbal-lock branch (any
+    # 1 - |sin(pitch)| < 1e-6, i.e. within 0.08 degrees) and return roll = 0, a rotation up to 0.1 degrees off
+    gen = torch.Generator().manual_seed(11)
+    n = 64
+    yaw = (torch.rand(n, generator=gen, dtype=torch.float64) * 2 - 1) * 3.0
+    roll = (torch.rand(n, generator=gen, dtype=torch.float64) * 2 - 1) * 3.0
+    sign = torch.where(torch.rand(n, generator=gen) < 0.5, 1.0, -1.0).double()
+    for d in (1e-3, 1e-4, 1e-5, 1e-6, 1e-7):
+        e = torch.stack((yaw, sign * (math.pi / 2 - d), roll), -1)
+        q = g.euler_to_quat(e)
+        back = g.quat_to_euler(q)
+        assert g.rotation_error_deg(g.euler_to_quat(back), q).max().item() < 1e-4  # the same rotation
+        if d < 1e-6:
+            continue  # scipy's own gimbal-lock tolerance is 1e-7 rad on the angle: it sets roll = 0 here
+        ref = torch.from_numpy(Rotation.from_quat(q[:, [1, 2, 3, 0]].numpy()).as_euler("ZYX"))
+        # each angle alone is conditioned as 1 / cos(pitch) near the lock: compare to that precision
+        assert torch.allclose(back, ref, atol=1e-14 / d, rtol=0)
+
+
+def test_quat_to_euler_at_an_exact_lock_still_sets_roll_zero_in_both_dtypes():
+    for dtype in (torch.float32, torch.float64):
+        for pitch in (90.0, -90.0):
+            e = torch.deg2rad(torch.tensor([[30.0, pitch, 10.0], [-120.0, pitch, 75.0]], dtype=dtype))
+            q = g.euler_to_quat(e)
+            back = g.quat_to_euler(q)
+            assert torch.equal(back[:, 2], torch.zeros(2, dtype=dtype))
+            tol = 0.1 if dtype == torch.float32 else 1e-5  # degrees; float32 rounds q itself near the lock
+            assert g.rotation_error_deg(g.euler_to_quat(back.double()), q.double()).max().item() < tol
