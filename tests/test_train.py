@@ -6,7 +6,6 @@ Every run uses the tiny preset cut to a few optimiser steps, so the whole file t
 import json
 import math
 import os
-import socket
 
 import pytest
 import torch
@@ -356,11 +355,23 @@ def test_epoch_sampler_splits_ranks_and_skips():
     assert len(a) == len(b) == 6 and set(a + b) == set(range(11))
 
 
-def _ddp_worker(rank, port, out, terms):
+def _ddp_worker(rank, init_file, out, terms):
+    """One rank. rgsiam.distributed.setup joins the group itself (``init_process_group`` with torchrun's env://
+    rendezvous); here that call gets a file:// rendezvous in the test's tmp dir instead, so no TCP port is bound,
+    released and raced for."""
+    import torch.distributed as dist
+
     torch.set_num_threads(1)
-    os.environ.update(MASTER_ADDR="127.0.0.1", MASTER_PORT=str(port), RANK=str(rank), WORLD_SIZE="2",
-                      LOCAL_RANK=str(rank))
+    os.environ.update(RANK=str(rank), WORLD_SIZE="2", LOCAL_RANK=str(rank))
+    real, backends = dist.init_process_group, []
+
+    def init_process_group(backend=None, **kw):
+        backends.append(backend)
+        return real(backend, init_method=f"file://{init_file}", rank=rank, world_size=2, **kw)
+
+    dist.init_process_group = init_process_group
     r = train.fit(tiny(max_steps=3, eval_every=0, terms=terms), out_dir=out, progress=False)
+    assert backends == ["gloo"] and not dist.is_initialized()  # setup created the group, teardown destroyed it
     params = {k: v.detach() for k, v in r["model"].named_parameters()}
     params.update({f"loss.{k}": v.detach() for k, v in r["loss_fn"].named_parameters()})
     torch.save(params, os.path.join(out, f"rank{rank}.pt"))
@@ -371,10 +382,8 @@ def test_ddp_two_cpu_ranks_end_with_identical_weights(tmp_path, terms):
     import torch.multiprocessing as mp
 
     train.build_datasets(tiny())  # generate the scene once, before two processes race for it
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]
-    mp.spawn(_ddp_worker, args=(port, str(tmp_path), terms), nprocs=2)
+    (tmp_path / "rendezvous").mkdir()
+    mp.spawn(_ddp_worker, args=(str(tmp_path / "rendezvous" / "file"), str(tmp_path), terms), nprocs=2)
     a, b = (torch.load(tmp_path / f"rank{r}.pt", weights_only=True) for r in (0, 1))
     assert a.keys() == b.keys() and "loss.weighting.s_x" in a
     for k in a:
