@@ -264,12 +264,19 @@ def test_evaluate_real_siamese_net_on_synthetic_scene(tiny_test_split):
     net = SiameseNet("compact").train()
     res = ev.evaluate(net, tiny_test_split, batch_size=16)
     assert net.training and res["n"] == len(tiny_test_split) and res["n_nan"] == 0
-    assert math.isfinite(res["median_pos"]) and 0 <= res["median_rot"] <= 180
-    from rgsiam.geometry import position_error, rotation_error_deg
+    from scipy.spatial.transform import Rotation
 
+    # the medians against numpy and scipy on the predictions and the split's own labels (scipy's quaternions
+    # are (x, y, z, w) and normalised on input; the angle of R_pred^-1 R is the rotation error)
     P = res["pred"]
-    assert res["median_pos"] == pytest.approx(float(np.median(position_error(P["x_pred"], P["x"]).numpy())))
-    assert res["median_rot"] == pytest.approx(float(np.median(rotation_error_deg(P["q_pred"], P["q"]).numpy())))
+    assert torch.equal(P["x"], tiny_test_split.x) and torch.equal(P["q"], tiny_test_split.q)
+    x_pred, q_pred = P["x_pred"].double().numpy(), P["q_pred"].double().numpy()
+    pos = np.linalg.norm(x_pred - tiny_test_split.x.double().numpy(), axis=1)
+    wxyz = [1, 2, 3, 0]
+    rel = Rotation.from_quat(q_pred[:, wxyz]).inv() * Rotation.from_quat(tiny_test_split.q.double().numpy()[:, wxyz])
+    rot = np.degrees(rel.magnitude())
+    assert res["median_pos"] == pytest.approx(float(np.median(pos)), rel=1e-5)
+    assert res["median_rot"] == pytest.approx(float(np.median(rot)), rel=1e-4)
     assert all(0.0 <= v <= 1.0 for v in res["within"].values())
     # a PairDataset gives the same single-stream predictions (its reference images are ignored)
     pred = ev.predict(net, PairDataset(tiny_test_split, "next"), batch_size=64)
