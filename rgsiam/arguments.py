@@ -86,7 +86,9 @@ def _add_train(sub) -> None:
                         "weights for the compact CNN (on in every preset)")
     t.add_argument("--amp", choices=["auto", "bf16", "off"], help="bf16 autocast (auto: where it pays)")
     t.add_argument("--device", help="auto (CUDA, MPS, CPU), cpu, cuda, cuda:1, mps")
-    t.add_argument("--out", help="run folder (default runs/<data>-<scene>-<preset>-<terms>-<metric>-<pairs>)")
+    t.add_argument("--set", nargs="+", metavar="KEY=VALUE", help="any other Config field, e.g. alpha=100 "
+                   "image_size=72 weight_decay=0 (JSON values)")
+    t.add_argument("--out", help="run folder (default runs/<data>-<scene>-<preset>-<terms>-<metric>-<pairs>-seed<N>)")
     t.add_argument("--resume", action="store_true", help="continue the run in --out from its last.pt")
     t.add_argument("--no-progress", action="store_true")
 

@@ -76,6 +76,8 @@ def demo_config(preset: str = "cpu", **overrides) -> Config:
 
 
 def cmd_demo(a) -> int:
+    """``demo``: train the demo's full model (:func:`demo_config`), print its table beside the mean pose and its
+    train / val / test medians, write the figures and ``table.md`` into ``--out``."""
     from . import evaluate as E
     from . import plots
     from .train import fit
@@ -123,6 +125,7 @@ def cmd_demo(a) -> int:
 
 
 def cmd_generate(a) -> int:
+    """``generate``: render the synthetic scene(s) into the data root if missing; print each folder."""
     from .data import SyntheticScene
 
     kinds = ["indoor", "outdoor"] if a.scene == "all" else [a.scene]
@@ -146,6 +149,11 @@ def config_from_args(a) -> Config:
             over[key] = v
     if getattr(a, "pretrained", None) is not None:
         over["pretrained"] = a.pretrained
+    sets = _settings(getattr(a, "set", None) or [])
+    both = sorted(set(sets) & set(over))
+    if both:
+        raise ValueError(f"--set {', '.join(both)}: given by its own flag as well; give it once")
+    over.update(sets)
     data = over.get("data", PRESETS[a.preset]["data"])
     if data != "synthetic" and "scene" not in over:
         raise ValueError(f"--scene is required with --data {data} (e.g. chess, KingsCollege)")
@@ -162,10 +170,14 @@ def _splits_line(m: dict) -> str:
 
 
 def _default_out(cfg: Config) -> Path:
-    return Path("runs") / f"{cfg.data}-{cfg.scene}-{cfg.preset}-{cfg.terms.replace('+', '')}-{cfg.metric}-{cfg.pairs}"
+    """``runs/<data>-<scene>-<preset>-<terms>-<metric>-<pairs>-seed<N>``: a run folder per setting and seed."""
+    return Path("runs") / (f"{cfg.data}-{cfg.scene}-{cfg.preset}-{cfg.terms.replace('+', '')}-{cfg.metric}-"
+                           f"{cfg.pairs}-seed{cfg.seed}")
 
 
 def cmd_train(a) -> int:
+    """``train``: one run of :func:`config_from_args`'s Config into ``--out`` (refused if it holds a run, unless
+    ``--resume``); print the final model's medians and what the folder holds."""
     from .build import check_root
     from .train import fit
 
@@ -209,6 +221,8 @@ def _describe(path: Path, cfg: Config, state: dict) -> str:
 
 
 def cmd_evaluate(a) -> int:
+    """``evaluate``: a checkpoint (a run's final model, or with ``--best`` its validation-selected one) on one
+    split; print which model it is, the table and the summary (also to ``--json``)."""
     from . import evaluate as E
     from .build import build_splits
     from .train import load_checkpoint, resolve_device
@@ -241,6 +255,7 @@ def cmd_evaluate(a) -> int:
 
 
 def cmd_similarity(a) -> int:
+    """``similarity``: GIST similarity of the synthetic scenes' training pairs, as in tab:dataset_details."""
     from .ablate import similarity_markdown, similarity_rows
 
     rows = similarity_rows(scenes=a.scenes, size=a.size, root=a.root, seed=a.seed, progress=not a.no_progress)
@@ -249,6 +264,7 @@ def cmd_similarity(a) -> int:
 
 
 def cmd_pretrain(a) -> int:
+    """``pretrain``: :func:`rgsiam.pretrain.run` on the parsed arguments."""
     from .pretrain import run
 
     run(a, a.argv)
@@ -256,6 +272,7 @@ def cmd_pretrain(a) -> int:
 
 
 def cmd_bench(a) -> int:
+    """``bench``: the speed benchmarks of :mod:`rgsiam.bench`."""
     from .bench import main as bench_main
 
     return bench_main(["--preset", a.preset, "--out", a.out, "--repeats", str(a.repeats)]
@@ -289,6 +306,8 @@ _SUITE_FIELDS = ("data", "scene", "terms", "metric", "pairs", "seed")
 
 
 def cmd_ablate(a) -> int:
+    """``ablate``: the ablation suite (:func:`rgsiam.ablate.run_suite`) or, with ``--protocol``, the whole
+    protocol (:func:`rgsiam.protocol.run_protocol`), resumable, optionally one shard of several processes."""
     from .ablate import run_suite
 
     over = {}

@@ -445,3 +445,16 @@ def test_pretrain_never_overwrites_weights_unasked(tmp_path, monkeypatch, capsys
     (tmp_path / "w.pt").write_text("an earlier file")
     assert main(["pretrain", "--out", str(tmp_path / "w.pt"), "--no-progress"]) == 2
     assert "--force" in capsys.readouterr().err and (tmp_path / "w.pt").read_text() == "an earlier file"
+
+
+def test_train_set_reaches_every_config_field_once():
+    from rgsiam.cli import _default_out, build_parser, config_from_args
+
+    def cfg(*argv):
+        return config_from_args(build_parser().parse_args(["train", "--preset", "tiny", *argv]))
+
+    c = cfg("--set", "alpha=100", "weight_decay=0", "--lr", "0.003", "--seed", "2")
+    assert (c.alpha, c.weight_decay, c.lr, c.seed) == (100.0, 0.0, 0.003, 2)
+    assert _default_out(c).name.endswith("-seed2") and _default_out(c) != _default_out(cfg("--seed", "3"))
+    assert main(["train", "--preset", "tiny", "--lr", "0.003", "--set", "lr=0.01"]) == 2
+    assert main(["train", "--preset", "tiny", "--set", "not_a_field=1"]) == 2
