@@ -60,7 +60,7 @@ def build_splits(cfg: Config) -> Splits:
     if cfg.data == "synthetic":
         scene = D.SyntheticScene(kind=cfg.scene, size=cfg.scene_size, **cfg.scene_params)
         scene.ensure(cfg.root)
-        load = lambda split, t: scene.dataset(split, transform=t, cache=cfg.cache)  # noqa: E731
+        load = lambda split, t: scene.dataset(split, transform=t, cache=cfg.cache, root=cfg.root)  # noqa: E731
     else:
         check_root(cfg)
         cls = D.SevenScenes if cfg.data == "7scenes" else D.Cambridge

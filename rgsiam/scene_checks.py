@@ -30,7 +30,7 @@ def mean_pose_rows(scenes: Sequence[str] = ("indoor", "outdoor"), size: str = "c
     for kind in scenes:
         scene = SyntheticScene(kind=kind, size=size)
         scene.ensure(root)
-        pos, rot = mean_pose_baseline(scene.dataset("train"), scene.dataset("test"))
+        pos, rot = mean_pose_baseline(scene.dataset("train", root=root), scene.dataset("test", root=root))
         rows[kind] = {"size": size, "median_pos": pos, "median_rot": rot}
     return rows
 
@@ -53,7 +53,7 @@ def aliased_pair(kind: str, size: str = "cpu", root=None, stride: int | None = N
     min_distance = ALIAS_MIN_DISTANCE[kind] if min_distance is None else float(min_distance)
     scene = SyntheticScene(kind=kind, size=size)
     scene.ensure(root)
-    train = scene.dataset("train")
+    train = scene.dataset("train", root=root)
     stride = max(1, len(train) // 500) if stride is None else int(stride)
     idx = list(range(0, len(train), stride))
     g = dataset_gist(torch.utils.data.Subset(train, idx), progress=progress)  # (M, 512)
@@ -115,7 +115,7 @@ def similarity_rows(scenes: Sequence[str] = ("indoor", "outdoor"), size: str = "
     for kind in scenes:
         scene = SyntheticScene(kind=kind, size=size)
         scene.ensure(root)
-        train, test = scene.dataset("train"), scene.dataset("test")
+        train, test = scene.dataset("train", root=root), scene.dataset("test", root=root)
         rows.append({
             "scene": kind, "size": size, "train": len(train), "test": len(test),
             "extent": list(_extent(torch.as_tensor(train.x))),

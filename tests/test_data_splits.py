@@ -110,3 +110,27 @@ def test_preload_shares_the_base_cache(scene):
     assert val.preload() is val and set(train._cache) == set(val.indices)
     with pytest.raises(ValueError, match="cache=True"):
         holdout_sequences(sc.dataset("train", root=root), [2])[1].preload()
+
+
+def test_build_splits_and_scene_checks_render_and_read_under_the_given_root(tmp_path, monkeypatch):
+    # --root used to be ignored after scene.ensure(cfg.root): dataset(split) without root rendered a second
+    # copy under default_root() and read from there
+    from pathlib import Path
+
+    from rgsiam.build import build_splits
+    from rgsiam.config import Config
+    from rgsiam.scene_checks import mean_pose_rows
+
+    default, given = tmp_path / "default", tmp_path / "given"
+    monkeypatch.setenv("RGSIAM_DATA", str(default))
+    cfg = Config.preset("tiny", device="cpu", root=str(given), scene_params=dict(FOUR))
+    splits = build_splits(cfg)
+    assert not default.exists()
+    scene_dir = given / SyntheticScene(cfg.scene, cfg.scene_size, **FOUR).name
+    for part in (splits.train, splits.val, splits.test, splits.train_eval):
+        assert Path(part.scene_dir) == scene_dir
+    # scene_checks builds SyntheticScene(kind, size): the same small scene, already under `given`
+    monkeypatch.setattr("rgsiam.data.SyntheticScene", lambda kind, size: SyntheticScene(kind, size, **FOUR))
+    rows = mean_pose_rows((cfg.scene,), size="tiny", root=given)
+    assert not default.exists() and set(rows) == {cfg.scene}
+    assert sorted(p.name for p in given.iterdir() if not p.name.startswith(".")) == [scene_dir.name]
