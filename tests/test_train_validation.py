@@ -32,6 +32,12 @@ def test_splits_hold_out_whole_sequences_with_the_test_transform():
     assert torch.equal(s.val[0]["image"], s.val[0]["image"]) and torch.equal(s.train_eval[0]["image"],
                                                                             s.train_eval[0]["image"])
     assert s.train.base.transform is not s.val.base.transform and s.val.base is s.train_eval.base
+    # the training transform draws its crop (and jitter) from torch's RNG: another seed, another image
+    reads = []
+    for seed in (0, 1, 0):
+        torch.manual_seed(seed)
+        reads.append(s.train[0]["image"])
+    assert not torch.equal(reads[0], reads[1]) and torch.equal(reads[0], reads[2])
     none = build.build_splits(tiny(val_sequences=()))
     assert none.val is None and none.val_sequences == () and set(none.train.seq) == {1, 2}
 
@@ -103,6 +109,22 @@ def test_best_is_chosen_on_validation_and_test_is_evaluated_once(tmp_path, monke
     assert [c for c in calls if c[0] == "test"] == [("test", n)]
     assert calls[-2:] == [("test", n), ("train", n)] and r["metrics"]["median_pos"] == 0.0
     assert r["metrics"]["val"]["median_pos"] == 0.5  # the final model, not the best one
+    # best.pt holds the weights of epoch 2, not the final ones: those of a run stopped at that step (training is
+    # bit-reproducible, evaluations run under fork_rng, and max_steps cuts the cosine schedule without
+    # compressing it, so the stopped run is the beginning of this one)
+    last = torch.load(tmp_path / "last.pt", weights_only=True)
+    assert last["step"] == n > best["step"]
+    assert any(not torch.equal(v, last["model"][k]) for k, v in best["model"].items())
+    monkeypatch.undo()
+    cut = train.fit(tiny(epochs=3, eval_every=1, max_steps=best["step"]), progress=False)
+    assert cut["metrics"]["steps"] == best["step"]
+    cut_state = cut["model"].state_dict()
+    assert best["model"].keys() == cut_state.keys()
+    for k, v in best["model"].items():
+        assert torch.equal(v, cut_state[k]), k
+    for k, v in cut["loss_fn"].state_dict().items():  # the learned weights s_x, s_q too
+        assert torch.equal(v, best["loss_fn"][k]), k
+    monkeypatch.setattr(E, "evaluate", spy)
     # resuming the finished run evaluates nothing again and reports the same metrics
     calls.clear()
     again = train.fit(tiny(epochs=3, eval_every=1), out_dir=tmp_path, resume=True, progress=False)
