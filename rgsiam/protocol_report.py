@@ -146,9 +146,11 @@ def mechanism_rows(results: dict, kind: str) -> list[list[str]]:
 
 def selection_markdown(selection: dict, chosen: dict, scenes: Sequence[str]) -> list[str]:
     """The selection runs (validation medians only) and the chosen settings, per scene."""
+    seeds = sorted({r["config"]["seed"] for r in selection.get("runs", {}).values() if "config" in r})
     lines = ["## Settings chosen on validation (results/protocol.md, stages A and B)", "",
-             "Seed 100, final model, median position / orientation error on the validation sequence. The test "
-             "medians of these runs are stored in `selection.json` and chose nothing.", ""]
+             f"Seed {', '.join(map(str, seeds)) or '-'}, final model, median position / orientation error on the "
+             "validation sequence. The test medians of these runs are stored in `selection.json` and chose "
+             "nothing.", ""]
     for kind in scenes:
         rows = [["stage", "setting", "validation"]]
         recs = sorted(selection.get("runs", {}).values(), key=lambda r: (r["stage"], tuple(r["setting"].values())))
@@ -195,7 +197,7 @@ def progress_markdown(results: dict, scenes: Sequence[str]) -> list[str]:
     done = len(jobs) - sum(len(v) for v in missing.values())
     wall = sum(r.get("wall_seconds", 0) for r in results.get("runs", {}).values())
     text = (f"Stage C: {done} of the protocol's {len(jobs)} runs, in its priority order (`rgsiam.protocol.TIERS`), "
-            f"{wall / 3600:.1f} h of run time summed over the two processes.")
+            f"{wall / 3600:.1f} h of run time summed over the processes that ran them.")
     if missing:
         text += (" Not run yet (they continue with the same command): "
                  + "; ".join(f"{slug} {kind} seeds {', '.join(map(str, s))}" for (slug, kind), s in missing.items())
