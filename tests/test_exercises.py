@@ -3,6 +3,7 @@ and the checks of notebooks 01-05, which accept the right answer and reject the 
 aimed at the mistake."""
 
 import math
+import re
 
 import pytest
 import torch
@@ -110,6 +111,30 @@ def test_wrong_answers_get_a_specific_hint(capsys, eid, answer, word):
     ok, line = _line(capsys, eid, answer)
     assert not ok and word in line, line
     assert str(RIGHT[eid]) not in line  # a hint never prints the answer
+    right = RIGHT[eid] if isinstance(RIGHT[eid], tuple) else (RIGHT[eid],)
+    for shown in {s for v in right for s in _rounded(v)}:  # nor the answer rounded
+        assert not re.search(rf"(?<![\d.]){re.escape(shown)}(?!\.?\d)", line), (shown, line)
+
+
+def _rounded(v) -> set[str]:
+    """How a hint could print the number ``v`` rounded to 2-4 significant digits (``0.0872``, ``528,400``); no
+    forms for a non-numeric answer."""
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        return set()
+    out = set()
+    for digits in (2, 3, 4):
+        s = f"{v:.{digits}g}"
+        if "e" in s:  # a large count: written out, with and without thousands separators
+            out |= {f"{float(s):.0f}", f"{round(float(s)):,}"}
+        else:
+            out.add(s)
+    return out
+
+
+def test_rounded_forms_of_an_answer():
+    assert _rounded(0.087238774730672) == {"0.087", "0.0872", "0.08724"}
+    assert _rounded(528391) == {"530000", "530,000", "528000", "528,000", "528400", "528,400"}
+    assert _rounded(-20.0) == {"-20"} and _rounded(True) == set() and _rounded("preserve") == set()
 
 
 def test_beta_and_parameter_counts_against_the_module(capsys):
