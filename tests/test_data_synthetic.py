@@ -315,3 +315,93 @@ def test_jitter_is_photometric_and_training_only():
     for bad in (-0.1, 1.0):
         with pytest.raises(ValueError, match="jitter"):
             small_transforms(32, True, jitter=bad)
+
+
+@pytest.fixture
+def no_skimage(monkeypatch):
+    """Texture lookups as on a machine without scikit-image (photograph caches cleared before and after)."""
+    from rgsiam.data import textures
+
+    real = textures._photo_file
+    monkeypatch.setattr(textures, "_photo_file", lambda n: None if textures.PHOTOS[n][0] == "skimage" else real(n))
+    monkeypatch.setattr(textures, "_WARNED", set())
+    textures._photo.cache_clear()
+    yield textures
+    textures._photo.cache_clear()
+
+
+def test_missing_scikit_image_warns_once_naming_the_fix(no_skimage):
+    with pytest.warns(UserWarning, match="pip install scikit-image") as rec:
+        a = no_skimage.photo("brick", 16)
+        no_skimage.photo("grass", 16)  # a second stand-in: no second warning
+    assert len([w for w in rec if "scikit-image" in str(w.message)]) == 1
+    assert a.shape == (3, 16, 16)
+    assert no_skimage.texture_sources()["brick"] == no_skimage.STAND_IN
+    assert no_skimage.texture_sources()["grace_hopper"] != no_skimage.STAND_IN  # matplotlib's is still there
+
+
+def _rewrite_textures(path, textures):
+    meta = json.loads((path / "scene.json").read_text())
+    if textures is None:
+        meta.pop("textures")
+    else:
+        meta["textures"] = textures
+    (path / "scene.json").write_text(json.dumps(meta))
+
+
+def test_a_cached_scene_is_valid_only_for_the_texture_sources_it_was_rendered_with(tmp_path, monkeypatch):
+    from rgsiam.data import textures
+
+    sc = SyntheticScene("indoor", "tiny", **SMALL)
+    path = sc.ensure(tmp_path)
+    photographic = json.loads((path / "scene.json").read_text())["textures"]
+    assert all(v != textures.STAND_IN for v in photographic.values())  # recorded when rendering
+    assert sc.is_valid(path)
+    stand_ins = {n: textures.STAND_IN if n != "grace_hopper" else v for n, v in photographic.items()}
+    # this machine photographic, the cache rendered with stand-ins: rejected
+    _rewrite_textures(path, stand_ins)
+    assert not sc.is_valid(path)
+    # a scene.json without the record (older scenes) counts as photographic
+    _rewrite_textures(path, None)
+    assert sc.is_valid(path)
+    # the other direction: this machine has no scikit-image
+    monkeypatch.setattr("rgsiam.data.synthetic.texture_sources", lambda: dict(stand_ins))
+    assert not sc.is_valid(path)
+    _rewrite_textures(path, photographic)
+    assert not sc.is_valid(path)
+    _rewrite_textures(path, {n: "/elsewhere/" + n if v == textures.STAND_IN else v for n, v in stand_ins.items()})
+    assert not sc.is_valid(path)
+    _rewrite_textures(path, stand_ins)
+    assert sc.is_valid(path)
+    # paths are machine-specific, only the kind counts
+    monkeypatch.setattr("rgsiam.data.synthetic.texture_sources", lambda: {n: "/other/site-packages/" + n
+                                                                          for n in photographic})
+    _rewrite_textures(path, photographic)
+    assert sc.is_valid(path)
+
+
+def test_ensure_re_renders_a_scene_cached_from_the_other_texture_sources(tmp_path, monkeypatch):
+    from rgsiam.data import textures
+
+    def sc():  # a new object each time: one keeps its texture atlas once it has rendered
+        return SyntheticScene("indoor", "tiny", **SMALL)
+
+    path = sc().ensure(tmp_path)
+    photographic = _digest(path)
+    real = textures._photo_file
+    monkeypatch.setattr(textures, "_photo_file", lambda n: None if textures.PHOTOS[n][0] == "skimage" else real(n))
+    monkeypatch.setattr(textures, "_WARNED", set())
+    textures._photo.cache_clear()
+    try:
+        with pytest.warns(UserWarning, match="pip install scikit-image"):
+            assert sc().ensure(tmp_path) == path  # same name, re-rendered with stand-ins
+        assert json.loads((path / "scene.json").read_text())["textures"]["brick"] == textures.STAND_IN
+        stand_ins = _digest(path)
+        assert stand_ins != photographic
+        assert sc().ensure(tmp_path) == path and _digest(path) == stand_ins  # reused in the same environment
+        monkeypatch.undo()  # scikit-image back: the stand-in scene is replaced by the photographic one
+        textures._photo.cache_clear()
+        assert sc().ensure(tmp_path) == path and _digest(path) == photographic
+    finally:
+        monkeypatch.undo()
+        textures._photo.cache_clear()

@@ -6,7 +6,7 @@ several smooth sequences and writes it exactly like 7-Scenes::
     <root>/indoor-tiny-medium-s0-1a2b3c4d/seq-01/frame-000000.color.png   RGB
                                           seq-01/frame-000000.pose.txt    4x4 camera-to-world, 7-Scenes format
                                           TrainSplit.txt, TestSplit.txt   "sequenceN" lines
-                                          scene.json                      every parameter, the seed, timings
+                                          scene.json                      every parameter, the seed, texture sources, timings
 
 ``SyntheticScene("outdoor", ...)`` writes a street scene like Cambridge Landmarks (``seqN/frameNNNNN.png``,
 ``dataset_train.txt`` / ``dataset_test.txt`` with ``X Y Z W P Q R`` rows, WPQR world-to-camera: Cambridge's own
@@ -37,7 +37,7 @@ from PIL import Image
 from ..geometry import matrix_to_quat, position_error, rotation_error_deg
 from . import scenes
 from .render import pixel_rays, render
-from .textures import texture_sources
+from .textures import texture_kinds, texture_sources
 
 VERSION = {"indoor": 3, "outdoor": 3}  # bump when rendering changes, so stale scenes on disk are regenerated
 
@@ -98,6 +98,8 @@ class SyntheticScene:
         if not tests or any(not 1 <= s <= params["sequences"] for s in tests) or len(set(tests)) >= params["sequences"]:
             raise ValueError(f"test_sequences {tests} must be a non-empty proper subset of 1..{params['sequences']}")
         self.kind, self.size, self.seed, self.aliasing, self.params = kind, size, int(seed), aliasing, params
+        # The name does not depend on the texture sources (photographs or stand-ins, texture_sources): is_valid
+        # checks them against scene.json instead, so a cached scene from another environment is re-rendered.
         key = json.dumps({"v": VERSION[kind], "kind": kind, "seed": self.seed, "aliasing": aliasing, "params": params},
                          sort_keys=True)
         self.name = f"{kind}-{size}-{aliasing}-s{self.seed}-{hashlib.sha1(key.encode()).hexdigest()[:8]}"
@@ -122,14 +124,17 @@ class SyntheticScene:
                     camera="OpenCV: x right, y down, z forward")
 
     def is_valid(self, path: Path) -> bool:
-        """True when ``path`` holds a complete scene made with exactly these parameters."""
+        """True when ``path`` holds a complete scene made with exactly these parameters and the same kind of
+        texture sources as this machine would render with (photographs or procedural stand-ins,
+        :func:`rgsiam.data.textures.texture_kinds`; a scene.json without the record counts as photographs)."""
         try:
             meta = json.loads((Path(path) / "scene.json").read_text())
         except (OSError, ValueError):
             return False
         mine = self._meta()
         return all(meta.get(k) == mine[k] for k in ("version", "kind", "seed", "aliasing", "params")) \
-            and meta.get("complete", False)
+            and meta.get("complete", False) \
+            and texture_kinds(meta.get("textures")) == texture_kinds(texture_sources())
 
     def ensure(self, root=None, progress: bool = False) -> Path:
         """Path of the scene folder under ``root`` (default :func:`default_root`), rendering it first when it is

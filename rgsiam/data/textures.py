@@ -4,7 +4,11 @@ Photographs come from files bundled inside scikit-image (``skimage/data/*.png``:
 astronaut, coffee, chelsea, rocket, ...) and matplotlib (``mpl-data/sample_data/grace_hopper.jpg``). They are
 read straight from the installed package folder with Pillow, so nothing is ever downloaded (scikit-image's
 pooch-fetched datasets are never touched). When a package is missing, a procedural stand-in with the same name is
-used and :func:`texture_sources` says so (the scene's ``scene.json`` records it).
+used, with a warning (once) naming the package to install, and :func:`texture_sources` says so. The scene's
+``scene.json`` records the sources, and :meth:`rgsiam.data.SyntheticScene.is_valid` accepts a cached scene only
+when it was rendered from the same kind of source (:func:`texture_kinds`) as this machine would use: the scene
+name does not depend on the sources, so the same name can hold photographs on one machine and stand-ins on
+another.
 
 Every texture is an RGB float tensor ``(3, S, S)`` in ``[0, 1]``; :class:`TextureAtlas` stacks them into a mip-map
 pyramid for the ray caster (:mod:`rgsiam.data.render`).
@@ -14,6 +18,7 @@ from __future__ import annotations
 
 import math
 import os
+import warnings
 from functools import lru_cache
 
 import numpy as np
@@ -55,9 +60,36 @@ def _photo_file(name: str) -> str | None:
     return path if os.path.isfile(path) else None
 
 
+STAND_IN = "procedural stand-in"  # the source recorded for a photograph whose package is missing
+
+
 def texture_sources() -> dict[str, str]:
     """Where each photograph comes from on this machine: a file path, or ``"procedural stand-in"``."""
-    return {n: (_photo_file(n) or "procedural stand-in") for n in PHOTOS}
+    return {n: (_photo_file(n) or STAND_IN) for n in PHOTOS}
+
+
+def texture_kinds(sources: dict | None) -> dict[str, str]:
+    """``"photo"`` or ``"procedural"`` for each name of :data:`PHOTOS`, from a record of :func:`texture_sources`
+    (file paths differ between machines, the kind is what decides the pixels). A missing record, or a name it
+    lacks, counts as a photograph: every scene that predates the record was rendered from them."""
+    sources = sources if isinstance(sources, dict) else {}
+    return {n: ("procedural" if sources.get(n) == STAND_IN else "photo") for n in PHOTOS}
+
+
+_WARNED: set = set()  # packages whose missing photographs were already reported in this process
+
+
+def _warn_stand_in(name: str) -> None:
+    """Warn, once per missing package, that photograph ``name`` is replaced by a procedural stand-in."""
+    pkg = PHOTOS[name][0]
+    if pkg in _WARNED:
+        return
+    _WARNED.add(pkg)
+    dist = "scikit-image" if pkg == "skimage" else pkg
+    names = ", ".join(n for n, (p, _) in PHOTOS.items() if p == pkg)
+    warnings.warn(f"{dist} is not installed: the synthetic scenes' photographs ({names}) are replaced by "
+                  f"procedural stand-ins, so rendered scenes differ from those of a machine with it "
+                  f"(fix: pip install {dist})", stacklevel=3)
 
 
 @lru_cache(maxsize=256)
@@ -84,6 +116,7 @@ def value_noise(size: int, seed: int, octaves: int = 5, base: int = 4) -> Tensor
 def _photo(name: str, size: int) -> Tensor:
     path = _photo_file(name)
     if path is None:  # procedural stand-in, different for every name
+        _warn_stand_in(name)
         seed = sum(ord(c) for c in name)
         n = value_noise(size, seed)
         tint = torch.tensor([0.4 + 0.5 * ((seed * k) % 7) / 6 for k in (1, 3, 5)])
