@@ -134,3 +134,13 @@ def test_build_splits_and_scene_checks_render_and_read_under_the_given_root(tmp_
     rows = mean_pose_rows((cfg.scene,), size="tiny", root=given)
     assert not default.exists() and set(rows) == {cfg.scene}
     assert sorted(p.name for p in given.iterdir() if not p.name.startswith(".")) == [scene_dir.name]
+
+
+def test_the_api_contract_names_are_exported_from_rgsiam_data():
+    import rgsiam.data as D
+
+    # docs/design.md's API contract lists these under rgsiam.data
+    for name in ("SevenScenes", "Cambridge", "SyntheticScene", "PairDataset", "paper_transforms", "small_transforms",
+                 "IMAGENET_MEAN", "IMAGENET_STD", "holdout_sequences", "default_validation", "SYNTHETIC_VALIDATION"):
+        assert name in D.__all__ and hasattr(D, name)
+    assert D.SYNTHETIC_VALIDATION is SYNTHETIC_VALIDATION
