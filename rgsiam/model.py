@@ -68,9 +68,10 @@ class CompactCNN(nn.Module):
         channels: output channels of the blocks.
         pool: side of the pooling grid. 1 (default) is global average pooling, as in the paper's ResNet.
             With ``g > 1`` the last map is averaged over ``g x g`` cells and the cells are concatenated, so the
-            feature keeps a coarse layout of *where* things are in the image, which a pose regressor may use
-            and which four conv blocks can encode in their channels less readily than a deep ResNet
-            (``docs/design.md``, "The compact backbone's pooling"). ``out_dim`` is ``channels[-1] * g * g``.
+            feature keeps a coarse layout of *where* things are in the image. The hypothesis behind it: a pose
+            regressor may use that layout, and four conv blocks may encode it in their channels less readily
+            than a deep ResNet; the runs did not bear it out on validation (``docs/design.md``, "The compact
+            backbone's pooling"). ``out_dim`` is ``channels[-1] * g * g``.
             Pooling has no weights, so the shipped pretrained weights fit every ``g``.
     """
 
@@ -169,8 +170,7 @@ def build_backbone(name: str = "resnet50", pretrained: bool = False,
 def _no_autocast(t: Tensor):
     """A context that turns autocast off on ``t``'s device: the pose units always run in float32. Under bf16
     autocast their outputs would otherwise be rounded to 8 significant bits (0.25 m steps at 50 m from the
-    origin, Cambridge's scale), and for such small heads the casts cost more than bf16 saves (profile:
-    benchmarks/profile_overhead.py)."""
+    origin, Cambridge's scale). What this costs or saves in time: benchmarks/profile_overhead.py."""
     kind = t.device.type
     return torch.autocast(kind, enabled=False) if kind in ("cpu", "cuda", "mps", "xpu") else contextlib.nullcontext()
 
