@@ -45,12 +45,12 @@ def comprehensive_loss(L_x, L_q, L_md, s_x, s_q):
 
 
 RIGHT = {
-    "06.1": 4096, "06.2": "backbone+rpru", "06.3": L.relative_regression_loss, "06.4": "a",
+    "06.1": 4096, "06.2": "backbone", "06.3": L.relative_regression_loss, "06.4": "a",
     "07.1": L.metric_distance_loss, "07.2": L.triplet_loss, "07.3": (2.0, 1.0),
     "07.4": 0.1 + 10 * 2 * math.sin(math.radians(10) / 4),
-    "08.1": math.exp(3), "08.2": math.log(0.3), "08.3": comprehensive_loss, "08.4": "centre crop",
-    "09.1": 30, "09.2": 0.177 / 0.230, "09.3": "StMarysChurch", "09.4": {"G+C+R", "Next"},
-    "10.1": 72, "10.2": "Cambridge", "10.3": 0, "10.4": block_energy,
+    "08.1": math.exp(2.0) / math.exp(-0.5), "08.2": math.log(0.3), "08.3": comprehensive_loss, "08.4": "centre crop",
+    "09.1": 30, "09.2": 0.198 / 0.230, "09.3": "Stairs", "09.4": {"G+C+R", "Next"},
+    "10.1": 72, "10.2": "ShopFacade", "10.3": 0, "10.4": block_energy,
 }
 
 
@@ -77,10 +77,11 @@ def test_malformed_answers_give_one_line_and_never_raise(capsys, eid, bad):
 
 
 def test_choice_answers_ignore_case_and_spaces(capsys):
-    assert _line(capsys, "06.2", " Backbone + RPRU ")[0]
+    assert _line(capsys, "06.2", " BackBone ")[0]
     assert _line(capsys, "08.4", "center crop")[0]
-    assert _line(capsys, "10.2", "7-scenes")[0] is False
-    assert _line(capsys, "09.3", "stmaryschurch")[0]
+    assert _line(capsys, "10.2", "shop facade")[0]
+    assert _line(capsys, "10.2", "Cambridge")[0] is False
+    assert _line(capsys, "09.3", " STAIRS ")[0]
 
 
 # ----------------------------------------------------------------------------------------------------------
@@ -92,7 +93,8 @@ def test_06_value_and_choices_hint_the_likely_mistakes(capsys):
     _wrong(capsys, "06.1", 2048, "one image's feature")
     _wrong(capsys, "06.1", 1024, "hidden")
     _wrong(capsys, "06.2", "backbone+gpru", "GPRU")
-    _wrong(capsys, "06.2", "backbone", "backbone")
+    _wrong(capsys, "06.2", "backbone+rpru", "RPRU")
+    _wrong(capsys, "06.2", "gpru+rpru", "GPRU")
     _wrong(capsys, "06.4", "b", "x_rel = x - x_ref")
     _wrong(capsys, "06.4", "c", "conj(q_rel)")
     _wrong(capsys, "06.4", "d", "x_rel = x - x_ref")
@@ -268,8 +270,10 @@ def test_07_values_hint_the_likely_mistakes(capsys):
 
 
 def test_08_values_and_choice_hint_the_likely_mistakes(capsys):
-    _wrong(capsys, "08.1", math.exp(-3), "inverse")
-    _wrong(capsys, "08.1", 3, "exponential")
+    _wrong(capsys, "08.1", math.exp(-2.5), "inverse")
+    _wrong(capsys, "08.1", 2.5, "exponential")
+    _wrong(capsys, "08.1", math.exp(2), "exp(-s_x)")
+    _wrong(capsys, "08.1", math.exp(1.5), "product")
     _wrong(capsys, "08.2", -math.log(0.3), "sign")
     _wrong(capsys, "08.2", 0.3, "exp(s) = L")
     _wrong(capsys, "08.4", "random crop", "augmentation")
@@ -311,9 +315,11 @@ def test_08_3_rejects_wrong_comprehensive_losses(capsys, fn, words):
 def test_09_hints(capsys):
     _wrong(capsys, "09.1", 42, "trained once")
     _wrong(capsys, "09.1", 5, "scenes and seeds")
-    _wrong(capsys, "09.2", 0.230 / 0.177, "other way round")
-    _wrong(capsys, "09.2", 9.39 / 10.34, "orientation")
-    _wrong(capsys, "09.3", "Heads", "Random")
+    _wrong(capsys, "09.2", 0.230 / 0.198, "other way round")
+    _wrong(capsys, "09.2", 9.89 / 10.34, "orientation")
+    _wrong(capsys, "09.2", 0.177 / 0.230, "Ours / G")
+    _wrong(capsys, "09.3", "Heads", "Random - Next")
+    _wrong(capsys, "09.3", "StMarysChurch", "subtract")
     _wrong(capsys, "09.3", "Atlantis", "scene name")
     _wrong(capsys, "09.4", {"Next"}, "Run keys")
     _wrong(capsys, "09.4", {"G+C+R", "Next", "Random"}, "Random pairs")
@@ -323,7 +329,10 @@ def test_09_hints(capsys):
 def test_10_hints(capsys):
     _wrong(capsys, "10.1", 18, "number of filters")
     _wrong(capsys, "10.1", 36, "4 blocks")
-    _wrong(capsys, "10.2", "7-Scenes", "Next / Random")
+    _wrong(capsys, "10.2", "StMarysChurch", "ratio")
+    _wrong(capsys, "10.2", "Chess", "7-Scenes scene")
+    _wrong(capsys, "10.2", "KingsCollege", "Next / Random")
+    _wrong(capsys, "10.2", "7-Scenes", "Cambridge scene name")
     _wrong(capsys, "10.3", 1, "stretches")
     _wrong(capsys, "10.3", 0.5, "0, 0.1 or 1")
 

@@ -34,12 +34,12 @@ def _check_06_1(answer: Any) -> Optional[str]:
 
 
 @register("06.2", "06_relative_regression_loss", "choice",
-          "Which parameter groups does RelRLoss (L_R) send a gradient to? 'backbone', 'backbone+gpru', "
-          "'backbone+rpru' or 'gpru+rpru'")
+          "Which parameter groups does MDLoss (L_MD, computed on the features f and f_ref) send a gradient to? "
+          "'backbone', 'backbone+gpru', 'backbone+rpru' or 'gpru+rpru'")
 def _check_06_2(answer: Any) -> Optional[str]:
     import torch
 
-    from ..losses import relative_regression_loss
+    from ..losses import metric_distance_loss
     from ..model import SiameseNet
 
     options = ("backbone", "backbone+gpru", "backbone+rpru", "gpru+rpru")
@@ -51,15 +51,18 @@ def _check_06_2(answer: Any) -> Optional[str]:
         model = SiameseNet("compact").eval()  # the reference: which groups get a gradient on a random pair batch
     img, img_ref = torch.rand(2, 3, 32, 32, generator=_late_gen(6)), torch.rand(2, 3, 32, 32, generator=_late_gen(7))
     out = model(img, img_ref)
-    lx, lq = relative_regression_loss(out.x_rel, out.q_rel, torch.zeros(2, 3), torch.tensor([[1.0, 0, 0, 0]] * 2))
-    (lx + lq).backward()
+    q = torch.tensor([[1.0, 0, 0, 0]] * 2)
+    x, x_ref = torch.zeros(2, 3), torch.full((2, 3), 10.0)  # poses 17 m apart: a margin no feature distance meets
+    metric_distance_loss(out.cur.feat, out.ref.feat, x, q, x_ref, q).backward()
     got = [p for p in ("backbone", "gpru", "rpru")
            if any(w.grad is not None and bool(w.grad.abs().sum() > 0) for w in getattr(model, p).parameters())]
     if a == "+".join(got):
         return None
     if "gpru" in a:
-        return "L_R is computed from the RPRU's output only: follow the graph back, does it pass through the GPRU?"
-    return "the RPRU reads the backbone's features, so its gradient goes on into the backbone"
+        return "L_MD is computed on the features f, f_ref, before any head: does its graph pass through the GPRU?"
+    if "rpru" in a:
+        return "the RPRU reads the features, but L_MD does not read the RPRU: where does its graph end?"
+    return "follow the graph of L_MD back from the loss, through f and f_ref"
 
 
 @register("06.3", "06_relative_regression_loss", "implement",

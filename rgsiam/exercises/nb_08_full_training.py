@@ -11,24 +11,32 @@ from .helpers import (
 
 
 @register("08.1", "08_full_training", "value",
-          "At initialisation (s_x = 0, s_q = -3), by what factor does eq. final_loss weight L_q relative to L_x?")
+          "With s_x = 0.5 and s_q = -2, by what factor does eq. final_loss weight L_q relative to L_x?")
 def _check_08_1(answer: Any) -> Optional[str]:
+    import math
+
     import torch
 
     from ..losses import LearnedWeighting
 
-    w = LearnedWeighting()  # the paper's initial values
-    with torch.no_grad():
-        want = float(torch.exp(-w.s_q) / torch.exp(-w.s_x))
+    s_x, s_q = 0.5, -2.0
+    w = LearnedWeighting(s_x, s_q)  # the reference: the module's weights of L_x and L_q, as its gradients
+    L_x, L_q = torch.zeros((), requires_grad=True), torch.zeros((), requires_grad=True)
+    g_x, g_q = torch.autograd.grad(w(L_x, L_q), (L_x, L_q))
+    want = float(g_q / g_x)
     v = _late_number(answer)
     if v is None:
         return "give one number"
     if _late_close(v, want):
         return None
     if _late_close(v, 1 / want):
-        return "the inverse: the weight of L_q is exp(-s_q), with s_q = -3"
-    if _late_close(v, 3.0):
+        return "the inverse: L_q is multiplied by exp(-s_q), L_x by exp(-s_x); divide the first by the second"
+    if _late_close(v, s_x - s_q) or _late_close(v, s_q - s_x):
         return "the weights are exponentials: exp(-s_q) / exp(-s_x)"
+    if _late_close(v, math.exp(-s_q)):
+        return "that is the weight of L_q alone; L_x has a weight too, exp(-s_x), which is not 1 here"
+    if _late_close(v, math.exp(-s_q) * math.exp(-s_x)):
+        return "that is the product of the two weights; the question asks for their ratio"
     return "L_x is multiplied by exp(-s_x), L_q by exp(-s_q): take the ratio"
 
 

@@ -29,27 +29,29 @@ def _check_09_1(answer: Any) -> Optional[str]:
 
 
 @register("09.2", "09_ablations", "value",
-          "In the paper's tab:loss analysis:7Scene, the ratio full model (Ours) / G of the Average median position "
-          "errors")
+          "In the paper's tab:loss analysis:7Scene, the ratio G+C+R / G of the Average median position errors")
 def _check_09_2(answer: Any) -> Optional[str]:
     from ..evaluate import PAPER_RESULTS
 
     t = PAPER_RESULTS["tab:loss analysis:7Scene"]
-    want = t["Ours"]["Average"][0] / t["G"]["Average"][0]
+    want = t["G+C+R"]["Average"][0] / t["G"]["Average"][0]
     v = _late_number(answer)
     if v is None:
         return "give one number"
     if _late_close(v, want, rtol=2e-3):
         return None
     if _late_close(v, 1 / want, rtol=2e-3):
-        return "the other way round: Ours divided by G (below 1 means the full model is better)"
-    if _late_close(v, t["Ours"]["Average"][1] / t["G"]["Average"][1], rtol=2e-3):
+        return "the other way round: G+C+R divided by G (below 1 means the relative terms help)"
+    if _late_close(v, t["G+C+R"]["Average"][1] / t["G"]["Average"][1], rtol=2e-3):
         return "that is the orientation ratio; the question asks for position (metres)"
-    return "read the Average row: Ours' position error divided by G's"
+    if _late_close(v, t["Ours"]["Average"][0] / t["G"]["Average"][0], rtol=2e-3):
+        return "that is the full model's ratio (Ours / G, with MDLoss); the question asks for G+C+R, without it"
+    return "read the Average row: G+C+R's position error divided by G's"
 
 
 @register("09.3", "09_ablations", "choice",
-          "In the paper's tab:dataset_details, which scene has the largest Random GIST distance?")
+          "In the paper's tab:dataset_details, which scene has the largest difference Random - Next of its GIST "
+          "distances?")
 def _check_09_3(answer: Any) -> Optional[str]:
     from ..evaluate import PAPER_RESULTS
 
@@ -58,12 +60,14 @@ def _check_09_3(answer: Any) -> Optional[str]:
     a = _late_text(answer)
     if a not in key:
         return f"answer with a scene name of the table: {', '.join(d['Random'])}"
-    best = max(d["Random"], key=d["Random"].get)
+    gap = {s: d["Random"][s] - d["Next"][s] for s in d["Random"]}
+    best = max(gap, key=gap.get)
     if key[a] == best:
         return None
-    if key[a] == max(d["Next"], key=d["Next"].get):
-        return "that scene has the largest Next distance; the question asks for the Random column"
-    return "compare the Random column of every scene, Cambridge's included"
+    if key[a] == max(d["Random"], key=d["Random"].get):
+        return ("that scene has the largest Random distance, but its Next pairs are far apart too: subtract the "
+                "Next column from the Random column")
+    return "compute Random - Next for every scene of the table, Cambridge's included, and take the largest"
 
 
 @register("09.4", "09_ablations", "choice",

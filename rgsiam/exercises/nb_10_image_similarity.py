@@ -30,30 +30,32 @@ def _check_10_1(answer: Any) -> Optional[str]:
 
 
 @register("10.2", "10_image_similarity", "choice",
-          "In the paper's tab:dataset_details, which dataset has its average Next / Random ratio closer to 1: "
-          "'7-Scenes' or 'Cambridge'?")
+          "In the paper's tab:dataset_details, which Cambridge scene has its Next / Random ratio closest to 1?")
 def _check_10_2(answer: Any) -> Optional[str]:
     from ..evaluate import PAPER_RESULTS
     from ..suite import PAPER_SCENES
 
-    a = _late_text(answer)
-    if a not in ("7-scenes", "7scenes", "cambridge"):
-        return "answer '7-Scenes' or 'Cambridge'"
     d = PAPER_RESULTS["tab:dataset_details"]
-
-    def ratio(kind):
-        names = PAPER_SCENES[kind]
-        return sum(d["Next"][s] for s in names) / sum(d["Random"][s] for s in names)
-
-    closer = "cambridge" if abs(1 - ratio("outdoor")) < abs(1 - ratio("indoor")) else "7scenes"
-    if a.replace("-", "") == closer:
+    cam = list(PAPER_SCENES["outdoor"])
+    key = {_late_text(k): k for k in d["Next"]}
+    a = _late_text(answer)
+    if a not in key:
+        return f"answer with a Cambridge scene name of the table: {', '.join(cam)}"
+    if key[a] not in cam:
+        return f"{key[a]} is a 7-Scenes scene; the question asks for a Cambridge scene ({', '.join(cam)})"
+    best = min(cam, key=lambda s: abs(1 - d["Next"][s] / d["Random"][s]))
+    if key[a] == best:
         return None
-    return "compute Next / Random for each: the ratio closer to 1 means Next pairs are hardly more similar than Random"
+    if key[a] == max(cam, key=lambda s: d["Next"][s]):
+        return ("that scene has the largest Next distance, but also the largest Random one: compare the ratio "
+                "Next / Random, not the Next column")
+    return ("compute Next / Random for each Cambridge scene: the ratio closest to 1 means Next pairs are hardly more "
+            "similar than Random ones")
 
 
 @register("10.3", "10_image_similarity", "choice",
-          "The GIST distance between an image at 70% exposure and the same image 1.3 times brighter (nothing "
-          "saturates): about 0, 0.1 or 1?")
+          "The GIST distance between an image at 50% exposure and the same image with 0.2 added to every pixel "
+          "(nothing saturates): about 0, 0.1 or 1?")
 def _check_10_3(answer: Any) -> Optional[str]:
     import torch
 
@@ -64,11 +66,12 @@ def _check_10_3(answer: Any) -> Optional[str]:
         return "answer 0, 0.1 or 1"
     img = torch.rand(1, 3, 40, 40, generator=_late_gen(11))
     img = torch.nn.functional.avg_pool2d(img, 3, stride=1, padding=1)  # some structure at several scales
-    dim = 0.7 * img
-    d = float(gist_distance(dim, 1.3 * dim, size=32, boundary=8))  # the reference, from the module
+    dim = 0.5 * img
+    d = float(gist_distance(dim, dim + 0.2, size=32, boundary=8))  # the reference, from the module
     if v == min((0.0, 0.1, 1.0), key=lambda c: abs(c - d)):
         return None
-    return "step 1 stretches the intensities to [0, 255]: what happens to a gain that multiplies every pixel?"
+    return ("step 1 stretches the intensities to [0, 255] (min to 0, max to 255): what happens to a constant added "
+            "to every pixel?")
 
 
 @register("10.4", "10_image_similarity", "implement",
