@@ -104,7 +104,7 @@ def crop_images(bank: Tensor, idx: Tensor, top: Tensor, left: Tensor, size: int)
                          f"at row {int(top[j])}, column {int(left[j])}")
     if not len(idx):
         return torch.empty(0, bank.shape[1], size, size)
-    # one view per crop, then one copy: faster than one advanced-indexing gather (benchmarks/stem_cache.md)
+    # one view per crop, then one copy (rather than one advanced-indexing gather; timings: benchmarks/stem_cache.md)
     img = torch.stack([bank[i, :, t:t + size, l:l + size]
                        for i, t, l in zip(idx.tolist(), top.tolist(), left.tolist())]).float() / 255.0
     mean = torch.tensor(IMAGENET_MEAN).view(1, 3, 1, 1)
@@ -128,8 +128,8 @@ class CropFeatureCache:
     float32, one crop drawn per index (``generator=None``: torch's default generator). Building it runs the
     stem once over ``N * crops`` crops. The images are resized once and stored as uint8 before cropping
     (:func:`resized_bank`), where the uncached transform resizes in float: the crops differ from it by that
-    rounding, at most 1/510 of the intensity range. Memory: ``N * crops * C * h * w`` values of ``dtype`` (the
-    demo's scene, 2 frozen blocks, 8 crops: 6,500 x 8 x 64 x 16 x 16 float16 = 1.7 GB).
+    rounding, at most 1/510 of the intensity range. Memory: ``N * crops * C * h * w`` values of ``dtype`` (for
+    example 6,500 images, 8 crops and 2 frozen blocks' 64 x 16 x 16 output in float16: 1.7 GB).
     """
 
     def __init__(self, dataset, stem: FrozenStem, crops: int = 8, size: int = 64, resize: int = 72, seed: int = 0,

@@ -242,10 +242,10 @@ class SyntheticScene:
 
         ``processes``: sequences rendered side by side in that many spawned worker processes; ``"auto"``:
         one per usable CPU core, at most one per sequence, for a scene of at least :data:`PARALLEL_PIXELS`
-        pixels in all (a worker costs seconds to start), else 1; ``None``: :data:`RENDER_PROCESSES`. The
-        renderer gains little from a second torch thread, so this is how a scene uses a multi-core machine
-        (``benchmarks/stem_cache.md``, "Rendering"). Each sequence depends on the seed and its own number
-        alone, so the files are byte-identical for every ``processes`` (tested)."""
+        pixels in all (a worker costs seconds to start), else 1; ``None``: :data:`RENDER_PROCESSES`. Sequences
+        are independent, so processes are the way to spread a scene over several cores (how well torch threads
+        do instead: ``benchmarks/stem_cache.md``, "Rendering"). Each sequence depends on the seed and its own
+        number alone, so the files are byte-identical for every ``processes`` (tested)."""
         t0 = time.perf_counter()
         path = Path(path)
         path.mkdir(parents=True, exist_ok=True)
@@ -290,8 +290,8 @@ class SyntheticScene:
         return meta
 
 
-# Rendering takes about a microsecond a pixel on one core; a spawned worker about 5 s to start (it imports
-# torch). Below this many pixels in all (about 20 s of rendering) "auto" renders in the calling process.
+# A spawned worker has to import torch before it renders anything, a start-up a small scene does not win back:
+# below this many pixels in all, "auto" renders in the calling process.
 PARALLEL_PIXELS = 20_000_000
 
 # What SyntheticScene.write uses when not told: 1 (in-process) for library calls, because a spawned worker
