@@ -104,7 +104,8 @@ def crop_images(bank: Tensor, idx: Tensor, top: Tensor, left: Tensor, size: int)
                          f"at row {int(top[j])}, column {int(left[j])}")
     if not len(idx):
         return torch.empty(0, bank.shape[1], size, size)
-    # one view per crop, then one copy (rather than one advanced-indexing gather; timings: benchmarks/stem_cache.md)
+    # one view per crop, then one copy, rather than one advanced-indexing gather (timings:
+    # benchmarks/stem_cache.md)
     img = torch.stack([bank[i, :, t:t + size, l:l + size]
                        for i, t, l in zip(idx.tolist(), top.tolist(), left.tolist())]).float() / 255.0
     mean = torch.tensor(IMAGENET_MEAN).view(1, 3, 1, 1)

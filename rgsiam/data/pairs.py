@@ -4,9 +4,9 @@
 sequence with the one before it); ``"random"`` pairs each image with another image drawn by a random permutation
 without fixed points (a derangement: no image is its own reference and no image is the reference of two
 images), redrawn every epoch by :meth:`PairDataset.set_epoch`. This is a departure from the paper, which
-"generate[s] only one reference image for each image" (Reference Image Analysis): the trainer calls ``set_epoch``
-every epoch, so each image meets a new random reference every epoch (one fixed epoch number would give the
-paper's single reference). Each item also carries the ground-truth relative pose of eq. ``e:rel_pos`` /
+"generate[s] only one reference image for each image" (Reference Image Analysis): the trainer calls
+``set_epoch`` every epoch, so each image meets a new random reference every epoch (one fixed epoch number
+would give the paper's single reference). Each item also carries the ground-truth relative pose of eq. ``e:rel_pos`` /
 ``e:rel_ort``: ``x_rel = x - x_ref``, ``q_rel = conj(q_ref) * q`` on the hemisphere ``w >= 0``
 (:func:`rgsiam.geometry.relative_pose`). With camera-to-world ``q`` for every dataset, ``q_rel`` is the
 rotation of the current camera in the reference camera's frame. Both strategies pair only frames of the dataset
