@@ -80,23 +80,25 @@ def test_unknown_exercise(capsys):
 # ----------------------------------------------------------------------------------------------------------
 
 RIGHT = {
-    "01.1": 120.0, "01.2": 8.6, "01.3": -20.0,
-    "02.1": 4, "02.2": (0.5, -0.5, -0.5, -0.5), "02.3": 0.66, "02.4": (True, False), "02.5": (6, 3000),
+    "01.1": math.degrees(2 * math.acos(math.cos(math.pi / 4) * math.cos(math.pi / 6))),  # orthogonal axes: w = c45 c30
+    "01.2": 8.6, "01.3": -20.0,
+    "02.1": 4, "02.2": (0.5, -0.5, -0.5, -0.5), "02.3": 0.49, "02.4": (True, False), "02.5": (6, 3000),
     "03.1": 2 * math.sin(math.radians(10) / 4), "03.2": (1 + math.log(0.2), math.log(0.2)), "03.5": "preserve",
-    "04.1": 2 * 512 * 1024 + 1024 + 1024 * 3 + 3 + 1024 * 4 + 4, "04.3": 6,
+    "04.1": 2 * 512 * 512 + 512 + 512 * 3 + 3 + 512 * 4 + 4, "04.3": 15,
     "05.1": 0.0, "05.2": 7.0, "05.3": False,
 }
 
 WRONG = [  # (id, answer, a word the hint must contain)
-    ("01.1", 180.0, "share an axis"), ("01.2", 2.15, "other way"), ("01.2", 4.3, "factor 2"),
+    ("01.1", 150.0, "share an axis"), ("01.2", 2.15, "other way"), ("01.2", 4.3, "factor 2"),
     ("01.3", 40.0, "sign"), ("02.1", 1, "each"), ("02.2", (0.5, 0.5, 0.5, 0.5), "world-to-camera"),
-    ("02.2", (-0.5, 0.5, 0.5, 0.5), "hemisphere"), ("02.3", 0.35, "resized first"), ("02.4", (True, True), "index 2"),
+    ("02.2", (-0.5, 0.5, 0.5, 0.5), "hemisphere"), ("02.3", 0.12, "resized first"), ("02.4", (True, True), "index 2"),
     ("02.5", (5, 3000), "TestSplit"), ("02.5", (3, 3000), "TestSplit"), ("02.5", (1, 3000), "highest-numbered"),
     ("02.5", (6, 4000), "not trained on"), ("02.5", (6, 5000), "TestSplit's frames"), ("02.5", (6, 2000), "count"),
     ("03.1", 2 * math.sin(math.radians(5)), "theta/4"), ("03.2", (0.2, 0.2), "log L"),
     ("03.5", "diverge", "stays finite"), ("03.5", "speed", "more steps"),
-    ("04.1", 512 * 1024 + 1024 + 1024 * 3 + 3 + 1024 * 4 + 4, "2D"), ("04.1", 2 * 512 * 1024 + 7 * 1024, "biases"),
-    ("04.3", 4, "three streams"), ("05.1", math.sqrt(5.25), "common"), ("05.2", 14.0, "neither doubled"),
+    ("04.1", 512 * 512 + 512 + 512 * 3 + 3 + 512 * 4 + 4, "2D"), ("04.1", 2 * 512 * 512 + 7 * 512, "biases"),
+    ("04.1", 2 * 512 * 1024 + 1024 + 1024 * 7 + 7, "hidden layer"), ("04.3", 10, "three streams"),
+    ("05.1", math.sqrt(5.25), "common"), ("05.2", 14.0, "neither doubled"),
     ("05.3", True, "rotated axis"),
 ]
 
@@ -139,7 +141,8 @@ def test_rounded_forms_of_an_answer():
 
 def test_beta_and_parameter_counts_against_the_module(capsys):
     """03.3 and 04.2 need data or a ResNet50: their references come from rgsiam, the wrong answers from the
-    likely slips (the inverse ratio, the shared model, two whole models)."""
+    likely slips (the inverse ratio, the street's own beta or the square of the scale, the shared model, two whole
+    models)."""
     from rgsiam.data import SyntheticScene
     from rgsiam.model import SiameseNet, count_parameters
 
@@ -147,10 +150,12 @@ def test_beta_and_parameter_counts_against_the_module(capsys):
     sc.ensure()
     tr, te = sc.dataset("train"), sc.dataset("test")
     lx, lq = L.global_loss(tr.x.mean(0).expand_as(te.x), G.qnormalize(tr.q.mean(0)).expand_as(te.q), te.x, te.q)
-    beta = (lx / lq).item()
-    assert beta > 2
+    beta = 5 * (lx / lq).item()  # the street five times larger: L_Gx five times larger, L_Gq unchanged
+    assert beta > 10
     assert _line(capsys, "03.3", beta) == (True, "correct")
     assert "inverse" in _line(capsys, "03.3", 1 / beta)[1]
+    assert "five times larger" in _line(capsys, "03.3", beta / 5)[1]
+    assert "squared" in _line(capsys, "03.3", beta * 5)[1]
     m = SiameseNet("resnet50")
     n = count_parameters(m)
     assert _line(capsys, "04.2", n + count_parameters(m.backbone) + count_parameters(m.gpru)) == (True, "correct")

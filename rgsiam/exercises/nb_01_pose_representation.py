@@ -9,7 +9,7 @@ from .helpers import _close, _gradcheck, _number, _rand_quats, _tensor_like
 
 
 @register("01.1", "01_pose_representation", "value",
-          "Angle (degrees) of the rotation qmul(qz90, qx90): 90° about x, then 90° about z.")
+          "Angle (degrees) of the rotation qmul(qz90, qx60): 60° about x, then 90° about z.")
 def _check_01_1(answer: Any) -> Optional[str]:
     import math
 
@@ -17,17 +17,20 @@ def _check_01_1(answer: Any) -> Optional[str]:
 
     from rgsiam import geometry as G
 
-    qx = G.axis_angle_to_quat(torch.tensor([math.pi / 2, 0.0, 0.0], dtype=torch.float64))
+    qx = G.axis_angle_to_quat(torch.tensor([math.pi / 3, 0.0, 0.0], dtype=torch.float64))
     qz = G.axis_angle_to_quat(torch.tensor([0.0, 0.0, math.pi / 2], dtype=torch.float64))
     ref = math.degrees(G.quat_to_axis_angle(G.qmul(qz, qx)).norm().item())
     a = _number(answer)
     if _close(a, ref, 0.1):
         return None
-    if _close(a, 180.0, 0.1):
-        return "two 90° turns do not add up to 180° unless they share an axis: compute qmul(qz90, qx90) and read its angle"
+    if _close(a, 150.0, 0.1):
+        return ("two turns add up to their sum only when they share an axis: compute qmul(qz90, qx60) and read "
+                "its angle")
+    if _close(a, ref / 2, 0.1):
+        return "that is half the angle: a unit quaternion (w, v) turns by 2 acos(|w|)"
     if _close(a, math.degrees(2 * math.pi) - ref, 0.1):
         return "that is 360° minus the angle: take the angle in [0°, 180°], 2 acos(|w|)"
-    return "not this angle: the angle of a unit quaternion is 2 acos(|w|); here w = 0.5"
+    return "not this angle: the angle of a unit quaternion is 2 acos(|w|), w the scalar part of the product"
 
 
 @register("01.2", "01_pose_representation", "value",

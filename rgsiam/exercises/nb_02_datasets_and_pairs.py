@@ -50,13 +50,14 @@ def _check_02_2(answer: Any) -> Optional[str]:
 
 
 @register("02.3", "02_datasets_and_pairs", "value",
-          "Under paper_transforms (shorter side 256, crop 224), the share of a 640 x 480 image's width kept (two decimals).")
+          "Under paper_transforms (shorter side 256, crop 224), the share of a 1920 x 1080 image's width kept "
+          "(two decimals).")
 def _check_02_3(answer: Any) -> Optional[str]:
-    ref = 224 / round(640 * 256 / 480)
+    ref = 224 / round(1920 * 256 / 1080)  # Cambridge Landmarks' frames
     a = _number(answer)
     if _close(a, ref, 0.005):
         return None
-    if _close(a, 224 / 640, 0.005):
+    if _close(a, 224 / 1920, 0.005):
         return "the image is resized first (shorter side 256) and cropped after"
     if _close(a, 224 / 256, 0.005):
         return "256 is the *shorter* side (the height); the width becomes larger"

@@ -52,7 +52,8 @@ def _check_03_2(answer: Any) -> Optional[str]:
 
 
 @register("03.3", "03_global_loss", "value",
-          "The beta of eq. loss:beta that balances the two terms of the mean-pose predictor on the tiny outdoor scene.")
+          "The beta of eq. loss:beta that balances the mean-pose predictor's two terms on the tiny outdoor scene built "
+          "five times larger (positions x 5, same orientations).")
 def _check_03_3(answer: Any) -> Optional[str]:
     from rgsiam import geometry as G
     from rgsiam import losses as L
@@ -61,16 +62,22 @@ def _check_03_3(answer: Any) -> Optional[str]:
     sc = SyntheticScene("outdoor", "tiny")
     sc.ensure()
     train, test = sc.dataset("train"), sc.dataset("test")
-    xm = train.x.mean(0).expand_as(test.x)
+    scale = 5.0  # every camera position times 5: the mean position and every position error scale with it
+    xm = scale * train.x.mean(0).expand_as(test.x)
     qm = G.qnormalize(train.q.mean(0)).expand_as(test.q)
-    lx, lq = L.global_loss(xm, qm, test.x, test.q)
+    lx, lq = L.global_loss(xm, qm, scale * test.x, test.q)
     ref = (lx / lq).item()
     a = _number(answer)
     if _close(a, ref, 0.05 * ref):
         return None
     if _close(a, 1 / ref, 0.05 / ref):
         return "beta multiplies L_Gq: it must make beta * L_Gq as large as L_Gx (you have the inverse)"
-    return "beta balances when beta * L_Gq = L_Gx for the outdoor mean-pose predictor (section 3)"
+    if _close(a, ref / scale, 0.05 * ref / scale):
+        return ("that balances the street as it is; five times larger, L_Gx grows with it while L_Gq (a rotation) "
+                "does not")
+    if _close(a, ref * scale, 0.05 * ref * scale):
+        return "L_Gx is a distance, not a squared one: it grows as fast as the scene, not as its square"
+    return "beta balances when beta * L_Gq = L_Gx for the mean-pose predictor of the enlarged street (section 3)"
 
 
 @register("03.4", "03_global_loss", "implement",

@@ -9,19 +9,21 @@ from .helpers import _number
 
 
 @register("04.1", "04_siamese_network", "value",
-          "The number of parameters of a ResNet18 model's RPRU (D = 512, hidden 1024), counted by hand.")
+          "The number of parameters of a ResNet18 model's RPRU with a hidden layer of 512 (D = 512), counted by hand.")
 def _check_04_1(answer: Any) -> Optional[str]:
     from rgsiam.model import PoseRegressionUnit, count_parameters
 
-    ref = count_parameters(PoseRegressionUnit(2 * 512))
+    ref = count_parameters(PoseRegressionUnit(2 * 512, hidden=512))
     a = _number(answer)
     if a == ref:
         return None
-    if a == count_parameters(PoseRegressionUnit(512)):
+    if a == count_parameters(PoseRegressionUnit(512, hidden=512)):
         return "the RPRU sees the concatenation [f, f_ref]: 2D = 1024 inputs, not D"
-    if a == 2 * 512 * 1024 + 1024 * 3 + 1024 * 4:
+    if a == 2 * 512 * 512 + 512 * 3 + 512 * 4:
         return "the biases are missing (each FC layer has one per output)"
-    return "FC(2D, 1024) + FC(1024, 3) + FC(1024, 4), each with its biases"
+    if a == count_parameters(PoseRegressionUnit(2 * 512)):
+        return "that is the RPRU with the paper's hidden layer of 1024 (the table's); here the hidden layer has 512"
+    return "FC(2D, 512) + FC(512, 3) + FC(512, 4), each with its biases"
 
 
 @register("04.2", "04_siamese_network", "value",
@@ -45,7 +47,7 @@ def _check_04_2(answer: Any) -> Optional[str]:
 
 
 @register("04.3", "04_siamese_network", "value",
-          "With a triplet model(img, img_ref, img_neg) and B = 2, the batch size the backbone sees.")
+          "With a triplet model(img, img_ref, img_neg) and B = 5, the batch size the backbone sees.")
 def _check_04_3(answer: Any) -> Optional[str]:
     import torch
 
@@ -54,7 +56,7 @@ def _check_04_3(answer: Any) -> Optional[str]:
     m = SiameseNet("compact").eval()
     seen = []
     h = m.backbone.register_forward_hook(lambda mod, inp, out: seen.append(inp[0].shape[0]))
-    img = torch.zeros(2, 3, 32, 32)
+    img = torch.zeros(5, 3, 32, 32)  # B = 5
     with torch.no_grad():
         m(img, img, img)
     h.remove()
@@ -62,8 +64,8 @@ def _check_04_3(answer: Any) -> Optional[str]:
     a = _number(answer)
     if a == ref:
         return None
-    if a == 2:
-        return "B = 2 is each stream's batch; the streams go through the backbone together"
-    if a == 4:
+    if a == 5:
+        return "B = 5 is each stream's batch; the streams go through the backbone together"
+    if a == 10:
         return "a triplet has three streams, not two"
     return "one backbone call on the three streams' images concatenated"
