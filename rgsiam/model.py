@@ -141,7 +141,9 @@ def build_backbone(name: str = "resnet50", pretrained: bool = False,
                 net = getattr(torchvision.models, name)(weights=weights)
             except Exception as e:  # network errors come as URLError, OSError, RuntimeError ...
                 hub = Path(torch.hub.get_dir()) / "checkpoints"
-                raise RuntimeError(
+                from .weights import WeightsUnavailableError
+
+                raise WeightsUnavailableError(
                     f"could not obtain ImageNet weights for {name} ({type(e).__name__}: {e}). "
                     f"Download {weights.url} on a machine with internet access and either put it in {hub} "
                     f"or pass weights_path=<file> (CLI: --weights <file>); or train with pretrained=False."

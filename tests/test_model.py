@@ -128,7 +128,10 @@ def test_pretrained_offline_gives_clear_message(monkeypatch, tmp_path):
         raise OSError("network unreachable")
 
     monkeypatch.setattr(torch.hub, "download_url_to_file", no_network)
-    with pytest.raises(RuntimeError, match=r"resnet18.*(Download|download).*weights_path"):
+    from rgsiam.weights import WeightsUnavailableError
+
+    # its own class, so that the command line prints it as one line (tests/test_cli.py)
+    with pytest.raises(WeightsUnavailableError, match=r"resnet18.*(Download|download).*weights_path"):
         SiameseNet("resnet18", pretrained=True)
     # the compact backbone's pretrained weights ship with the package: no network needed
     SiameseNet("compact", pretrained=True)
