@@ -186,6 +186,8 @@ def cmd_train(a) -> int:
     out = Path(a.out) if a.out else _default_out(cfg)
     if (out / "last.pt").exists() and not a.resume:
         raise ValueError(f"{out} already holds a run: pass --resume to continue it or --out for a new folder")
+    if a.resume and not (out / "last.pt").exists():  # a requeued job's first start: say so, then start
+        print(f"rgsiam train: --resume: {out} holds no last.pt yet, starting a new run there", file=sys.stderr)
     run = fit(cfg, out_dir=out, resume=a.resume, progress=not a.no_progress)
     m = run["metrics"]
     print(f"{cfg.data}/{cfg.scene} {cfg.terms} ({cfg.metric}, {cfg.pairs}): median {m['median_pos']:.3f} m, "
@@ -294,6 +296,8 @@ def _settings(items) -> dict:
             raise ValueError(f"--set takes KEY=VALUE, got {item!r}")
         if key not in fields:
             raise ValueError(f"--set {key}: not a Config field (fields: {', '.join(sorted(fields))})")
+        if key == "preset":
+            raise ValueError("--set preset: choose the preset with --preset (--set would rename it without its values)")
         try:
             out[key] = json.loads(value)
         except json.JSONDecodeError:
@@ -322,6 +326,9 @@ def cmd_ablate(a) -> int:
     if taken:
         raise ValueError(f"--set {', '.join(taken)}: the suite sets these for each of its runs; choose them with "
                          "--seeds, --scenes and --tables")
+    both = sorted(set(sets) & set(over))
+    if both:
+        raise ValueError(f"--set {', '.join(both)}: given by its own flag as well; give it once")
     over.update(sets)
     shard = (0, 1)
     if a.shard:

@@ -458,3 +458,16 @@ def test_train_set_reaches_every_config_field_once():
     assert _default_out(c).name.endswith("-seed2") and _default_out(c) != _default_out(cfg("--seed", "3"))
     assert main(["train", "--preset", "tiny", "--lr", "0.003", "--set", "lr=0.01"]) == 2
     assert main(["train", "--preset", "tiny", "--set", "not_a_field=1"]) == 2
+
+
+def test_set_refuses_the_preset_and_fields_given_twice(capsys):
+    assert main(["train", "--preset", "tiny", "--set", "preset=cpu"]) == 2
+    assert "--preset" in capsys.readouterr().err
+    assert main(["ablate", "--preset", "tiny", "--epochs", "2", "--set", "epochs=3", "--out", "unused"]) == 2
+    assert "given by its own flag as well" in capsys.readouterr().err
+
+
+def test_train_resume_without_a_run_says_it_starts_one(tmp_path, capsys):
+    out = tmp_path / "new"
+    assert main(["train", "--preset", "tiny", "--max-steps", "1", "--out", str(out), "--resume", "--no-progress"]) == 0
+    assert "holds no last.pt yet, starting a new run" in capsys.readouterr().err and (out / "last.pt").is_file()
