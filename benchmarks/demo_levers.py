@@ -3,8 +3,8 @@
     python benchmarks/demo_levers.py --name pool2 --set pool=2          # one run, one torch thread
     python benchmarks/demo_levers.py --report                           # the table of every recorded run
 
-One run is the demo's configuration as it stood before this study (``rgsiam.cli.demo_config("cpu")`` with the
-fields of ``rgsiam.cli.DEMO_LEVERS`` back at their ``rgsiam.cli.DEMO_BASE`` or ``cpu`` preset values: the full
+One run is the demo's configuration as it stood before this study (``rgsiam.demo.demo_config("cpu")`` with the
+fields of ``rgsiam.demo.DEMO_LEVERS`` back at their ``rgsiam.demo.DEMO_BASE`` or ``cpu`` preset values: the full
 model G+C+R+M, MDLoss, next pairs, the shipped pretrained backbone, lr 2e-3, alpha 100, cosine over 30 epochs,
 the indoor scene's 6 sequences at 96x72) with the ``--set`` overrides, trained by ``rgsiam.train.fit``. ``fit``
 evaluates the validation sequence every ``eval_every`` epochs (5 unless overridden) and the test split once, on
@@ -42,7 +42,7 @@ def _value(text: str):
 def lever_config(overrides: dict, seed: int):
     """The Config of one run: the demo as it stood (each field of ``DEMO_LEVERS`` back at its ``DEMO_BASE`` or
     ``cpu`` preset value) with ``overrides``; ``ValueError`` for a field Config does not have."""
-    from rgsiam.cli import DEMO_BASE, DEMO_LEVERS, demo_config
+    from rgsiam.demo import DEMO_BASE, DEMO_LEVERS, demo_config
     from rgsiam.config import Config
 
     cpu = Config.preset("cpu")
@@ -191,7 +191,7 @@ def choose_speed(records: list[dict], base: dict = ROUND10_BASE) -> dict:
 def label(overrides: dict) -> str:
     """``"pool=2, jitter=0.2"``; a ``scene_params`` override shows only what it changes in the demo's scene
     (``scene: sequences=8``)."""
-    from rgsiam.cli import DEMO_SCENE
+    from rgsiam.demo import DEMO_SCENE
 
     parts = []
     for k, v in overrides.items():

@@ -3,7 +3,7 @@
     python benchmarks/stem_cache.py [--epochs 3] [--threads 1] [--crops 8]
     python benchmarks/stem_cache.py --cached-only --freeze 2 3 4 --amp off auto   # cached step by depth
 
-The demo's configuration (``rgsiam.cli.demo_config("cpu")``: the 16-sequence scene, two frozen blocks unless
+The demo's configuration (``rgsiam.demo.demo_config("cpu")``: the 16-sequence scene, two frozen blocks unless
 ``--freeze``) trains ``--epochs`` epochs uncached and then cached (``stem_crops=--crops``), each under
 ``max_steps`` so the cosine schedule is the demo's whole run's; it prints, for each number of frozen blocks and
 each ``amp`` setting, the seconds per optimiser step of each, their ratio, the seconds to build the cache once
@@ -31,7 +31,7 @@ def measure(epochs: int, crops: int, root=None, freeze: int | None = None, amp: 
     import torch
 
     from rgsiam import build, train
-    from rgsiam.cli import demo_config
+    from rgsiam.demo import demo_config
     from rgsiam.runtime import resolve_amp
 
     over = {"root": root, "amp": amp, **({"freeze_blocks": freeze} if freeze is not None else {})}

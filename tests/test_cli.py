@@ -105,7 +105,7 @@ def test_demo_config_is_the_protocols_validation_choice():
     protocol's stages A and B chose on validation (results/selection.json), never on test."""
     from pathlib import Path
 
-    from rgsiam.cli import DEMO_CHOSEN, DEMO_LEVERS, demo_config
+    from rgsiam.demo import DEMO_CHOSEN, DEMO_LEVERS, demo_config
     from rgsiam.protocol import PROTOCOL, choose
 
     sel = json.loads((Path(__file__).parents[1] / "results" / "selection.json").read_text())

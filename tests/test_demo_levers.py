@@ -147,7 +147,7 @@ def test_label_shows_what_a_scene_override_changes():
 def test_demo_adopts_what_the_committed_runs_chose():
     """The demo's levers are the rule's choice on the committed records (benchmarks/demo_levers_runs/), so a
     change of the demo without the runs behind it fails here."""
-    from rgsiam.cli import DEMO_LEVERS, demo_config
+    from rgsiam.demo import DEMO_LEVERS, demo_config
 
     m = _module()
     records = m.load()
@@ -163,7 +163,7 @@ def test_demo_adopts_what_the_committed_runs_chose():
 def test_run_trains_the_demo_as_it_stood_plus_overrides(tmp_path):
     """The reference run is the demo without DEMO_LEVERS (they are reset to DEMO_BASE's or the cpu preset's values); the record
     holds the whole Config, and an existing record is not overwritten."""
-    from rgsiam.cli import DEMO_BASE, DEMO_LEVERS, demo_config
+    from rgsiam.demo import DEMO_BASE, DEMO_LEVERS, demo_config
     from rgsiam.config import Config
 
     m = _module()
