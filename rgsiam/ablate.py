@@ -43,7 +43,8 @@ from .suite import FULL, GCR, SCENES, TABLES, Run, job_config, run_id, suite_run
 __all__ = ["Run", "TABLES", "SCENES", "suite_runs", "run_suite", "write_report", "similarity_rows",
            "similarity_markdown", "load_results", "mean_pose_rows", "aliased_pair", "aliasing_figure",
            "headline_ratios", "ablation_table", "ablation_figure", "similarity_figure", "mean_std_text",
-           "ALIAS_MIN_DISTANCE", "RATIOS", "FULL", "GCR", "run_id", "job_config"]
+           "ALIAS_MIN_DISTANCE", "RATIOS", "FULL", "GCR", "run_id", "job_config", "save_results", "run_meta",
+           "record_scene_checks", "train_items"]
 
 _MERGED = ("runs", "similarity", "baseline", "aliasing")  # the parts of ablation.json that shards merge
 
@@ -73,7 +74,7 @@ def _locked(path: Path):
             fcntl.flock(f, fcntl.LOCK_UN)
 
 
-def _save(results: dict, json_path: Path) -> None:
+def save_results(results: dict, json_path: Path) -> None:
     """Write ``results``, merged under the lock with what other shards wrote since we read the file."""
     with _locked(json_path):
         disk = load_results(json_path)
@@ -91,7 +92,8 @@ def _loadavg():
         return None
 
 
-def _meta(preset: str, seeds: int) -> dict:
+def run_meta(preset: str, seeds: int) -> dict:
+    """What a results file records about the machine and the software that made it (``results["meta"]``)."""
     return {"preset": preset, "seeds": seeds, "torch": str(torch.__version__), "python": platform.python_version(),
             "cpu": cpu_info()["model"], "cores": os.cpu_count(), "threads": torch.get_num_threads(),
             "platform": platform.platform()}
@@ -142,7 +144,7 @@ def run_suite(preset: str = "cpu", seeds: int = 3, scenes: Sequence[str] = ("ind
     if not (0 <= i < n):
         raise ValueError(f"shard must be (i, n) with 0 <= i < n; got {shard}")
     results = load_results(json_path)
-    results["meta"] = {**results.get("meta", {}), **_meta(preset, seeds)}
+    results["meta"] = {**results.get("meta", {}), **run_meta(preset, seeds)}
     results["meta"].setdefault("loadavg_start", _loadavg())
     if overrides:
         results["meta"]["overrides"] = dict(overrides)
@@ -155,8 +157,8 @@ def run_suite(preset: str = "cpu", seeds: int = 3, scenes: Sequence[str] = ("ind
     configs = [job_config(preset, kind, run, seed, root, overrides) for kind, run, seed in jobs]  # bad overrides fail here
     _train_jobs(results, json_path, jobs, configs, Path(runs_dir) / preset, progress, desc=f"ablate {preset}")
     if i == n - 1:  # the last shard has the fewest runs
-        _scene_checks(results, json_path, preset, tables, scenes, root, progress)
-    _save(results, json_path)
+        record_scene_checks(results, json_path, preset, tables, scenes, root, progress)
+    save_results(results, json_path)
     write_report(results, out, tables=tables, scenes=scenes, seeds=seeds)
     return results
 
@@ -207,7 +209,7 @@ def train_items(results: dict, json_path: Path, items: list, runs_dir: Path, pro
                     atomic_write_text(path, json.dumps(compact_history(res["history"])) + "\n")
                 rec["wall_seconds"] = round(time.perf_counter() - t, 2)
                 results["runs"][rid] = rec
-                _save(results, json_path)
+                save_results(results, json_path)
             if bar is not None:
                 bar.update(1)
     finally:
@@ -215,8 +217,8 @@ def train_items(results: dict, json_path: Path, items: list, runs_dir: Path, pro
             bar.close()
 
 
-def _scene_checks(results: dict, json_path: Path, preset: str, tables: Sequence[str], scenes: Sequence[str],
-                  root, progress: bool) -> None:
+def record_scene_checks(results: dict, json_path: Path, preset: str, tables: Sequence[str],
+                        scenes: Sequence[str], root, progress: bool) -> None:
     """Similarity rows (when its table is asked for), the mean-pose baseline and one aliased pair per scene, for
     the scenes not yet checked at this preset's size."""
     size = Config.preset(preset).scene_size
@@ -226,7 +228,7 @@ def _scene_checks(results: dict, json_path: Path, preset: str, tables: Sequence[
         if todo:
             for row in similarity_rows(todo, size=size, root=root, progress=progress):
                 done[row["scene"]] = row
-            _save(results, json_path)
+            save_results(results, json_path)
     base = results.setdefault("baseline", {})
     for kind, row in mean_pose_rows([k for k in scenes if base.get(k, {}).get("size") != size],
                                     size=size, root=root).items():

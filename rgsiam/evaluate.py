@@ -27,7 +27,7 @@ from rgsiam.geometry import position_error, qnormalize, rotation_error_deg
 
 __all__ = [
     "PAPER_RESULTS", "PAPER_INCONSISTENCIES", "DEFAULT_THRESHOLDS", "predict", "pose_errors", "summarize",
-    "evaluate", "format_pair", "format_mean_std", "results_table", "to_markdown", "paper_table", "paper_result",
+    "evaluate", "format_pair", "mean_std", "format_mean_std", "results_table", "to_markdown", "paper_table", "paper_result",
     "mean_pose_baseline", "LOOKALIKE_THRESHOLDS", "lookalike_frames", "lookalike_summary", "lookalike_evaluation",
 ]
 
@@ -286,7 +286,8 @@ def format_pair(pos_m, rot_deg, pos_digits: int = 3, rot_digits: int = 2) -> str
     return f"{p}, {r}"
 
 
-def _mean_std(values) -> tuple[float, float]:
+def mean_std(values) -> tuple[float, float]:
+    """``(mean, sample std)`` of ``values`` (std with ddof=1; 0.0 for one value), for tables over seeds."""
     v = np.asarray([float(x) for x in values], dtype=np.float64)
     if v.size == 0:
         raise ValueError("mean ± std of no values")
@@ -296,7 +297,7 @@ def _mean_std(values) -> tuple[float, float]:
 def format_mean_std(pos_values, rot_values, pos_digits: int = 3, rot_digits: int = 2) -> str:
     """``"0.099±0.004m, 5.19±0.20°"``: mean ± sample standard deviation (ddof=1; 0 for one value) over seeds of
     per-seed medians ``pos_values`` (S,) and ``rot_values`` (S,), for the ablation tables."""
-    (pm, ps), (rm, rs) = _mean_std(pos_values), _mean_std(rot_values)
+    (pm, ps), (rm, rs) = mean_std(pos_values), mean_std(rot_values)
     return f"{pm:.{pos_digits}f}±{ps:.{pos_digits}f}m, {rm:.{rot_digits}f}±{rs:.{rot_digits}f}°"
 
 

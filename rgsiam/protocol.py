@@ -140,7 +140,7 @@ def run_protocol(preset: str = "cpu", scenes: Sequence[str] = ("indoor", "outdoo
     :func:`rgsiam.ablate.run_suite`. ``scene_checks=False`` leaves out the mean-pose baseline, the aliased pair
     and the similarity rows (GIST over every training frame, which on the tiny scene outweighs the tiny runs;
     notebook 09's live run reads them from the committed results instead)."""
-    from .ablate import _meta, _save, _scene_checks, load_results, train_items, write_report
+    from .ablate import load_results, record_scene_checks, run_meta, save_results, train_items, write_report
 
     out, runs_dir = Path(out), Path(runs_dir) / preset
     out.mkdir(parents=True, exist_ok=True)
@@ -164,7 +164,7 @@ def run_protocol(preset: str = "cpu", scenes: Sequence[str] = ("indoor", "outdoo
     chosen = {k: {**chosen_a[k], **chosen_b[k]} for k in scenes}
 
     results = load_results(json_path)
-    results["meta"] = {**results.get("meta", {}), **_meta(preset, protocol.max_seeds),
+    results["meta"] = {**results.get("meta", {}), **run_meta(preset, protocol.max_seeds),
                        "protocol": {"chosen": chosen, "seeds": dict(protocol.seeds),
                                     "selection_seed": protocol.selection_seed, "overrides": overrides},
                        "command": "python -m rgsiam ablate --protocol --shard I/2 --threads 1 (I = 0, 1 in parallel)"}
@@ -176,7 +176,7 @@ def run_protocol(preset: str = "cpu", scenes: Sequence[str] = ("indoor", "outdoo
     train_items(results, json_path, items, runs_dir, progress, f"protocol C {i}/{n}", evidence=True)
     tables = [t for t in TABLES if t in protocol.seeds or t == "similarity"]
     if i == n - 1 and scene_checks:
-        _scene_checks(results, json_path, preset, tables, scenes, root, progress)
-    _save(results, json_path)
+        record_scene_checks(results, json_path, preset, tables, scenes, root, progress)
+    save_results(results, json_path)
     write_report(load_results(json_path), out, tables=tables, scenes=scenes, seeds=protocol.max_seeds)
     return load_results(json_path)

@@ -12,7 +12,7 @@ import json
 from pathlib import Path
 from typing import Sequence
 
-from .evaluate import _mean_std as mean_std
+from .evaluate import mean_std
 from .evaluate import to_markdown
 from .suite import FULL, GCR, SCENES, Run, run_id
 

@@ -162,11 +162,11 @@ def test_a_shard_waits_for_the_others_and_says_so(tmp_path):
 
 
 def test_a_save_keeps_meta_that_another_process_wrote(tmp_path):
-    from rgsiam.ablate import _save, load_results
+    from rgsiam.ablate import load_results, save_results
 
     path = tmp_path / "ablation.json"
-    _save({"meta": {"protocol": {"chosen": {}}}, "runs": {"a": {}}}, path)
-    _save({"meta": {"preset": "cpu"}, "runs": {"b": {}}}, path)  # a process that loaded the file before
+    save_results({"meta": {"protocol": {"chosen": {}}}, "runs": {"a": {}}}, path)
+    save_results({"meta": {"preset": "cpu"}, "runs": {"b": {}}}, path)  # a process that loaded the file before
     disk = load_results(path)
     assert disk["meta"]["protocol"] == {"chosen": {}} and disk["meta"]["preset"] == "cpu"
     assert set(disk["runs"]) == {"a", "b"}
