@@ -54,24 +54,29 @@ def _check_10_2(answer: Any) -> Optional[str]:
 
 
 @register("10.3", "10_image_similarity", "choice",
-          "The GIST distance between an image at 50% exposure and the same image with 0.2 added to every pixel "
-          "(nothing saturates): about 0, 0.1 or 1?")
+          "The GIST distance between an image (intensities in [0, 1]) and the same image after a gamma change, "
+          "every intensity raised to the power 0.8: 'a': under 0.01, 'b': 0.01 to 0.2, 'c': over 0.2?")
 def _check_10_3(answer: Any) -> Optional[str]:
     import torch
 
     from ..gist import gist_distance
 
-    v = _late_number(answer)
-    if v not in (0.0, 0.1, 1.0):
-        return "answer 0, 0.1 or 1"
+    a = _late_text(answer)
+    if a not in ("a", "b", "c"):
+        return "answer with one letter: 'a', 'b' or 'c'"
     img = torch.rand(1, 3, 40, 40, generator=_late_gen(11))
     img = torch.nn.functional.avg_pool2d(img, 3, stride=1, padding=1)  # some structure at several scales
-    dim = 0.5 * img
-    d = float(gist_distance(dim, dim + 0.2, size=32, boundary=8))  # the reference, from the module
-    if v == min((0.0, 0.1, 1.0), key=lambda c: abs(c - d)):
+    d = float(gist_distance(img, img ** 0.8, size=32, boundary=8))  # the reference, from the module
+    want = "a" if d < 0.01 else "b" if d < 0.2 else "c"
+    if a == want:
         return None
-    return ("step 1 stretches the intensities to [0, 255] (min to 0, max to 255): what happens to a constant added "
-            "to every pixel?")
+    if a == "a":
+        return ("step 1's min-max stretch undoes a change I -> a I + b (a > 0) and nothing else: is I ** 0.8 a "
+                "straight line in I? It brightens dark pixels more than bright ones")
+    if a > want:
+        return ("a gamma change moves no edge and adds no structure: every block keeps its structure, only the "
+                "contrast between dark and bright parts changes a little")
+    return "compute gist_distance(img, img ** 0.8) for a frame and compare it with the shifted view's of section 6"
 
 
 @register("10.4", "10_image_similarity", "implement",
