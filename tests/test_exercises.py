@@ -112,10 +112,19 @@ def test_right_answers_are_correct(capsys, eid):
 def test_wrong_answers_get_a_specific_hint(capsys, eid, answer, word):
     ok, line = _line(capsys, eid, answer)
     assert not ok and word in line, line
-    assert str(RIGHT[eid]) not in line  # a hint never prints the answer
-    right = RIGHT[eid] if isinstance(RIGHT[eid], tuple) else (RIGHT[eid],)
-    for shown in {s for v in right for s in _rounded(v)}:  # nor the answer rounded
-        assert not re.search(rf"(?<![\d.]){re.escape(shown)}(?!\.?\d)", line), (shown, line)
+    assert_hint_hides(line, RIGHT[eid])
+
+
+def assert_hint_hides(line: str, answer) -> None:
+    """A wrong answer's hint never prints the right answer: not a numeric answer itself, nor any of its numbers
+    rounded to 2-4 significant digits (a digit glued to a letter, as in 2N or 2D, is part of a symbol, not a
+    value). Text choices are exempt: a hint may list the options. tests/test_exercises_late.py imports it."""
+    if isinstance(answer, str):
+        return
+    assert str(answer) not in line, (answer, line)
+    for v in answer if isinstance(answer, tuple) else (answer,):
+        for shown in _rounded(v):
+            assert not re.search(rf"(?<![\w.]){re.escape(shown)}(?!\.?\d|[^\W\d])", line), (shown, line)
 
 
 def _rounded(v) -> set[str]:
@@ -137,6 +146,16 @@ def test_rounded_forms_of_an_answer():
     assert _rounded(0.087238774730672) == {"0.087", "0.0872", "0.08724"}
     assert _rounded(528391) == {"530000", "530,000", "528000", "528,000", "528400", "528,400"}
     assert _rounded(-20.0) == {"-20"} and _rounded(True) == set() and _rounded("preserve") == set()
+
+
+def test_the_hint_guard_catches_a_shown_answer():
+    for line, answer in (("about 0.038 here", 0.0380123), ("a batch of 15 images", 15), ("528,400 of them", 528391),
+                         ("(6, 3000)", (6, 3000)), ("then 3000 frames", (6, 3000)), ("-20 degrees", -20.0)):
+        with pytest.raises(AssertionError):
+            assert_hint_hides(line, answer)
+    for line, answer in (("divide by 2N", 2.0), ("the 2D inputs", 2.0), ("1.5 m", 15.0), ("0.381", 0.038),
+                         ("'a', 'b' or 'c'", "b")):
+        assert_hint_hides(line, answer)
 
 
 def test_beta_and_parameter_counts_against_the_module(capsys):

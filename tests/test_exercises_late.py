@@ -3,6 +3,8 @@ own function for implement tasks), rejects the plausible wrong ones with the hin
 one line and never raises."""
 
 import math
+import sys
+from pathlib import Path
 
 import pytest
 import torch
@@ -11,6 +13,9 @@ from rgsiam import exercises as X
 from rgsiam import geometry as G
 from rgsiam import gist as GI
 from rgsiam import losses as L
+
+sys.path.insert(0, str(Path(__file__).parent))
+from test_exercises import assert_hint_hides  # noqa: E402  (the hint guard of notebooks 01-05's tests)
 
 LATE = ("06", "07", "08", "09", "10")
 
@@ -27,6 +32,7 @@ def _wrong(capsys, exercise_id, answer, *words):
     assert not ok and line not in ("correct", "not answered yet"), line
     for w in words:
         assert w in line, (w, line)
+    assert_hint_hides(line, RIGHT[exercise_id])
     return line
 
 
@@ -50,7 +56,7 @@ RIGHT = {
     "07.4": 0.1 + 10 * 2 * math.sin(math.radians(10) / 4),
     "08.1": math.exp(2.0) / math.exp(-0.5), "08.2": math.log(0.3), "08.3": comprehensive_loss, "08.4": "centre crop",
     "09.1": 30, "09.2": 0.198 / 0.230, "09.3": "Stairs", "09.4": {"G+C+R", "Next"},
-    "10.1": 72, "10.2": "ShopFacade", "10.3": 0, "10.4": block_energy,
+    "10.1": 72, "10.2": "ShopFacade", "10.3": "b", "10.4": block_energy,
 }
 
 
@@ -333,8 +339,24 @@ def test_10_hints(capsys):
     _wrong(capsys, "10.2", "Chess", "7-Scenes scene")
     _wrong(capsys, "10.2", "KingsCollege", "Next / Random")
     _wrong(capsys, "10.2", "7-Scenes", "Cambridge scene name")
-    _wrong(capsys, "10.3", 1, "stretches")
-    _wrong(capsys, "10.3", 0.5, "0, 0.1 or 1")
+    _wrong(capsys, "10.3", "a", "min-max stretch", "straight line")
+    _wrong(capsys, "10.3", "c", "moves no edge")
+    _wrong(capsys, "10.3", 0.05, "one letter")
+
+
+def test_10_3_gist_undoes_a_gain_and_an_offset_but_not_a_gamma_change():
+    """The reason behind 10.3's 'b', on images other than the check's: step 1's min-max stretch makes GIST blind to
+    I -> a I + b (a > 0), not to I ** 0.8, which changes the descriptor a little (between 0.01 and 0.2), less than
+    another scene does."""
+    g = torch.Generator().manual_seed(3)
+    imgs = torch.nn.functional.avg_pool2d(torch.rand(4, 3, 48, 48, generator=g), 5, stride=1, padding=2)
+    imgs = (imgs - imgs.amin((1, 2, 3), keepdim=True)) / (imgs.amax((1, 2, 3), keepdim=True) - imgs.amin(
+        (1, 2, 3), keepdim=True))  # each spans [0, 1]
+    d_line = GI.gist_distance(imgs, 0.6 * imgs + 0.3, size=32, boundary=8)
+    d_gamma = GI.gist_distance(imgs, imgs ** 0.8, size=32, boundary=8)
+    d_other = GI.gist_distance(imgs, imgs.roll(1, 0), size=32, boundary=8)
+    assert (d_line < 1e-4).all()
+    assert ((0.01 < d_gamma) & (d_gamma < 0.2) & (d_gamma < d_other)).all(), (d_gamma, d_other)
 
 
 def _be_row_major(resp, blocks=4):
