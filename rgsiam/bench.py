@@ -215,8 +215,8 @@ def _render_machine(results: dict) -> list:
               f"Written by `{m['command']}` on {m['date']}.", "",
               f"- machine: {m['cpu']}, {m['cores']} cores visible, torch threads {m['threads']}",
               f"- torch {m['torch']}, Python {m['python']}, {m['platform']}",
-              f"- 1-minute load average {m['load_start']} at the start, {m['load_end']} at the end (other jobs "
-              "shared the machine: the Siamese and plain steps alternate so both see the same load)",
+              f"- 1-minute load average {m['load_start']} at the start, {m['load_end']} at the end (the Siamese and "
+              "plain steps alternate, so both see the same load, whatever else ran)",
               f"- device {m['device']}, bf16 autocast {'on' if m['amp'] else 'off'}, channels_last "
               f"{'on' if m['channels_last'] else 'off'}",
               f"- model: {m['backbone']} at {m['image_size']} px, batch {m['batch_size']} pairs "
@@ -331,9 +331,11 @@ def _time_presets(a, cfg: Config, device, reps: int) -> dict:
         c = cfg if n == a.preset else Config.preset(n, device=cfg.device)
         if n == "paper" and device.type == "cpu":
             c = c.replace(batch_size=8)  # resnet50 at 224 px: 16 images per step on a CPU
-        for t in ([threads0] if n == "paper" else thread_counts):
+        counts = [threads0] if n == "paper" else thread_counts
+        for t in counts:
             torch.set_num_threads(t)
-            key = n if t == threads0 else f"{n}, {t} thread{'s' if t > 1 else ''}"
+            # the first count is the preset's own row (the one the report and the verdict read)
+            key = n if t == counts[0] else f"{n}, {t} thread{'s' if t > 1 else ''}"
             steps[key] = dict(bench_steps(c, device, repeats=reps), threads=t)
             print(f"{key}: siamese {steps[key]['siamese_s']:.4f} s, plain {steps[key]['plain_s']:.4f} s, "
                   f"ratio {steps[key]['ratio']:.3f}", flush=True)

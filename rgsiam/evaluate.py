@@ -270,9 +270,18 @@ def evaluate(model: torch.nn.Module, dataset, batch_size: int = 64, device=None,
 
 def mean_pose_baseline(train, test) -> tuple[float, float]:
     """Median position (m) and orientation (deg) errors on ``test`` of always answering the training set's mean
-    position and normalised mean quaternion (ground-truth quaternions share the hemisphere w >= 0, so their mean
-    is meaningful): the number a relocaliser has to beat. ``train`` and ``test`` expose ``.x`` (N, 3), ``.q`` (N, 4).
+    position and normalised mean quaternion: the number a relocaliser has to beat. ``train`` and ``test`` expose
+    ``.x`` (N, 3), ``.q`` (N, 4).
+
+    The mean quaternion is the plain mean of the stored ground truth, which lies on the hemisphere w >= 0. It is
+    a fair constant answer when the training orientations cluster; when they spread towards w = 0 (headings
+    around +-180 degrees apart) two nearly equal rotations can sit on opposite sides of the cut and the mean
+    lands between them, so the baseline's orientation error is a convention-dependent upper bound rather than
+    the best constant answer. Position is unaffected. Empty ``train`` or ``test`` raise ``ValueError``.
     """
+    if len(train.x) == 0 or len(test.x) == 0:
+        raise ValueError(f"mean_pose_baseline needs frames in both parts, got {len(train.x)} training and "
+                         f"{len(test.x)} test frames")
     x, q = torch.as_tensor(train.x).float(), torch.as_tensor(train.q).float()
     xt, qt = torch.as_tensor(test.x).float(), torch.as_tensor(test.q).float()
     xm, qm = x.mean(0).expand_as(xt), qnormalize(q.mean(0)).expand_as(qt)
@@ -399,11 +408,9 @@ def paper_table(table: str, columns: Sequence[str] | None = None, pos_digits: in
 LOOKALIKE_THRESHOLDS = {"indoor": (1.0, 45.0), "outdoor": (10.0, 45.0)}
 """``(metres, degrees)``: a test frame is a look-alike when its nearest training image (by descriptor) was taken
 farther than this in position *or* orientation. Indoors 1 m / 45 deg (7-Scenes rooms and the synthetic room are
-3-4 m across). Outdoors 10 m / 45 deg: the synthetic street (60 m x 12 m, walked at 1.3 m/s and filmed at 2 fps,
-0.65 m between frames, against 2.5 cm indoors) and the Cambridge scenes (35-140 m) are about ten times larger:
-the error of always answering the mean training position is 13.8 m outdoors against 1.25 m indoors, and
-retrieval by thumbnail misses by a median 6.4 m against 0.66 m (data/README.md). The same thresholds define
-``aliased_share`` in a synthetic scene's ``scene.json``."""
+3-4 m across). Outdoors 10 m / 45 deg: the synthetic street (60 m x 12 m) and the Cambridge scenes (35-140 m)
+are about ten times larger, and so are the mean-pose and retrieval errors there (data/README.md gives both).
+The same thresholds define ``aliased_share`` in a synthetic scene's ``scene.json``."""
 
 
 def lookalike_frames(test_features, train_features, test_x, test_q, train_x, train_q,
@@ -465,7 +472,7 @@ def lookalike_summary(pos, rot, mask, thresholds: Sequence[tuple[float, float]] 
 
 
 def lookalike_evaluation(pred: Mapping[str, torch.Tensor], train, test, kind: str = "indoor", features=None,
-                         **gist_kwargs) -> dict:
+                         nan: str = "raise", **gist_kwargs) -> dict:
     """:func:`lookalike_frames` and :func:`lookalike_summary` for a prediction dict on ``test``.
 
     Args:
@@ -475,6 +482,7 @@ def lookalike_evaluation(pred: Mapping[str, torch.Tensor], train, test, kind: st
         kind: ``"indoor"`` or ``"outdoor"``, for :data:`LOOKALIKE_THRESHOLDS`.
         features: ``None`` for GIST of the untransformed images (``gist_kwargs`` go to
             :func:`rgsiam.gist.image_gist`), or ``(test_features, train_features)``.
+        nan: what a NaN error does, as in :func:`summarize` (``"raise"``, or ``"inf"``: counted as a failure).
 
     Returns:
         :func:`lookalike_summary`'s dict plus ``frames``, the output of :func:`lookalike_frames`.
@@ -491,6 +499,6 @@ def lookalike_evaluation(pred: Mapping[str, torch.Tensor], train, test, kind: st
     max_pos, max_rot = LOOKALIKE_THRESHOLDS[kind]
     frames = lookalike_frames(features[0], features[1], test.x, test.q, train.x, train.q, max_pos, max_rot)
     err = pose_errors(pred)
-    out = lookalike_summary(err["pos"], err["rot"], frames["mask"])
+    out = lookalike_summary(err["pos"], err["rot"], frames["mask"], nan=nan)
     out["frames"] = frames
     return out

@@ -23,24 +23,36 @@ import torch
 
 from .geometry import quat_distance
 
-__all__ = ["lookalike_mask", "loss_shares", "active_share", "feature_margins", "compact_history", "run_evidence"]
+__all__ = ["lookalike_mask", "lookalike_kind", "loss_shares", "active_share", "feature_margins", "compact_history", "run_evidence"]
 
-_MASKS: dict = {}  # (scene key, frame counts) -> look-alike mask; the mask depends on the data only
+_MASKS: dict = {}  # caller's key of (data, scene, split) -> look-alike mask; the mask depends on the data only
 
 
-def lookalike_mask(kind: str, train, test, key=None) -> torch.Tensor:
+def lookalike_mask(kind: str, train, test, key) -> torch.Tensor:
     """``(M,)`` bool: the look-alike frames of ``test`` against the training part ``train`` (GIST at 64 px,
-    :data:`rgsiam.evaluate.LOOKALIKE_THRESHOLDS` of ``kind``), memoised per ``key`` (default: ``kind`` and the
-    two sizes) because it depends on the images and poses only."""
+    :data:`rgsiam.evaluate.LOOKALIKE_THRESHOLDS` of ``kind``), memoised per ``key`` because it depends on the
+    images and poses only. ``key`` must name the data exactly (dataset, root, scene, its parameters and the
+    validation split, as :func:`run_evidence` builds it): two scenes with equal frame counts must not share a
+    mask. ``None`` computes the mask without memoising it."""
     from . import evaluate as E
     from .gist import image_gist
 
-    key = key if key is not None else (kind, len(train), len(test))
-    if key not in _MASKS:
+    if key is None or key not in _MASKS:
         feats = (image_gist(test, size=64), image_gist(train, size=64))
         max_pos, max_rot = E.LOOKALIKE_THRESHOLDS[kind]
-        _MASKS[key] = E.lookalike_frames(feats[0], feats[1], test.x, test.q, train.x, train.q, max_pos, max_rot)["mask"]
+        mask = E.lookalike_frames(feats[0], feats[1], test.x, test.q, train.x, train.q, max_pos, max_rot)["mask"]
+        if key is None:
+            return mask
+        _MASKS[key] = mask
     return _MASKS[key]
+
+
+def lookalike_kind(cfg) -> str:
+    """``"indoor"`` or ``"outdoor"``, the :data:`rgsiam.evaluate.LOOKALIKE_THRESHOLDS` of a run's data: the
+    synthetic scene's own kind, 7-Scenes indoor, Cambridge Landmarks outdoor."""
+    if cfg.data == "synthetic":
+        return cfg.scene
+    return {"7scenes": "indoor", "cambridge": "outdoor"}[cfg.data]
 
 
 def loss_shares(steps: list[dict]) -> dict[str, float]:
@@ -131,10 +143,11 @@ def run_evidence(result: dict, splits) -> dict:
 
     cfg, model = result["config"], result["model"]
     ev = result.get("evaluation") or E.evaluate(model, splits.test, batch_size=max(64, cfg.batch_size), nan="inf")
+    # a diverged run's NaN errors count as failures here too (fit's nan="inf"), never stop the suite
     key = (cfg.data, cfg.root, cfg.scene, cfg.scene_size, repr(sorted(cfg.scene_params.items())),
            splits.val_sequences)
-    mask = lookalike_mask(cfg.scene, splits.train_eval, splits.test, key=key)
-    look = E.lookalike_summary(ev["pos"], ev["rot"], mask)
+    mask = lookalike_mask(lookalike_kind(cfg), splits.train_eval, splits.test, key=key)
+    look = E.lookalike_summary(ev["pos"], ev["rot"], mask, nan="inf")
     steps = result["history"]["steps"]
     la = look["lookalike"]
     return {"lookalike": None if la is None else {"median_pos": la["median_pos"], "median_rot": la["median_rot"]},

@@ -68,6 +68,9 @@ def aliased_pair(kind: str, size: str = "cpu", root=None, stride: int | None = N
     # neighbours in the subsample (same sequence): frames `stride` apart
     seq = torch.as_tensor(train.seq)[idx]
     same = seq[1:] == seq[:-1]
+    if not bool(same.any()):
+        raise ValueError(f"stride {stride} leaves no two frames of one sequence in the subsample: choose a stride "
+                         "below the sequences' length")
     nxt = torch.linalg.vector_norm(g[1:] - g[:-1], dim=-1)[same]
     return {"scene": kind, "size": size, "stride": stride, "min_distance": min_distance,
             "i": idx[a], "j": idx[b], "gist_distance": float(d_gist[a, b]),

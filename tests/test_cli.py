@@ -190,6 +190,10 @@ def test_bench_quick_writes_markdown(tmp_path, capsys):
     assert main(["bench", "--preset", "tiny", "--quick", "--threads", "1", "2", "--out", str(out)]) == 0
     rows = [line for line in out.read_text().splitlines() if line.startswith("| tiny |")]
     assert [r.split("|")[3].strip() for r in rows] == ["1", "2"]
+    # one count other than the current one (the suite runs on 2): the preset's own row is at that count
+    assert main(["bench", "--preset", "tiny", "--quick", "--threads", "1", "--out", str(out)]) == 0
+    rows = [line for line in out.read_text().splitlines() if line.startswith("| tiny |")]
+    assert [r.split("|")[3].strip() for r in rows] == ["1"]
 
 
 def test_ablate_shard_only_set_threads(tmp_path, monkeypatch):

@@ -405,3 +405,12 @@ def test_ensure_re_renders_a_scene_cached_from_the_other_texture_sources(tmp_pat
     finally:
         monkeypatch.undo()
         textures._photo.cache_clear()
+
+
+def test_aliased_pair_refuses_a_stride_longer_than_a_sequence():
+    """The neighbours' median needs two frames of one sequence in the subsample; without them it was a silent NaN."""
+    from rgsiam.scene_checks import aliased_pair
+
+    assert aliased_pair("indoor", "tiny", stride=30, min_distance=0.3)["next_median_gist"] > 0
+    with pytest.raises(ValueError, match="stride 60 leaves no two frames of one sequence"):
+        aliased_pair("indoor", "tiny", stride=60, min_distance=0.3)

@@ -277,7 +277,9 @@ def test_evaluate_real_siamese_net_on_synthetic_scene(tiny_test_split):
     rot = np.degrees(rel.magnitude())
     assert res["median_pos"] == pytest.approx(float(np.median(pos)), rel=1e-5)
     assert res["median_rot"] == pytest.approx(float(np.median(rot)), rel=1e-4)
-    assert all(0.0 <= v <= 1.0 for v in res["within"].values())
+    for key, share in res["within"].items():  # both the position and the angle within the threshold
+        m, d = (float(v) for v in re.findall(r"[\d.]+", key))
+        assert share == pytest.approx(float(np.mean((pos <= m) & (rot <= d))), abs=1e-9), key
     # a PairDataset gives the same single-stream predictions (its reference images are ignored)
     pred = ev.predict(net, PairDataset(tiny_test_split, "next"), batch_size=64)
     assert torch.allclose(pred["x_pred"], res["pred"]["x_pred"], atol=1e-5)
@@ -298,3 +300,20 @@ def test_mean_pose_baseline_by_hand():
     assert pos == pytest.approx(3.0)  # distances 3, 4, 0 from the mean (1, 0, 0)
     # the mean of identity and the 90-degree turn about z is the 45-degree turn: 45 degrees from each test frame
     assert rot == pytest.approx(45.0, abs=1e-4)
+
+
+def test_mean_pose_baseline_across_w_zero_and_empty_parts():
+    """Two turns of +-179 degrees about z are 2 degrees apart but lie on opposite sides of w = 0's cut: the
+    stored-hemisphere mean lands 179 degrees from both, the convention-dependent bound the docstring states."""
+    from types import SimpleNamespace
+
+    from rgsiam.evaluate import mean_pose_baseline
+    from rgsiam.geometry import axis_angle_to_quat, qhemisphere
+
+    z = torch.tensor([0.0, 0.0, 1.0])
+    q = qhemisphere(torch.stack([axis_angle_to_quat(z * math.radians(a)) for a in (179.0, -179.0)]))
+    train = SimpleNamespace(x=torch.zeros(2, 3), q=q)
+    assert mean_pose_baseline(train, train)[1] == pytest.approx(179.0, abs=1e-3)
+    empty = SimpleNamespace(x=torch.zeros(0, 3), q=torch.zeros(0, 4))
+    with pytest.raises(ValueError, match="0 test frames"):
+        mean_pose_baseline(train, empty)

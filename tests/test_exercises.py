@@ -53,6 +53,19 @@ def test_register_rejects_bad_kind_and_duplicates():
         X.register("01.1", "01_x", "value", "s")(lambda a: None)
 
 
+def test_a_not_implemented_error_with_a_message_is_reported_not_blank(capsys):
+    """Only a bare ``raise NotImplementedError`` reads as "not answered yet"; one with a message comes from code
+    the answer called and is shown like any other error."""
+    def _unfinished():
+        raise NotImplementedError("backward of my custom op")
+
+    def calls_unfinished(a, b):
+        return _unfinished()
+
+    ok, line = _line(capsys, "01.4", calls_unfinished)
+    assert not ok and line == "your answer raised NotImplementedError: backward of my custom op"
+
+
 @pytest.mark.parametrize("eid", sorted(X.EXERCISES))
 @pytest.mark.parametrize("blank", [None, ..., _stub, _stub_raise])
 def test_blank_answers_print_not_answered_yet(capsys, eid, blank):

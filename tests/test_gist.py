@@ -174,8 +174,8 @@ def test_next_pairs_are_more_similar_than_random_on_a_synthetic_scene():
 
 
 def test_odd_sizes_are_rejected_like_lmgist_defines_them():
-    # createGabor's grid -n/2:n/2-1 is integer-valued with DC at fftshift's [0, 0] only for an even n: an odd
-    # size used to give a bank one frequency too large ((32, 10, 10) for n = 9) and an index error in gist
+    # createGabor's grid -n/2:n/2-1 is integer-valued with DC at fftshift's [0, 0] only for an even n, so an odd
+    # size has no LMgist definition
     for n in (9, 33, 65):
         with pytest.raises(ValueError, match="even"):
             G.gabor_bank(n)

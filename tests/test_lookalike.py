@@ -109,3 +109,40 @@ def test_lookalike_evaluation_with_gist():
     with pytest.raises(ValueError, match="same test dataset"):
         lookalike_evaluation(dict(pred, x=pred["x"][:2]), train, test, features=feats)
     assert LOOKALIKE_THRESHOLDS == {"indoor": (1.0, 45.0), "outdoor": (10.0, 45.0)}
+
+
+def test_a_diverged_run_counts_its_nan_frames_as_failures():
+    """fit evaluates with nan="inf"; the look-alike medians of such a run must not raise, and count the NaN frame
+    as a failure (an infinite error), as summarize does."""
+    q0 = _zq(0)[None]
+    train = _Images(["v", "h"], torch.tensor([[0.0, 0, 0], [3.0, 0, 0]]), q0.repeat(2, 1))
+    test = _Images(["h", "v", "v"], torch.tensor([[0.0, 0, 0], [0.1, 0, 0], [0.0, 0.5, 0]]), q0.repeat(3, 1))
+    feats = (torch.tensor([[0.0, 1], [1.0, 0], [1.0, 0]]), torch.tensor([[1.0, 0], [0.0, 1]]))
+    pred = {"x": test.x, "q": test.q, "x_pred": test.x + torch.tensor([[math.nan, 0, 0], [0.1, 0, 0], [0.2, 0, 0]]),
+            "q_pred": q0.repeat(3, 1)}
+    with pytest.raises(ValueError, match="NaN"):
+        lookalike_evaluation(pred, train, test, features=feats)
+    out = lookalike_evaluation(pred, train, test, features=feats, nan="inf")
+    assert out["lookalike"]["median_pos"] == math.inf and out["all"]["median_pos"] == pytest.approx(0.2)
+    pos = torch.tensor([math.nan, 0.1, 0.2])
+    s = lookalike_summary(pos, torch.zeros(3), torch.tensor([True, False, False]), nan="inf")
+    assert s["lookalike"]["median_pos"] == math.inf
+
+
+def test_lookalike_kind_and_mask_memo():
+    from rgsiam.config import Config
+    from rgsiam.evidence import lookalike_kind, lookalike_mask
+
+    assert lookalike_kind(Config.preset("tiny")) == "indoor"
+    assert lookalike_kind(Config.preset("tiny", scene="outdoor")) == "outdoor"
+    assert lookalike_kind(Config.preset("paper", data="7scenes", scene="chess")) == "indoor"
+    assert lookalike_kind(Config.preset("paper", data="cambridge", scene="KingsCollege")) == "outdoor"
+    q0 = _zq(0)[None]
+    train = _Images(["v", "h"], torch.tensor([[0.0, 0, 0], [3.0, 0, 0]]), q0.repeat(2, 1))
+    test = _Images(["h", "v"], torch.tensor([[0.0, 0, 0], [0.1, 0, 0]]), q0.repeat(2, 1))
+    far = _Images(["v", "h"], torch.tensor([[0.0, 0, 0], [0.2, 0, 0]]), q0.repeat(2, 1))  # same sizes, no look-alike
+    a = lookalike_mask("indoor", train, test, key=("test", "a"))
+    b = lookalike_mask("indoor", far, test, key=("test", "b"))  # another key: not a's memo despite equal sizes
+    assert a.tolist() == [True, False] and b.tolist() == [False, False]
+    assert lookalike_mask("indoor", far, test, key=("test", "a")).tolist() == [True, False]  # the memo, by key
+    assert lookalike_mask("indoor", far, test, key=None).tolist() == [False, False]

@@ -95,8 +95,9 @@ def check(exercise_id: str, answer: Any) -> bool:
         return False
     try:
         hint = EXERCISES[exercise_id].checker(answer)
-    except NotImplementedError:
-        print("not answered yet")
+    except NotImplementedError as e:  # a bare `raise NotImplementedError` left in the body: not answered yet;
+        # one with a message comes from something the answer called, and is reported like any other error
+        print(_one_line(f"your answer raised NotImplementedError: {e}") if str(e) else "not answered yet")
         return False
     except Exception as e:  # noqa: BLE001 - a student's answer may fail in any way
         print(_one_line(f"your answer raised {type(e).__name__}: {e}"))
