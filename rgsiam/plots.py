@@ -78,7 +78,8 @@ def trajectory_3d(pred: Mapping, error_lines: bool = True, max_lines: int | None
 
 
 def _plane(x: np.ndarray, dims: Sequence[int] | None) -> tuple[int, int]:
-    if dims is None:  # the two axes along which the ground truth spreads most: a top-down view for both datasets
+    if dims is None:  # the two axes along which the ground truth spreads most: top-down for a room or a street
+        # walked at eye height (z up or y down); a trajectory that climbs more than it spans gets a side view
         order = np.argsort(-x.std(axis=0), kind="stable")
         return tuple(sorted(order[:2].tolist()))
     if len(dims) != 2 or not all(d in (0, 1, 2) for d in dims) or dims[0] == dims[1]:
