@@ -129,7 +129,7 @@ def relative_pose_loss(x_pred: Tensor, q_pred: Tensor, x_ref_pred: Tensor, q_ref
     the distance is sign-invariant (:func:`rgsiam.geometry.quat_distance`, the ``d_q`` of MDLoss). ``q`` and
     ``-q`` are one rotation. :func:`~rgsiam.geometry.relative_pose` puts ``q_rel_hat`` on ``w >= 0`` like the
     label, which removes the arbitrary signs of the two network outputs, but near ``w = 0`` (relative rotations
-    near 180 degrees, common for Random pairs) a nearly right ``q_rel_hat`` and its label land on opposite
+    near 180 degrees, which Random pairs can give) a nearly right ``q_rel_hat`` and its label land on opposite
     sides: the literal formula then gives nearly 2 instead of nearly 0, and jumps as the prediction crosses
     ``w = 0``. The sign-invariant distance is continuous there. Where ``<q_rel_hat, q_rel> >= 0`` the two
     formulas agree.
