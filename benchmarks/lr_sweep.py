@@ -1,10 +1,12 @@
-"""Learning-rate and length sweep behind the cpu/tiny presets (see rgsiam/config.py).
+"""Learning-rate and length sweep on the test split, from before the validation split (a record, not a selection).
 
     python benchmarks/lr_sweep.py --preset tiny --lrs 1e-5 1e-4 3e-4 1e-3 3e-3 --epochs 4 8
     python benchmarks/lr_sweep.py --preset cpu --lrs 1e-4 1e-3 --epochs 4 8 --backbones resnet18 compact
 
 Each cell trains the full model (G+C+R+M) with one seed on the synthetic indoor scene and reports the median
 test errors and the training time; results are appended to ``benchmarks/lr_sweep.md`` (markdown) and printed.
+It reads the test split, so nothing may be chosen from it: settings are chosen on validation by the protocol
+(``rgsiam.protocol``, ``results/protocol.md``).
 """
 
 from __future__ import annotations
