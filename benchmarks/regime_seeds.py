@@ -16,8 +16,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
-import statistics
 import time
 from pathlib import Path
 
@@ -27,7 +25,6 @@ OUT = Path(__file__).resolve().parents[1] / "results" / "regime"
 RUNS = {"G-scratch": dict(terms="G", pretrained=False), "G-pretrained": dict(terms="G", pretrained=True),
         "full-pretrained": dict(terms="G+C+R+M", pretrained=True)}
 SEEDS = (0, 1, 2)
-T95 = {1: 12.706, 2: 4.303, 3: 3.182, 4: 2.776}  # two-sided 95 % t quantiles by degrees of freedom
 
 
 def run_one(name: str, seed: int) -> dict:
@@ -59,6 +56,8 @@ def run_one(name: str, seed: int) -> dict:
 
 def report() -> str:
     """results/regime.md from the JSON records."""
+    from rgsiam.protocol_report import t_interval
+
     rows = [json.loads(p.read_text()) for p in sorted(OUT.glob("*.json"))]
     f = lambda v: f"{v[0]:.3f} m, {v[1]:.1f}°"  # noqa: E731
     lines = ["# The regime on the synthetic indoor scene, three seeds", "",
@@ -82,10 +81,9 @@ def report() -> str:
             ratios = [by[a, s][split][0] / by[b, s][split][0] for s in SEEDS if (a, s) in by and (b, s) in by]
             if len(ratios) < 2:
                 continue
-            m, sd = statistics.mean(ratios), statistics.stdev(ratios)
-            hw = T95[len(ratios) - 1] * sd / math.sqrt(len(ratios))
+            m, sd, lo, hi = t_interval(ratios)  # any number of seeds (a fixed quantile table stopped at 5)
             lines.append(f"| {a} / {b} | {split} | {', '.join(f'{v:.3f}' for v in ratios)} | {m:.3f} ± {sd:.3f} | "
-                         f"[{m - hw:.3f}, {m + hw:.3f}] |")
+                         f"[{lo:.3f}, {hi:.3f}] |")
     lines += ["", "Validation curves (epoch: median position error, m):", ""]
     for r in rows:
         curve = ", ".join(f"{e}: {v:.3f}" for e, v in r["val_curve"])

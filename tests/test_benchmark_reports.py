@@ -1,0 +1,41 @@
+"""benchmarks/: every script imports against the current rgsiam, and each committed report that a script writes
+from its records is what the script writes from them today (a report edited by hand, or records that moved,
+fail here)."""
+
+import re
+
+import pytest
+from benchmark_script import ROOT, load
+
+SCRIPTS = sorted(p.stem for p in (ROOT / "benchmarks").glob("*.py"))
+
+
+@pytest.mark.parametrize("name", SCRIPTS)
+def test_every_script_imports(name):
+    mod = load(name)
+    assert callable(getattr(mod, "main", None)), f"benchmarks/{name}.py has no main()"
+
+
+def _table_lines(text: str) -> list[str]:
+    return [line for line in text.splitlines() if line.startswith("|")]
+
+
+def test_regime_sweep_tables_are_the_records():
+    """Every table row regime_report.py makes from benchmarks/regime_runs/ stands in regime_sweep.md."""
+    rows = _table_lines(load("regime_report").main([str(ROOT / "benchmarks" / "regime_runs")]))
+    committed = set(_table_lines((ROOT / "benchmarks" / "regime_sweep.md").read_text()))
+    missing = [r for r in rows if r not in committed and not re.fullmatch(r"\|[:\-|]+", r)]
+    assert len(rows) > 20 and not missing, missing[:3]
+
+
+def test_regime_report_is_the_records():
+    """results/regime.md opens with what regime_seeds.py writes from its records; the reading after it is prose."""
+    text = load("regime_seeds").report()
+    assert len(text) > 500 and (ROOT / "results" / "regime.md").read_text().startswith(text.rstrip())
+
+
+def test_siamese_margin_report_is_the_records(tmp_path, monkeypatch):
+    mod = load("siamese_margin")
+    committed = (ROOT / "results" / "siamese_margin.md").read_text()
+    monkeypatch.setattr(mod, "REPORT", tmp_path / "siamese_margin.md")  # report() writes its file
+    assert mod.report().strip() == committed.strip()
