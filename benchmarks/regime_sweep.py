@@ -182,7 +182,7 @@ def main(argv=None):
     ap.add_argument("--scene", default="indoor")
     ap.add_argument("--terms", default="G")
     ap.add_argument("--init", default="pretrained", help="scratch | pretrained | a backbone state-dict file")
-    ap.add_argument("--freeze", type=int, default=0, help="compact CNN blocks frozen (0-3)")
+    ap.add_argument("--freeze", type=int, default=0, help="compact CNN blocks frozen (0-4; 4 freezes the whole backbone)")
     ap.add_argument("--crops", type=int, default=0, help="cached crops per image (0: no cache)")
     ap.add_argument("--epochs", type=int, default=40)
     ap.add_argument("--lr", type=float, default=1e-3)

@@ -83,6 +83,8 @@ def report() -> str:
     runs = json.loads(OUT.read_text())["runs"]
     stage_c = json.loads(ABLATION.read_text())["runs"]
     margin = choose(runs)
+    if margin is None:
+        raise SystemExit("siamese_margin --report: the selection runs are not all recorded yet; run the shards first")
     lines = ["# Supplement 1: the Siamese baseline at a margin chosen on validation (synthetic indoor)", "",
              "Protocol: `results/protocol.md`, supplement 1 (written before its runs, after stage C's results had been "
              "read; a follow-up analysis, not part of the protocol fixed before stage C). Written by "

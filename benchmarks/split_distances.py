@@ -1,6 +1,6 @@
 """How far the validation and test frames of the demo's scene lie from the training frames (poses only).
 
-    python benchmarks/split_distances.py     # renders the 8- and 12-sequence scenes if they are not there
+    python benchmarks/split_distances.py     # renders the 6-, 8-, 12- and 16-sequence scenes if they are not there
 
 For every validation / test frame: the distance to the nearest training camera position, and to the nearest
 one whose orientation is within 30°. A regressor that interpolates between training poses does well where
