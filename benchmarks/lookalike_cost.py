@@ -26,12 +26,12 @@ from rgsiam.evaluate import LOOKALIKE_THRESHOLDS, lookalike_frames  # noqa: E402
 from rgsiam.gist import image_gist  # noqa: E402
 
 
-def main() -> None:
+def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("kind", choices=sorted(LOOKALIKE_THRESHOLDS))
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--sizes", type=int, nargs="+", default=[128, 64])
-    a = ap.parse_args()
+    a = ap.parse_args(argv)
     torch.set_num_threads(a.threads)
     scene = SyntheticScene(a.kind, "cpu")
     train, test = scene.dataset("train", cache=True).preload(), scene.dataset("test", cache=True).preload()

@@ -16,7 +16,12 @@ def fmt(d):
 
 
 def main(argv=None):
-    folder = Path(argv[0]) if argv else ROOT / "benchmarks" / "regime_runs"
+    import argparse
+
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("folder", nargs="?", default=str(ROOT / "benchmarks" / "regime_runs"),
+                   help="folder of the sweep's JSON records (default: benchmarks/regime_runs)")
+    folder = Path(p.parse_args(argv).folder)
     runs = sorted((json.loads(p.read_text()) for p in folder.glob("*.json")), key=lambda r: r["args"]["name"])
     out = ["| run | scene | terms | init | frozen blocks | crops | epochs | schedule | train | val | test | "
            "train s (CPU s) | run s (CPU s) | load avg start/end |", "|" + ":---|" * 14]

@@ -44,7 +44,10 @@ SCENES = {"6 sequences (the demo as it stood)": {}, "8 sequences (rounds 4-8)": 
           "12 sequences (rounds 4, 7-9)": _more(12), "16 sequences (round 9)": _more(16)}
 
 
-def main() -> int:
+def main(argv=None) -> int:
+    import argparse
+
+    argparse.ArgumentParser(description=__doc__.splitlines()[0]).parse_args(argv)  # --help, before any rendering
     import torch
 
     from demo_levers import lever_config

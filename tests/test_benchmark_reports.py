@@ -39,3 +39,11 @@ def test_siamese_margin_report_is_the_records(tmp_path, monkeypatch):
     committed = (ROOT / "results" / "siamese_margin.md").read_text()
     monkeypatch.setattr(mod, "REPORT", tmp_path / "siamese_margin.md")  # report() writes its file
     assert mod.report().strip() == committed.strip()
+
+
+@pytest.mark.parametrize("name", SCRIPTS)
+def test_every_script_answers_help_without_running(name, capsys):
+    """``--help`` prints the usage and exits before any rendering or training."""
+    with pytest.raises(SystemExit) as exit_:
+        load(name).main(["--help"])
+    assert exit_.value.code == 0 and "usage" in capsys.readouterr().out.lower()
