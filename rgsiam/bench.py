@@ -332,10 +332,10 @@ def _time_presets(a, cfg: Config, device, reps: int) -> dict:
         if n == "paper" and device.type == "cpu":
             c = c.replace(batch_size=8)  # resnet50 at 224 px: 16 images per step on a CPU
         counts = [threads0] if n == "paper" else thread_counts
+        own = threads0 if threads0 in counts else counts[0]  # the preset's own row: the report and verdict read it
         for t in counts:
             torch.set_num_threads(t)
-            # the first count is the preset's own row (the one the report and the verdict read)
-            key = n if t == counts[0] else f"{n}, {t} thread{'s' if t > 1 else ''}"
+            key = n if t == own else f"{n}, {t} thread{'s' if t > 1 else ''}"
             steps[key] = dict(bench_steps(c, device, repeats=reps), threads=t)
             print(f"{key}: siamese {steps[key]['siamese_s']:.4f} s, plain {steps[key]['plain_s']:.4f} s, "
                   f"ratio {steps[key]['ratio']:.3f}", flush=True)

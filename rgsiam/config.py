@@ -30,7 +30,8 @@ their numbers: ``results/protocol.md``, ``results/ablation.md``). The cosine sch
 final model does not move between its last evaluations (the curves: ``benchmarks/regime_sweep.md``). lr 1e-3
 is stage A's choice outdoors; indoors it chose 2e-3, which the demo uses (``rgsiam.demo.demo_config``). Why not
 the paper's 1e-5: Adam moves each weight by about one lr per step, so in a CPU run's few thousand steps 1e-5
-barely moves a compact network (notebook 03, section 6); the paper fine-tunes an ImageNet ResNet50 for longer.
+barely moves a compact network (notebook 03, section 6); the paper fine-tunes an ImageNet ResNet50 until it
+converges.
 """
 
 from __future__ import annotations

@@ -172,9 +172,11 @@ def test_pair_grid_on_a_real_pair_dataset():
     fig = plots.pair_grid(pairs, n=3)
     ax = next(a for a in fig.axes if a.get_title())
     shown = np.asarray(ax.get_images()[0].get_array())
-    # the left half is the current image, un-normalised: the dataset's pixels back in [0, 1]
-    want = plots.unnormalize(pairs[0]["image"])
-    assert shown.shape[-1] == 3 and np.allclose(shown[:, :want.shape[1]], want, atol=1e-6)
-    raw = pairs[0]["image"].permute(1, 2, 0).numpy()
-    assert raw.min() < 0  # the item is ImageNet-normalised, so the comparison above tests the un-normalisation
+    # the left half is the current image, un-normalised: the ImageNet normalisation undone by hand, in [0, 1]
+    item = pairs[0]["image"].permute(1, 2, 0).numpy()
+    assert item.min() < 0  # the item is normalised, so the comparison below tests the un-normalisation
+    mean, std = np.array(data.IMAGENET_MEAN), np.array(data.IMAGENET_STD)
+    want = np.clip(item * std + mean, 0, 1)
+    assert shown.shape[-1] == 3 and 0 <= shown.min() and shown.max() <= 1
+    assert np.allclose(shown[:, :want.shape[1]], want, atol=1e-6)
     assert ax.get_title().startswith("0 -> 1:")
