@@ -81,8 +81,9 @@ def resolve_amp(amp: str, device: torch.device) -> bool:
 
 
 def resolve_channels_last(channels_last: bool | None, device: torch.device, use_amp: bool) -> bool:
-    """``None`` (auto): NHWC on CUDA, and on the CPU together with bf16 (oneDNN's bf16 kernels want NHWC; with
-    float32 on the CPU it does not pay). ``True``/``False`` are obeyed."""
+    """``None`` (auto): NHWC on CUDA, and on the CPU together with bf16; NCHW on the CPU in float32, which keeps
+    the arithmetic of the float32 CPU runs behind the committed records and notebooks (``docs/design.md``,
+    Runtime; the timings are in ``benchmarks/memory_format.md``). ``True``/``False`` are obeyed."""
     if channels_last is not None:
         return bool(channels_last)
     return device.type == "cuda" or (device.type == "cpu" and use_amp)
