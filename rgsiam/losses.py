@@ -302,8 +302,7 @@ class RGSiamLoss(nn.Module):
 
     ``forward(out, batch) -> (total, parts)``: ``out`` is a ``PairOut`` (or, for ``terms="G"`` only, a single
     stream ``PoseOut``); ``batch`` a mapping with ``x``, ``q``, and for pairs ``x_ref``, ``q_ref``, ``x_rel``,
-    ``q_rel``. ``parts`` holds every component as a detached 0-dim tensor (no host sync; the trainer turns
-    them into floats on logging steps only).
+    ``q_rel``. ``parts`` holds every component as a float, for logging (one host transfer a step).
     """
 
     def __init__(self, terms: str = "G+C+R+M", metric: str = "md", alpha: float = 10.0, margin: float = 1e-3,
@@ -343,7 +342,7 @@ class RGSiamLoss(nn.Module):
 
         Returns:
             ``(total, parts)``: ``total`` a scalar tensor (with gradient); ``parts`` each component, ``L_x``,
-            ``L_q``, ``s_x``, ``s_q`` and ``total`` as detached 0-dim tensors.
+            ``L_q``, ``s_x``, ``s_q`` and ``total`` as floats.
         """
         single = not hasattr(out, "cur")
         if single and self.needs_pairs:
@@ -378,11 +377,8 @@ class RGSiamLoss(nn.Module):
                 L_m = triplet_loss(out.cur.feat, out.ref.feat, out.neg.feat, self.margin)
             comps["L_metric"] = L_m
             total = total + L_m
-        # detached 0-dim tensors, not floats: a float() here would be a host sync per part on a GPU. s_x, s_q
-        # are cloned, or the optimiser's in-place update would change the values logged for this step.
-        parts = {"total": total.detach()}
-        parts.update({k: v.detach() for k, v in comps.items()})
-        parts["L_x"], parts["L_q"] = L_x.detach(), L_q.detach()
-        parts["s_x"] = self.weighting.s_x.detach().clone()
-        parts["s_q"] = self.weighting.s_q.detach().clone()
-        return total, parts
+        # Floats, read in one transfer (a float() per part would be a host sync each on a GPU), before the
+        # optimiser's in-place update changes s_x and s_q.
+        parts = {"total": total, **comps, "L_x": L_x, "L_q": L_q, "s_x": self.weighting.s_x, "s_q": self.weighting.s_q}
+        values = torch.stack([v.detach() for v in parts.values()]).tolist()
+        return total, dict(zip(parts, values))

@@ -219,7 +219,7 @@ def _epoch_loader(run: Run):
 
 
 def _train_step(run: Run, batch: dict) -> dict:
-    """Load, forward, loss, finite check, backward, Adam step. Returns the loss parts (0-dim tensors).
+    """Load, forward, loss, finite check, backward, Adam step. Returns the loss parts (floats).
 
     The finite check is the one host sync per step: it must come before ``backward`` so that a NaN never
     reaches the weights.

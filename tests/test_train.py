@@ -12,7 +12,7 @@ import torch
 
 from rgsiam import runtime, train
 from rgsiam.config import Config
-from rgsiam.losses import RGSiamLoss
+from rgsiam.losses import RGSiamLoss, global_loss
 from rgsiam.model import SiameseNet
 
 
@@ -307,9 +307,9 @@ def test_auto_bf16_on_cuda_needs_native_support(monkeypatch, native, emulated, w
     assert train.resolve_amp("bf16", torch.device("cuda")) is True
 
 
-def test_loss_parts_are_detached_tensors_logged_before_the_step():
-    """RGSiamLoss returns 0-dim detached tensors (no host sync per part); the history holds the values of the
-    forward pass: s_x, s_q as they were before Adam changed them, so step 1 logs the initial values."""
+def test_loss_parts_are_floats_logged_before_the_step():
+    """RGSiamLoss returns its parts as floats (the API contract: for logging); the history holds the values of
+    the forward pass: s_x, s_q as they were before Adam changed them, so step 1 logs the initial values."""
     from rgsiam.data import PairDataset
 
     cfg = tiny(max_steps=2, eval_every=0)
@@ -317,8 +317,13 @@ def test_loss_parts_are_detached_tensors_logged_before_the_step():
     pairs = PairDataset(train.build_datasets(cfg)[0])
     batch = torch.utils.data.default_collate([pairs[i] for i in range(4)])
     total, parts = loss_fn(model(batch["image"], batch["image_ref"]), batch)
-    assert all(isinstance(v, torch.Tensor) and v.dim() == 0 and not v.requires_grad for v in parts.values())
-    assert torch.equal(parts["total"], total.detach()) and total.requires_grad
+    assert all(type(v) is float for v in parts.values())
+    assert parts["total"] == total.item() and total.requires_grad
+    out = model.eval()(batch["image"], batch["image_ref"])  # eval: no dropout, so both calls see one output
+    _, parts_eval = loss_fn(out, batch)
+    L_Gx, L_Gq = global_loss(torch.cat((out.cur.x, out.ref.x)), torch.cat((out.cur.q, out.ref.q)),
+                             torch.cat((batch["x"], batch["x_ref"])), torch.cat((batch["q"], batch["q_ref"])))
+    assert (parts_eval["L_Gx"], parts_eval["L_Gq"]) == (L_Gx.item(), L_Gq.item())
     run = train.fit(cfg, progress=False)
     first, second = run["history"]["steps"]
     assert (first["s_x"], first["s_q"]) == (cfg.s_x, cfg.s_q) and second["s_x"] != cfg.s_x
