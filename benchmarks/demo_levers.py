@@ -42,8 +42,8 @@ def _value(text: str):
 def lever_config(overrides: dict, seed: int):
     """The Config of one run: the demo as it stood (each field of ``DEMO_LEVERS`` back at its ``DEMO_BASE`` or
     ``cpu`` preset value) with ``overrides``; ``ValueError`` for a field Config does not have."""
-    from rgsiam.demo import DEMO_BASE, DEMO_LEVERS, demo_config
     from rgsiam.config import Config
+    from rgsiam.demo import DEMO_BASE, DEMO_LEVERS, demo_config
 
     cpu = Config.preset("cpu")
     as_it_stood = {k: DEMO_BASE.get(k, getattr(cpu, k)) for k in DEMO_LEVERS}
@@ -249,7 +249,7 @@ def paired_markdown(rows: list[dict], base: dict | None = None) -> list[str]:
             continue
         name = label(_changes(runs[0]["overrides"], base))
         for split in ("val", "test") if base is None else ("val", "test", "train_seconds"):
-            get = (lambda r: r[split]) if split == "train_seconds" else (lambda r: r[split]["pos"])  # noqa: E731
+            get = (lambda r, s=split: r[s]) if split == "train_seconds" else (lambda r, s=split: r[s]["pos"])  # noqa: E731
             v = [get(r) / get(ref[r["seed"]]) for r in runs]
             mean, std, lo, hi = t_interval(v)
             out.append(f"| {name} | {split} | {', '.join(str(r['seed']) for r in runs)} | "

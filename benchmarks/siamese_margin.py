@@ -76,7 +76,6 @@ def run_shard(index: int, count: int, poll: float = 20.0) -> None:
 
 
 def report() -> str:
-    import numpy as np
 
     from rgsiam.protocol_report import t_interval
 

@@ -49,8 +49,8 @@ def main(argv=None) -> int:
 
     argparse.ArgumentParser(description=__doc__.splitlines()[0]).parse_args(argv)  # --help, before any rendering
     import torch
-
     from demo_levers import lever_config
+
     from rgsiam.build import build_splits
 
     print("| scene | split | frames | training frames | nearest training position: median | within 30°: median | "

@@ -106,8 +106,8 @@ def crop_images(bank: Tensor, idx: Tensor, top: Tensor, left: Tensor, size: int)
         return torch.empty(0, bank.shape[1], size, size)
     # one view per crop, then one copy, rather than one advanced-indexing gather (timings:
     # benchmarks/stem_cache.md)
-    img = torch.stack([bank[i, :, t:t + size, l:l + size]
-                       for i, t, l in zip(idx.tolist(), top.tolist(), left.tolist())]).float() / 255.0
+    img = torch.stack([bank[i, :, t:t + size, c:c + size]
+                       for i, t, c in zip(idx.tolist(), top.tolist(), left.tolist())]).float() / 255.0
     mean = torch.tensor(IMAGENET_MEAN).view(1, 3, 1, 1)
     std = torch.tensor(IMAGENET_STD).view(1, 3, 1, 1)
     return (img - mean) / std

@@ -12,8 +12,7 @@ import json
 from pathlib import Path
 from typing import Sequence
 
-from .evaluate import mean_std
-from .evaluate import to_markdown
+from .evaluate import mean_std, to_markdown
 from .suite import FULL, GCR, SCENES, Run, run_id
 
 __all__ = ["PROTOCOL_RATIOS", "t_interval", "paired", "ratio_rows", "protocol_markdown", "curves_figure"]

@@ -11,8 +11,7 @@ from pathlib import Path
 from typing import Sequence
 
 from .config import atomic_write_text
-from .evaluate import mean_std
-from .evaluate import to_markdown
+from .evaluate import mean_std, to_markdown
 from .scene_checks import aliasing_figure, similarity_figure, similarity_markdown
 from .suite import FULL, GCR, SCENES, TABLES, Run, paper_label, run_id
 

@@ -14,10 +14,9 @@ the widget-view and image/png types, so the cell's stored output and a fresh run
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping
-
 import base64
 import io
+from collections.abc import Callable, Mapping
 
 import ipywidgets as W
 import matplotlib.pyplot as plt

@@ -163,8 +163,8 @@ def test_demo_adopts_what_the_committed_runs_chose():
 def test_run_trains_the_demo_as_it_stood_plus_overrides(tmp_path):
     """The reference run is the demo without DEMO_LEVERS (they are reset to DEMO_BASE's or the cpu preset's values); the record
     holds the whole Config, and an existing record is not overwritten."""
-    from rgsiam.demo import DEMO_BASE, DEMO_LEVERS, demo_config
     from rgsiam.config import Config
+    from rgsiam.demo import DEMO_BASE, DEMO_LEVERS, demo_config
 
     m = _module()
     seen = []

@@ -3,7 +3,6 @@ RPRU width, weights loading and the offline error for ImageNet weights."""
 
 import pytest
 import torch
-
 from torch import nn
 
 from rgsiam.geometry import qconj

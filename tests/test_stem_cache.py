@@ -206,12 +206,12 @@ def test_crop_images_is_the_slice_of_each_crop_and_refuses_crops_outside_the_ima
     img = crop_images(bank, idx, top, left, 8)
     mean, std = torch.tensor([0.485, 0.456, 0.406]).view(3, 1, 1), torch.tensor([0.229, 0.224, 0.225]).view(3, 1, 1)
     for j in range(4):
-        i, t, l = int(idx[j]), int(top[j]), int(left[j])
-        assert torch.equal(img[j], (bank[i, :, t:t + 8, l:l + 8].float() / 255.0 - mean) / std)
+        i, t, c = int(idx[j]), int(top[j]), int(left[j])
+        assert torch.equal(img[j], (bank[i, :, t:t + 8, c:c + 8].float() / 255.0 - mean) / std)
     assert crop_images(bank, idx[:0], top[:0], left[:0], 8).shape == (0, 3, 8, 8)
-    for t, l in ((5, 0), (0, 9), (-1, 0)):
+    for t, c in ((5, 0), (0, 9), (-1, 0)):
         with pytest.raises(ValueError, match="1 of 1 crops of 8 px leave the 12x16 images"):
-            crop_images(bank, torch.tensor([0]), torch.tensor([t]), torch.tensor([l]), 8)
+            crop_images(bank, torch.tensor([0]), torch.tensor([t]), torch.tensor([c]), 8)
     with pytest.raises(ValueError, match="2 of 4 crops .* the first at row 5, column 0"):
         crop_images(bank, idx, torch.tensor([0, 5, 2, 0]), torch.tensor([0, 0, 3, 9]), 8)
 

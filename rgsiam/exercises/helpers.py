@@ -12,7 +12,6 @@ from typing import Any, Callable, Optional
 
 from .core import _one_line
 
-
 # ---- notebooks 01-05 ----
 
 

@@ -34,7 +34,6 @@ def _check_03_1(answer: Any) -> Optional[str]:
 @register("03.2", "03_global_loss", "value",
           "The minimum of L exp(-s) + s for L = 0.2, and where it is: answer (minimum value, argmin s).")
 def _check_03_2(answer: Any) -> Optional[str]:
-    import math
 
     import torch
 
