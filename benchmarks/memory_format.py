@@ -4,15 +4,17 @@
 
 ``rgsiam.runtime.resolve_channels_last`` picks NHWC on the CPU whenever the run trains in bf16. This script
 measures that choice: for each case it builds the same step twice, once per memory format, and times them in
-alternation (one step of one, then one of the other, ``--repeats`` times), so that a slow minute of a shared
-machine falls on both. It prints the median milliseconds per step of each, and the median of the per-repeat
-ratio NHWC / NCHW (above 1: NCHW is faster).
+alternation (one step of each, ``--repeats`` times, the order swapped every other repeat), so that a slow minute
+of a shared machine, or whatever the first step of a pair leaves warm for the second, falls on both. It prints
+the median milliseconds per step of each, and the median of the per-repeat ratio NHWC / NCHW (above 1: NCHW is
+faster).
 
 Cases: ``demo``, the demo's cached step (``rgsiam.demo.demo_config("cpu")``: two frozen blocks, their output
-cached for 8 crops, the 16-sequence scene, which is rendered first if missing, outside the timings); ``cpu``,
+cached for 8 crops, the 16-sequence scene, which is rendered first if missing, outside the timings; each format
+builds its own cache, so this case holds two, about 3.4 GB, and takes about a minute to build them); ``cpu``,
 the ``cpu`` preset's step on random 64 px images (``rgsiam.bench.make_steps``: the whole compact backbone
 trains); ``paper``, the paper preset's ResNet50 step at 224 px, 8 pairs, from random weights (slow: seconds a
-step). bf16 is measured only where the CPU has it natively (``rgsiam.runtime.cpu_has_native_bf16``).
+step, so it runs a third of ``--repeats`` after one warm-up step). bf16 is measured only where the CPU has it natively (``rgsiam.runtime.cpu_has_native_bf16``).
 """
 
 from __future__ import annotations
@@ -76,10 +78,10 @@ def measure(case: str, amp: str, repeats: int, warmup: int = 3) -> dict:
         for f in fns.values():
             f()
     times = {k: [] for k in fns}
-    for _ in range(repeats):
-        for k, f in fns.items():
+    for i in range(repeats):
+        for k in ("nchw", "nhwc") if i % 2 == 0 else ("nhwc", "nchw"):
             t = time.perf_counter()
-            f()
+            fns[k]()
             times[k].append(time.perf_counter() - t)
     ratio = statistics.median(b / a for a, b in zip(times["nchw"], times["nhwc"]))
     return {"nchw": statistics.median(times["nchw"]), "nhwc": statistics.median(times["nhwc"]), "ratio": ratio}
@@ -101,9 +103,9 @@ def main(argv=None) -> int:
     print("| case | precision | NCHW ms/step | NHWC ms/step | NHWC / NCHW (paired median) |")
     print("|:---|:---|---:|---:|---:|")
     for case in a.cases:
-        reps = max(3, a.repeats // 10) if case == "paper" else a.repeats
+        reps, warmup = (max(2, a.repeats // 3), 1) if case == "paper" else (a.repeats, 3)
         for amp in amps:
-            m = measure(case, amp, reps)
+            m = measure(case, amp, reps, warmup)
             name = "fp32" if amp == "off" else "bf16"
             print(f"| {case} | {name} | {m['nchw'] * 1e3:.1f} | {m['nhwc'] * 1e3:.1f} | {m['ratio']:.3f} |",
                   flush=True)

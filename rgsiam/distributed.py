@@ -6,6 +6,7 @@ CPU); every other helper is a no-op for a single process, so the training loop c
 
 from __future__ import annotations
 
+import math
 import os
 
 import torch
@@ -43,14 +44,17 @@ def teardown(owned: bool) -> None:
         dist.destroy_process_group()
 
 
-def all_finite(total: torch.Tensor, world: int) -> bool:
-    """Whether the 0-dim loss ``total`` is finite on every rank (one host sync; one all-reduce with world > 1)."""
-    ok = torch.isfinite(total.detach()).to(torch.float32).reshape(1)
-    if world > 1:
-        import torch.distributed as dist
+def all_finite(value: float, world: int, device: torch.device | str = "cpu") -> bool:
+    """Whether the loss ``value`` (a float, already on the host) is finite on every rank: no device work with
+    one rank; with world > 1 one all-reduce of a flag on ``device`` (and its host sync)."""
+    ok = math.isfinite(value)
+    if world <= 1:
+        return ok
+    import torch.distributed as dist
 
-        dist.all_reduce(ok, op=dist.ReduceOp.MIN)
-    return bool(ok.item() > 0)
+    flag = torch.tensor([float(ok)], device=device)
+    dist.all_reduce(flag, op=dist.ReduceOp.MIN)
+    return bool(flag.item() > 0)
 
 
 def broadcast(obj, world: int):

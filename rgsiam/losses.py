@@ -330,7 +330,7 @@ class RGSiamLoss(nn.Module):
     def extra_repr(self) -> str:
         return f"terms={'+'.join(self.terms)}, metric={self.metric}, alpha={self.alpha}, margin={self.margin}"
 
-    def forward(self, out: Any, batch: Mapping[str, Tensor]) -> tuple[Tensor, dict[str, Tensor]]:
+    def forward(self, out: Any, batch: Mapping[str, Tensor]) -> tuple[Tensor, dict[str, float]]:
         """The comprehensive loss of one batch, eq. ``final_loss``.
 
         Args:
@@ -380,5 +380,5 @@ class RGSiamLoss(nn.Module):
         # Floats, read in one transfer (a float() per part would be a host sync each on a GPU), before the
         # optimiser's in-place update changes s_x and s_q.
         parts = {"total": total, **comps, "L_x": L_x, "L_q": L_q, "s_x": self.weighting.s_x, "s_q": self.weighting.s_q}
-        values = torch.stack([v.detach() for v in parts.values()]).tolist()
+        values = torch.stack([v.detach().to(total.device) for v in parts.values()]).tolist()
         return total, dict(zip(parts, values))

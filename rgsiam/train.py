@@ -221,14 +221,15 @@ def _epoch_loader(run: Run):
 def _train_step(run: Run, batch: dict) -> dict:
     """Load, forward, loss, finite check, backward, Adam step. Returns the loss parts (floats).
 
-    The finite check is the one host sync per step: it must come before ``backward`` so that a NaN never
-    reaches the weights.
+    The loss's parts reach the host as floats (one transfer, the step's one host sync with a single rank), so
+    the finite check reads ``parts["total"]``; it comes before ``backward`` so that a NaN never reaches the
+    weights.
     """
     batch = to_device(batch, run.device, run.channels_last)
     if run.stem is not None:  # frozen BatchNorm keeps its statistics (an evaluation put the model back in train)
         run.stem.frozen.eval()
     total, parts = run.step_fn(batch)
-    if not dist.all_finite(total, run.world):
+    if not dist.all_finite(parts["total"], run.world, run.device):
         raise _non_finite(run, total, parts)
     run.optimizer.zero_grad(set_to_none=True)
     total.backward()
@@ -244,7 +245,7 @@ def _train_step(run: Run, batch: dict) -> dict:
 
 def _non_finite(run: Run, total: torch.Tensor, parts: dict) -> NonFiniteLossError:
     """The one-line error for a NaN/inf loss: where, which parts, and what to try."""
-    bad = [k for k, v in parts.items() if not math.isfinite(float(v))]
+    bad = [k for k, v in parts.items() if not math.isfinite(v)]
     where = f" ({run.last_path} holds the last good state)" if run.last_path else ""
     return NonFiniteLossError(
         f"loss is {float(total.detach())} at epoch {run.epoch}, step {run.step + 1} (non-finite parts: "
@@ -253,10 +254,10 @@ def _non_finite(run: Run, total: torch.Tensor, parts: dict) -> NonFiniteLossErro
 
 
 def _log(run: Run, parts: dict) -> dict | None:
-    """Every ``log_every`` steps on rank 0: the history entry, the only place the parts become floats."""
+    """Every ``log_every`` steps on rank 0: the history entry (the loss parts, the lr, the step's time)."""
     if run.step % run.cfg.log_every != 0 or not run.main:
         return None
-    entry = {"step": run.step, "epoch": run.epoch, "lr": run.lr, **{k: float(v) for k, v in parts.items()},
+    entry = {"step": run.step, "epoch": run.epoch, "lr": run.lr, **parts,
              "seconds": round(run.train_seconds, 3)}
     run.history["steps"].append(entry)
     return entry

@@ -10,7 +10,7 @@ def _module():
     return load("memory_format")
 
 
-def test_measure_alternates_the_formats_and_pairs_their_ratio(monkeypatch):
+def test_measure_alternates_the_formats_swapping_their_order_and_pairs_their_ratio(monkeypatch):
     m = _module()
     calls, clock = [], [0.0]
     # NCHW steps take 2, 4, 2, ... s and NHWC steps 3, 3, 6, ...: the per-repeat ratios are 1.5, 0.75, 3
@@ -28,7 +28,7 @@ def test_measure_alternates_the_formats_and_pairs_their_ratio(monkeypatch):
     monkeypatch.setattr(m, "build", build)
     monkeypatch.setattr(m.time, "perf_counter", lambda: clock[0])
     out = m.measure("cpu", "off", repeats=3, warmup=1)
-    assert calls == ["nchw", "nhwc"] * 4
+    assert calls == ["nchw", "nhwc"] * 2 + ["nhwc", "nchw"] + ["nchw", "nhwc"]  # warm-up, then repeats 0, 1, 2
     assert out == {"nchw": 2, "nhwc": 3, "ratio": 1.5}
 
 

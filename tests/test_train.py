@@ -455,3 +455,25 @@ def test_resuming_does_not_build_pretrained_weights_it_overwrites(tmp_path, monk
     assert built == [True, False] and longer["metrics"]["steps"] == 3
     plain = train.fit(cfg.replace(max_steps=3), progress=False)
     assert longer["metrics"]["median_pos"] == plain["metrics"]["median_pos"] != first["metrics"]["median_pos"]
+
+
+def test_all_finite_reads_the_host_value_and_asks_the_other_ranks(monkeypatch):
+    """One rank: the float decides, no device work. Several: a rank whose loss is finite still stops when
+    another rank's is not (the all-reduce takes the minimum of the flags)."""
+    import torch.distributed as tdist
+
+    from rgsiam import distributed
+
+    assert distributed.all_finite(1.5, world=1)
+    assert not distributed.all_finite(float("nan"), world=1) and not distributed.all_finite(float("inf"), world=1)
+    seen = []
+
+    def other_rank_diverged(flag, op):
+        seen.append((flag.tolist(), op))
+        flag.zero_()
+
+    monkeypatch.setattr(tdist, "all_reduce", other_rank_diverged)
+    assert not distributed.all_finite(1.5, world=2)
+    assert seen == [([1.0], tdist.ReduceOp.MIN)]
+    monkeypatch.setattr(tdist, "all_reduce", lambda flag, op: None)  # every rank finite
+    assert distributed.all_finite(1.5, world=2)
