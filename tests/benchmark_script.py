@@ -3,6 +3,8 @@
 import importlib.util
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -12,3 +14,11 @@ def load(name: str):
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
     return mod
+
+
+def assert_refused(monkeypatch, mod, argv, runs: str = "measure"):
+    """``mod.main(argv)`` stops with argparse's exit code 2 before calling ``mod.<runs>``."""
+    monkeypatch.setattr(mod, runs, lambda *a, **k: pytest.fail(f"{runs} ran despite the bad arguments {argv}"))
+    with pytest.raises(SystemExit) as e:
+        mod.main(argv)
+    assert e.value.code == 2

@@ -2,8 +2,7 @@
 
 import math
 
-import pytest
-from benchmark_script import load
+from benchmark_script import assert_refused, load
 
 
 def _module():
@@ -39,8 +38,4 @@ def test_measure_times_a_real_step_of_each_format():
 
 
 def test_command_line_refuses_an_unknown_case(monkeypatch):
-    m = _module()
-    monkeypatch.setattr(m, "measure", lambda *a, **k: pytest.fail("measured despite a bad --cases"))
-    with pytest.raises(SystemExit) as e:
-        m.main(["--cases", "resnet18"])
-    assert e.value.code == 2
+    assert_refused(monkeypatch, _module(), ["--cases", "resnet18"])

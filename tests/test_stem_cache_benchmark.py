@@ -1,7 +1,6 @@
 """benchmarks/stem_cache.py: its markdown row, with and without the uncached step, and its command line."""
 
-import pytest
-from benchmark_script import load
+from benchmark_script import assert_refused, load
 
 
 def _module():
@@ -26,8 +25,4 @@ def test_row_without_the_uncached_step_leaves_its_cells_empty():
 
 
 def test_command_line_refuses_an_unknown_precision(monkeypatch):
-    m = _module()
-    monkeypatch.setattr(m, "measure", lambda *a, **k: pytest.fail("measured despite a bad --amp"))
-    with pytest.raises(SystemExit) as e:
-        m.main(["--amp", "fp16"])
-    assert e.value.code == 2
+    assert_refused(monkeypatch, _module(), ["--amp", "fp16"])
