@@ -14,8 +14,8 @@ from .config import Config
 from .losses import RGSiamLoss
 from .model import SiameseNet
 
-__all__ = ["Splits", "build_splits", "build_datasets", "validation_sequences", "build_model", "freeze",
-           "build_loss", "build_optimizer", "build_scheduler"]
+__all__ = ["Splits", "synthetic_scene", "build_splits", "build_datasets", "validation_sequences", "build_model",
+           "freeze", "build_loss", "build_optimizer", "build_scheduler"]
 
 
 class Splits(NamedTuple):
@@ -39,6 +39,14 @@ def build_datasets(cfg: Config):
     return s.train, s.val, s.test
 
 
+def synthetic_scene(cfg: Config):
+    """The :class:`rgsiam.data.SyntheticScene` that a ``data="synthetic"`` configuration trains on (not
+    rendered yet: ``.ensure(cfg.root)`` renders it when missing)."""
+    from .data import SyntheticScene
+
+    return SyntheticScene(kind=cfg.scene, size=cfg.scene_size, **cfg.scene_params)
+
+
 def build_splits(cfg: Config) -> Splits:
     """The run's :class:`Splits`, with the preset's transforms.
 
@@ -58,7 +66,7 @@ def build_splits(cfg: Config) -> Splits:
     t_train, t_test = (D.small_transforms(cfg.image_size, t, resize=cfg.resize, jitter=cfg.jitter)
                        for t in (True, False))
     if cfg.data == "synthetic":
-        scene = D.SyntheticScene(kind=cfg.scene, size=cfg.scene_size, **cfg.scene_params)
+        scene = synthetic_scene(cfg)
         scene.ensure(cfg.root)
         load = lambda split, t: scene.dataset(split, transform=t, cache=cfg.cache, root=cfg.root)  # noqa: E731
     else:
@@ -119,18 +127,19 @@ def freeze(cfg: Config, model: SiameseNet):
     return FrozenStem(model.backbone, cfg.freeze_blocks)
 
 
-def build_crop_cache(cfg: Config, stem, train, amp: bool = False):
+def build_crop_cache(cfg: Config, stem, train, amp: bool = False, progress: bool = False):
     """The :class:`rgsiam.features.CropFeatureCache` of the training part ``train`` for ``cfg.stem_crops`` > 0
     (``cfg.stem_crops`` fixed crops per image, positions drawn from ``cfg.seed``, through the frozen
     ``stem``); ``None`` otherwise. Its crops replace the random crop of the training transform: each step
     draws one of each image's cached crops, so the frozen blocks never run during training. ``amp``: the
-    run's resolved bf16 autocast (``rgsiam.runtime.resolve_amp``), under which the stem then runs."""
+    run's resolved bf16 autocast (``rgsiam.runtime.resolve_amp``), under which the stem then runs;
+    ``progress``: a bar while the cache is built (tens of seconds for the demo's scene)."""
     if not cfg.stem_crops:
         return None
     from .features import CropFeatureCache
 
     return CropFeatureCache(train, stem, crops=cfg.stem_crops, size=cfg.image_size, resize=cfg.resize,
-                            seed=cfg.seed, amp=amp)
+                            seed=cfg.seed, amp=amp, progress=progress)
 
 
 def build_loss(cfg: Config) -> RGSiamLoss:

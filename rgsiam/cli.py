@@ -41,6 +41,16 @@ def _fail(cmd: str, err: BaseException) -> int:
 # The demo's configuration lives in rgsiam.demo; this section runs it.
 
 
+def _render_first(cfg: Config, progress: bool) -> None:
+    """Render a missing synthetic scene before ``fit``, with a bar (a minute for the demo's on a fresh clone):
+    ``fit`` renders silently, so that a notebook's output does not depend on whether its scene was cached.
+    Under torchrun only rank 0 shows the bar; the others wait on the scene's lock."""
+    if cfg.data == "synthetic":
+        from .build import synthetic_scene
+
+        synthetic_scene(cfg).ensure(cfg.root, progress=progress and int(os.environ.get("RANK", "0")) == 0)
+
+
 def cmd_demo(a) -> int:
     """``demo``: train the demo's full model (:func:`demo_config`), print its table beside the mean pose and its
     train / val / test medians, write the figures and ``table.md`` into ``--out``."""
@@ -54,6 +64,7 @@ def cmd_demo(a) -> int:
     out = Path(a.out)
     print(f"rgsiam demo: training {cfg.backbone} at {cfg.image_size}px on the synthetic {cfg.scene} scene "
           f"({cfg.scene_size}), terms {cfg.terms}, {cfg.epochs} epochs -> {out}")
+    _render_first(cfg, progress=not a.no_progress)
     run = fit(cfg, out_dir=out / "run", resume=a.resume, progress=not a.no_progress)
     m = run["metrics"]
     splits = run["splits"]
@@ -97,7 +108,7 @@ def cmd_generate(a) -> int:
     kinds = ["indoor", "outdoor"] if a.scene == "all" else [a.scene]
     for kind in kinds:
         t = time.perf_counter()
-        path = SyntheticScene(kind=kind, size=a.size, seed=a.seed).ensure(a.root)
+        path = SyntheticScene(kind=kind, size=a.size, seed=a.seed).ensure(a.root, progress=True)
         print(f"{kind} ({a.size}): {path}  [{time.perf_counter() - t:.1f} s]")
     return 0
 
@@ -154,6 +165,7 @@ def cmd_train(a) -> int:
         raise ValueError(f"{out} already holds a run: pass --resume to continue it or --out for a new folder")
     if a.resume and not (out / "last.pt").exists():  # a requeued job's first start: say so, then start
         print(f"rgsiam train: --resume: {out} holds no last.pt yet, starting a new run there", file=sys.stderr)
+    _render_first(cfg, progress=not a.no_progress)
     run = fit(cfg, out_dir=out, resume=a.resume, progress=not a.no_progress)
     m = run["metrics"]
     print(f"{cfg.data}/{cfg.scene} {cfg.terms} ({cfg.metric}, {cfg.pairs}): median {m['median_pos']:.3f} m, "

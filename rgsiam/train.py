@@ -94,16 +94,17 @@ def fit(cfg: Config, out_dir=None, resume: bool = False, progress: bool = True) 
     rank, world, device, owned = dist.setup(cfg.device)
     try:
         run = Run(cfg, device, rank, world, Path(out_dir) if out_dir is not None else None)
-        _build(run, resume)
+        _build(run, resume, progress)
         _train(run, progress)
         return _finish(run)
     finally:
         dist.teardown(owned)
 
 
-def _build(run: Run, resume: bool) -> None:
+def _build(run: Run, resume: bool, progress: bool = False) -> None:
     """Seed, build data, model, loss and optimiser (in this order: it fixes the RNG draws), restore a
-    checkpoint when resuming, wrap for DDP and write config.json."""
+    checkpoint when resuming, wrap for DDP and write config.json. ``progress``: a bar while a crop cache is
+    built (rank 0 only)."""
     cfg = run.cfg
     ckpt = None
     if resume and run.last_path.is_file():  # refuse a mismatching checkpoint before building anything
@@ -132,7 +133,7 @@ def _build(run: Run, resume: bool) -> None:
         run.final = ckpt.get("final")
     _place(run)
     run.stem = freeze(cfg, run.model)  # before the optimiser: it takes the trainable parameters only
-    run.crop_cache = build_crop_cache(cfg, run.stem, run.splits.train, amp=run.amp)
+    run.crop_cache = build_crop_cache(cfg, run.stem, run.splits.train, amp=run.amp, progress=progress and run.main)
     run.optimizer = build_optimizer(cfg, run.model, run.loss_fn)
     run.scheduler = build_scheduler(cfg, run.optimizer, run.steps_per_epoch * cfg.epochs)
     run.lr = run.optimizer.param_groups[0]["lr"]

@@ -100,6 +100,29 @@ def test_demo_tiny_prints_table_and_writes_figures(tmp_path, capsys):
         assert (tmp_path / name).is_file(), name
 
 
+@pytest.mark.parametrize("flags, shown", [([], True), (["--no-progress"], False)])
+def test_demo_and_train_render_a_missing_scene_first_with_a_bar(tmp_path, monkeypatch, flags, shown):
+    """fit renders a missing scene silently; the commands render it before, with a bar unless --no-progress."""
+    from rgsiam import train as train_mod
+    from rgsiam.data import SyntheticScene
+
+    calls = []
+    real = SyntheticScene.ensure
+
+    def spy(self, root=None, progress=False):
+        calls.append((self.name, progress))
+        return real(self, root, progress)
+
+    monkeypatch.setattr(SyntheticScene, "ensure", spy)
+    monkeypatch.setattr(train_mod, "fit", lambda *a, **k: pytest.fail("stop here"))  # only what comes before fit
+    for argv in (["demo", "--preset", "tiny", "--out", str(tmp_path / "demo")],
+                 ["train", "--preset", "tiny", "--out", str(tmp_path / "train")]):
+        calls.clear()
+        with pytest.raises(pytest.fail.Exception, match="stop here"):
+            main([*argv, "--root", str(tmp_path / "data"), *flags])
+        assert calls[:1] == [(SyntheticScene("indoor", "tiny").name, shown)], argv
+
+
 def test_demo_config_is_the_protocols_validation_choice():
     """The cpu demo trains the preset's whole converged run with the indoor lr, init and alpha that the
     protocol's stages A and B chose on validation (results/selection.json), never on test."""

@@ -414,3 +414,13 @@ def test_aliased_pair_refuses_a_stride_longer_than_a_sequence():
     assert aliased_pair("indoor", "tiny", stride=30, min_distance=0.3)["next_median_gist"] > 0
     with pytest.raises(ValueError, match="stride 60 leaves no two frames of one sequence"):
         aliased_pair("indoor", "tiny", stride=60, min_distance=0.3)
+
+
+def test_progress_shows_a_bar_over_the_sequences_and_writes_the_same_bytes(tmp_path, capsys):
+    scene = SyntheticScene("indoor", "tiny", **SMALL)
+    quiet = scene.ensure(tmp_path / "quiet")
+    assert capsys.readouterr().err == ""  # silent by default: notebook outputs must not depend on the cache
+    shown = scene.ensure(tmp_path / "shown", progress=True)
+    err = capsys.readouterr().err
+    assert f"render {scene.name}" in err and "3/3" in err and "sequence" in err
+    assert _digest(shown) == _digest(quiet)

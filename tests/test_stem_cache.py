@@ -119,9 +119,10 @@ def test_pair_forward_with_a_negative_matches_the_model():
         pair_forward(model, stem, stem.stem(a), stem.stem(b), stem.stem(c[:1]))
 
 
-@pytest.mark.parametrize("bf16", [False, True])
-def test_fit_builds_the_cache_under_the_runs_resolved_autocast(monkeypatch, bf16):
-    """Whatever ``Config.amp`` resolves to on this machine (forced here both ways), the cache gets it."""
+@pytest.mark.parametrize("bf16, progress", [(False, False), (True, False), (False, True)])
+def test_fit_builds_the_cache_under_the_runs_resolved_autocast(monkeypatch, bf16, progress):
+    """Whatever ``Config.amp`` resolves to on this machine (forced here both ways), the cache gets it; and a
+    progress bar when fit shows one."""
 
     class Built(Exception):
         pass
@@ -132,8 +133,8 @@ def test_fit_builds_the_cache_under_the_runs_resolved_autocast(monkeypatch, bf16
     monkeypatch.setattr(train, "resolve_amp", lambda amp, device: bf16)
     monkeypatch.setattr(train, "build_crop_cache", spy)
     with pytest.raises(Built) as e:
-        train.fit(tiny(epochs=1, pretrained=True, freeze_blocks=2, stem_crops=2), progress=False)
-    assert e.value.args[0] == {"amp": bf16}
+        train.fit(tiny(epochs=1, pretrained=True, freeze_blocks=2, stem_crops=2), progress=progress)
+    assert e.value.args[0] == {"amp": bf16, "progress": progress}
 
 
 def test_fit_with_stem_crops_trains_from_the_cache_only(monkeypatch):
@@ -145,7 +146,7 @@ def test_fit_with_stem_crops_trains_from_the_cache_only(monkeypatch):
     real = build.build_crop_cache
 
     def spy(cfg_, stem, part, **kw):
-        assert kw == {"amp": resolve_amp(cfg.amp, torch.device("cpu"))}  # the run's autocast
+        assert kw == {"amp": resolve_amp(cfg.amp, torch.device("cpu")), "progress": False}  # the run's autocast
         cache = real(cfg_, stem, part, **kw)
         built.append(cache)
         monkeypatch.setattr(PairDataset, "__getitem__", lambda *a: pytest.fail("a training image was loaded"))

@@ -262,13 +262,16 @@ class SyntheticScene:
         n = min(len(jobs), processes)
         thumbs, poses, split = [], [], []
         rows = {"train": [], "test": []}
-        for s, (thumb, pose, part, lines) in _map_sequences(self, path, jobs, n):
+        done = _map_sequences(self, path, jobs, n)
+        if progress:
+            from tqdm.auto import tqdm
+
+            done = tqdm(done, total=len(jobs), desc=f"render {self.name}", unit="sequence")
+        for _, (thumb, pose, part, lines) in done:
             thumbs.append(thumb)
             poses.append(pose)
             split += [part] * len(pose[0])
             rows[part] += lines
-            if progress:
-                print(f"{self.name}: sequence {s}/{len(trajs)} done ({time.perf_counter() - t0:.1f} s)", flush=True)
         if self.kind == "indoor":
             (path / "TrainSplit.txt").write_text("".join(f"sequence{s}\n" for s in meta["train_sequences"]))
             (path / "TestSplit.txt").write_text("".join(f"sequence{s}\n" for s in meta["test_sequences"]))
