@@ -321,6 +321,10 @@ def cmd_ablate(a) -> int:
         import torch
 
         torch.set_num_threads(a.threads)
+    from .suite import FULL, job_config
+
+    for kind in a.scenes:  # each scene's first run would render it silently
+        _render_first(job_config(a.preset, kind, FULL, 0, a.root, over), progress=not a.no_progress)
     if a.protocol:
         from .protocol import run_protocol
 

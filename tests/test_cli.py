@@ -101,8 +101,9 @@ def test_demo_tiny_prints_table_and_writes_figures(tmp_path, capsys):
 
 
 @pytest.mark.parametrize("flags, shown", [([], True), (["--no-progress"], False)])
-def test_demo_and_train_render_a_missing_scene_first_with_a_bar(tmp_path, monkeypatch, flags, shown):
+def test_demo_train_and_ablate_render_a_missing_scene_first_with_a_bar(tmp_path, monkeypatch, flags, shown):
     """fit renders a missing scene silently; the commands render it before, with a bar unless --no-progress."""
+    from rgsiam import ablate
     from rgsiam import train as train_mod
     from rgsiam.data import SyntheticScene
 
@@ -115,12 +116,15 @@ def test_demo_and_train_render_a_missing_scene_first_with_a_bar(tmp_path, monkey
 
     monkeypatch.setattr(SyntheticScene, "ensure", spy)
     monkeypatch.setattr(train_mod, "fit", lambda *a, **k: pytest.fail("stop here"))  # only what comes before fit
-    for argv in (["demo", "--preset", "tiny", "--out", str(tmp_path / "demo")],
-                 ["train", "--preset", "tiny", "--out", str(tmp_path / "train")]):
+    monkeypatch.setattr(ablate, "run_suite", lambda *a, **k: pytest.fail("stop here"))
+    indoor, outdoor = (SyntheticScene(kind, "tiny").name for kind in ("indoor", "outdoor"))
+    for argv, first in ((["demo", "--preset", "tiny", "--out", str(tmp_path / "demo")], [indoor]),
+                        (["train", "--preset", "tiny", "--out", str(tmp_path / "train")], [indoor]),
+                        (["ablate", "--preset", "tiny", "--out", str(tmp_path / "abl")], [indoor, outdoor])):
         calls.clear()
         with pytest.raises(pytest.fail.Exception, match="stop here"):
             main([*argv, "--root", str(tmp_path / "data"), *flags])
-        assert calls[:1] == [(SyntheticScene("indoor", "tiny").name, shown)], argv
+        assert calls[:len(first)] == [(name, shown) for name in first], argv
 
 
 def test_demo_config_is_the_protocols_validation_choice():
