@@ -239,6 +239,8 @@ class SyntheticScene:
 
     def write(self, path: Path, progress: bool = False, processes: int | str | None = None) -> dict:
         """Render every sequence into ``path`` in the dataset layout, write ``scene.json``, return the meta.
+        ``progress``: a bar over the sequences (off by default: a notebook's output must not depend on whether
+        its scene was already rendered).
 
         ``processes``: sequences rendered side by side in that many spawned worker processes; ``"auto"``:
         one per usable CPU core, at most one per sequence, for a scene of at least :data:`PARALLEL_PIXELS`
