@@ -14,7 +14,8 @@ cached for 8 crops, the 16-sequence scene, which is rendered first if missing, o
 builds its own cache, so this case holds two, about 3.4 GB, and takes about a minute to build them); ``cpu``,
 the ``cpu`` preset's step on random 64 px images (``rgsiam.bench.make_steps``: the whole compact backbone
 trains); ``paper``, the paper preset's ResNet50 step at 224 px, 8 pairs, from random weights (slow: seconds a
-step, so it runs a third of ``--repeats`` after one warm-up step). bf16 is measured only where the CPU has it natively (``rgsiam.runtime.cpu_has_native_bf16``).
+step, so it runs a third of ``--repeats`` after one warm-up step). bf16 is measured only where the CPU has it
+natively (``rgsiam.runtime.cpu_has_native_bf16``).
 """
 
 from __future__ import annotations
@@ -68,6 +69,7 @@ def preset_step(preset: str, channels_last: bool, amp: str):
 
 
 def build(case: str, channels_last: bool, amp: str):
+    """The step function of ``case`` (one of :data:`CASES`) in one memory format and precision."""
     return demo_step(channels_last, amp) if case == "demo" else preset_step(case, channels_last, amp)
 
 

@@ -379,6 +379,7 @@ class RGSiamLoss(nn.Module):
             total = total + L_m
         # Floats, read in one transfer (a float() per part would be a host sync each on a GPU), before the
         # optimiser's in-place update changes s_x and s_q.
-        parts = {"total": total, **comps, "L_x": L_x, "L_q": L_q, "s_x": self.weighting.s_x, "s_q": self.weighting.s_q}
+        parts = {"total": total, **comps, "L_x": L_x, "L_q": L_q,
+                 "s_x": self.weighting.s_x, "s_q": self.weighting.s_q}
         values = torch.stack([v.detach().to(total.device) for v in parts.values()]).tolist()
         return total, dict(zip(parts, values))

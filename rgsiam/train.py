@@ -133,7 +133,8 @@ def _build(run: Run, resume: bool, progress: bool = False) -> None:
         run.final = ckpt.get("final")
     _place(run)
     run.stem = freeze(cfg, run.model)  # before the optimiser: it takes the trainable parameters only
-    run.crop_cache = build_crop_cache(cfg, run.stem, run.splits.train, amp=run.amp, progress=progress and run.main)
+    run.crop_cache = build_crop_cache(cfg, run.stem, run.splits.train, amp=run.amp,
+                                      progress=progress and run.main)
     run.optimizer = build_optimizer(cfg, run.model, run.loss_fn)
     run.scheduler = build_scheduler(cfg, run.optimizer, run.steps_per_epoch * cfg.epochs)
     run.lr = run.optimizer.param_groups[0]["lr"]
