@@ -3,6 +3,12 @@
 A resumed run must redraw exactly the numbers the uninterrupted run would have drawn (crops, pair choices,
 dropout), so a checkpoint stores all four states. :func:`rng_raw` is cheap enough to call after every step;
 :func:`rng_state` turns such a snapshot into plain types that ``torch.load(weights_only=True)`` accepts.
+
+The checkpoint holds rank 0's states only. So that the other ranks of a DDP run neither repeat rank 0's crops
+and dropout masks nor need their states gathered (a Ctrl-C reaches the ranks at different moments, where no
+collective call is safe), each rank ``r > 0`` reseeds before every step from ``(seed, r, step)`` alone
+(:func:`reseed_rank`): a resumed run redraws its numbers exactly, and rank 0, the only rank of a single-process
+run, keeps the run's one seeded stream.
 """
 
 from __future__ import annotations
@@ -12,7 +18,7 @@ import random
 import numpy as np
 import torch
 
-__all__ = ["rng_raw", "rng_state", "set_rng_state", "seed_everything"]
+__all__ = ["rng_raw", "rng_state", "set_rng_state", "seed_everything", "rank_seed", "reseed_rank"]
 
 
 def seed_everything(seed: int) -> None:
@@ -20,6 +26,19 @@ def seed_everything(seed: int) -> None:
     random.seed(seed)
     np.random.seed(seed)
     torch.manual_seed(seed)
+
+
+def rank_seed(seed: int, rank: int, step: int) -> int:
+    """The seed of rank ``rank``'s draws at optimiser step ``step`` of a run seeded with ``seed``: a hash of the
+    three (numpy's ``SeedSequence``), in ``[0, 2**32)``, so no two ranks or steps share a stream."""
+    return int(np.random.SeedSequence([seed % 2**63, rank, step]).generate_state(1)[0])
+
+
+def reseed_rank(seed: int, rank: int, step: int) -> None:
+    """Seed every generator from :func:`rank_seed` on a rank ``> 0`` of a DDP run, before step ``step`` draws its
+    crops and dropout masks; on rank 0 do nothing (it keeps the run's stream, the one checkpoints store)."""
+    if rank > 0:
+        seed_everything(rank_seed(seed, rank, step))
 
 
 def rng_raw() -> tuple:

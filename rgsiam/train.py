@@ -24,7 +24,8 @@ epoch already seen: on the CPU with ``num_workers=0`` the resumed run reproduces
 Only ``rgsiam.config.RUNTIME_FIELDS`` (epochs, device, ...) may change on resume. Under ``torchrun`` (WORLD_SIZE
 > 1) the network *and the loss* (so s_x, s_q too) are wrapped in DistributedDataParallel, each rank gets its
 share of every epoch (``batch_size`` is per process), and only rank 0 evaluates, logs and writes files
-(``docs/design.md``: layout and conventions).
+(``docs/design.md``: layout and conventions). Every other rank reseeds before each step from (seed, rank, step)
+(``rgsiam.rng.reseed_rank``), so the ranks draw different crops and dropout masks and a resume redraws them.
 """
 
 from __future__ import annotations
@@ -46,7 +47,7 @@ from .config import Config, atomic_write_text
 from .distributed import has_unused_parameters
 from .interrupt import DeferInterrupt
 from .run import Run
-from .rng import rng_raw, rng_state, seed_everything, set_rng_state
+from .rng import rank_seed, reseed_rank, rng_raw, rng_state, seed_everything, set_rng_state
 from .runtime import resolve_amp, resolve_channels_last, resolve_device, to_device
 from .sampler import EpochSampler, epoch_generator
 from .step import TrainStep
@@ -208,6 +209,7 @@ def _epoch_loader(run: Run):
     order."""
     cfg = run.cfg
     run.pairs.set_epoch(run.epoch)
+    reseed_rank(cfg.seed, run.rank, run.step)  # a rank > 0's draws of this epoch's (or the resumed) first step
     sampler = EpochSampler(len(run.pairs), cfg.seed, run.epoch, run.rank, run.world,
                            skip=run.epoch_step * cfg.batch_size)
     if run.crop_cache is not None:
@@ -215,9 +217,12 @@ def _epoch_loader(run: Run):
 
         idx = torch.tensor(list(sampler), dtype=torch.long)
         return (cached_pair_batch(run.crop_cache, run.pairs, b) for b in idx.split(cfg.batch_size))
+    # the workers' base seed: the epoch's on rank 0, the rank's own on the others
+    generator = (epoch_generator(cfg.seed, run.epoch) if run.rank == 0
+                 else torch.Generator().manual_seed(rank_seed(cfg.seed, run.rank, run.step)))
     return torch.utils.data.DataLoader(run.pairs, batch_size=cfg.batch_size, sampler=sampler,
                                        num_workers=cfg.num_workers, pin_memory=run.device.type == "cuda",
-                                       persistent_workers=False, generator=epoch_generator(cfg.seed, run.epoch))
+                                       persistent_workers=False, generator=generator)
 
 
 def _train_step(run: Run, batch: dict) -> dict:
@@ -241,6 +246,7 @@ def _train_step(run: Run, batch: dict) -> dict:
         run.scheduler.step()
     run.step += 1
     run.epoch_step += 1
+    reseed_rank(run.cfg.seed, run.rank, run.step)  # the next step's draws, on a rank > 0
     run.rng_after_step = rng_raw() if run.out is not None else None  # Ctrl-C saves this
     return parts
 

@@ -6,11 +6,13 @@ Every run uses the tiny preset cut to a few optimiser steps, so the whole file t
 import json
 import math
 import os
+import random
 
+import numpy as np
 import pytest
 import torch
 
-from rgsiam import runtime, train
+from rgsiam import rng, runtime, train
 from rgsiam.config import Config
 from rgsiam.losses import RGSiamLoss, global_loss
 from rgsiam.model import SiameseNet
@@ -360,6 +362,31 @@ def test_epoch_sampler_splits_ranks_and_skips():
     assert len(a) == len(b) == 6 and set(a + b) == set(range(11))
 
 
+def test_rank_seed_depends_on_seed_rank_and_step_alone_and_rank_0_keeps_its_stream():
+    seeds = {rng.rank_seed(s, r, k) for s in (0, 1) for r in (1, 2) for k in range(50)}
+    assert len(seeds) == 200 and all(0 <= x < 2**32 for x in seeds)
+    assert rng.rank_seed(3, 1, 7) == rng.rank_seed(3, 1, 7) and rng.rank_seed(-1, 1, 0) != rng.rank_seed(1, 1, 0)
+    saved = rng.rng_state()
+    try:
+        rng.seed_everything(5)
+        before = rng.rng_state()
+        rng.reseed_rank(5, 0, 9)  # rank 0: nothing changes
+        after = rng.rng_state()
+        assert torch.equal(after["torch"], before["torch"]) and after["python"] == before["python"]
+        rng.reseed_rank(5, 1, 9)
+        a = (torch.rand(3), np.random.rand(), random.random())
+        rng.reseed_rank(5, 1, 9)
+        assert torch.equal(torch.rand(3), a[0]) and (np.random.rand(), random.random()) == a[1:]
+    finally:
+        rng.set_rng_state(saved)
+
+
+def _state_digest() -> str:
+    import hashlib
+
+    return hashlib.sha1(torch.get_rng_state().numpy().tobytes()).hexdigest()
+
+
 def _ddp_worker(rank, init_file, out, terms):
     """One rank. rgsiam.distributed.setup joins the group itself (``init_process_group`` with torchrun's env://
     rendezvous); here that call gets a file:// rendezvous in the test's tmp dir instead, so no TCP port is bound,
@@ -375,7 +402,16 @@ def _ddp_worker(rank, init_file, out, terms):
         return real(backend, init_method=f"file://{init_file}", rank=rank, world_size=2, **kw)
 
     dist.init_process_group = init_process_group
+    reseed, states = train.reseed_rank, []
+
+    def recording(seed, rank_, step):  # the torch state each step starts from, after the rank's reseed
+        reseed(seed, rank_, step)
+        states.append([step, _state_digest()])
+
+    train.reseed_rank = recording
     r = train.fit(tiny(max_steps=3, eval_every=0, terms=terms), out_dir=out, progress=False)
+    with open(os.path.join(out, f"states{rank}.json"), "w") as f:
+        json.dump(states, f)
     assert backends == ["gloo"] and not dist.is_initialized()  # setup created the group, teardown destroyed it
     params = {k: v.detach() for k, v in r["model"].named_parameters()}
     params.update({f"loss.{k}": v.detach() for k, v in r["loss_fn"].named_parameters()})
@@ -395,6 +431,18 @@ def test_ddp_two_cpu_ranks_end_with_identical_weights(tmp_path, terms):
         assert torch.equal(a[k], b[k]), k
     assert a["loss.weighting.s_x"] != 0.0  # the learned weights moved (their gradients are averaged too)
     assert torch.load(tmp_path / "last.pt", weights_only=True)["step"] == 3  # written by rank 0
+    # the ranks draw different crops and dropout masks: rank 1 starts every step from its own (seed, rank, step)
+    # stream, so that a resume redraws it exactly; rank 0 keeps the run's seeded stream
+    # (step 2 twice: the end of step 2 and the loader of epoch 1, two steps an epoch per rank here)
+    s0, s1 = (json.loads((tmp_path / f"states{r}.json").read_text()) for r in (0, 1))
+    assert [s for s, _ in s0] == [s for s, _ in s1] == [0, 1, 2, 2, 3]
+    assert all(a != b for (_, a), (_, b) in zip(s0, s1))
+    with torch.random.fork_rng():
+        want = {}
+        for step in range(4):
+            torch.manual_seed(rng.rank_seed(0, 1, step))
+            want[step] = _state_digest()
+    assert [d for _, d in s1] == [want[s] for s, _ in s1]
 
 
 def test_ctrl_c_during_validation_then_resume_validates_that_epoch(tmp_path, monkeypatch):
