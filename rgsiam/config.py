@@ -265,6 +265,8 @@ class Config:
                              f"jitter=0 with it (got jitter={self.jitter})")
         if self.alpha < 0 or self.margin < 0:
             raise ValueError(f"alpha and margin must be >= 0; got alpha={self.alpha}, margin={self.margin}")
+        if not 0 <= self.seed < 2**32:  # numpy's seeds (rgsiam.rng.seed_everything)
+            raise ValueError(f"seed must be in 0..2**32 - 1; got {self.seed}")
         self.terms = "+".join(parse_terms(self.terms))
 
     def __str__(self) -> str:

@@ -31,7 +31,7 @@ def seed_everything(seed: int) -> None:
 def rank_seed(seed: int, rank: int, step: int) -> int:
     """The seed of rank ``rank``'s draws at optimiser step ``step`` of a run seeded with ``seed``: a hash of the
     three (numpy's ``SeedSequence``), in ``[0, 2**32)``, so no two ranks or steps share a stream."""
-    return int(np.random.SeedSequence([seed % 2**63, rank, step]).generate_state(1)[0])
+    return int(np.random.SeedSequence([seed, rank, step]).generate_state(1)[0])
 
 
 def reseed_rank(seed: int, rank: int, step: int) -> None:

@@ -216,7 +216,8 @@ def _epoch_loader(run: Run):
         from .features import cached_pair_batch
 
         idx = torch.tensor(list(sampler), dtype=torch.long)
-        return (cached_pair_batch(run.crop_cache, run.pairs, b) for b in idx.split(cfg.batch_size))
+        # nothing left (a Ctrl-C in the epoch's last step saved it whole): no batch, not one of 0 pairs
+        return (cached_pair_batch(run.crop_cache, run.pairs, b) for b in idx.split(cfg.batch_size) if len(b))
     # the workers' base seed: the epoch's on rank 0, the rank's own on the others
     generator = (epoch_generator(cfg.seed, run.epoch) if run.rank == 0
                  else torch.Generator().manual_seed(rank_seed(cfg.seed, run.rank, run.step)))

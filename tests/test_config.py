@@ -113,3 +113,10 @@ def test_plain_config_defaults():
     c = Config()
     assert c.preset == "custom" and c.channels_last is None and c.scene_params == {}
     assert Config.from_dict(c.to_dict()) == c
+
+
+@pytest.mark.parametrize("seed", [-1, 2**32])
+def test_a_seed_numpy_cannot_take_is_refused_naming_the_field(seed):
+    with pytest.raises(ValueError, match=rf"seed must be in 0..2\*\*32 - 1; got {seed}"):
+        Config(seed=seed)
+    assert Config(seed=0).seed == 0 and Config(seed=2**32 - 1).seed == 2**32 - 1

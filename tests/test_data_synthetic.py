@@ -190,6 +190,22 @@ def test_bad_settings():
         SyntheticScene("indoor", "tiny", test_sequences=[1, 2, 3])
 
 
+@pytest.mark.parametrize("kind, value, message", [
+    ("indoor", dict(frames=-5), "frames=-5 must be a positive integer"),
+    ("indoor", dict(width=0), "width=0 must be a positive integer"),
+    ("outdoor", dict(sequences=2.5), "sequences=2.5 must be a positive integer"),
+    ("indoor", dict(blur_prob=1.5), r"blur_prob=1.5 must be in \[0, 1\]"),
+    ("outdoor", dict(fps=0), "fps=0 must be positive"),
+    ("indoor", dict(momentum=0.0), "momentum=0.0 must be positive"),
+    ("indoor", dict(noise=-0.1), "noise=-0.1 must be at least 0"),
+    ("outdoor", dict(fog=float("nan")), "fog=nan must be a finite number"),
+])
+def test_scene_parameters_out_of_range_are_refused_naming_them(kind, value, message):
+    with pytest.raises(ValueError, match=f"scene parameter {message}"):
+        SyntheticScene(kind, "tiny", **value)
+    SyntheticScene(kind, "tiny", frames=1, blur_prob=0.0, noise=0.0)  # the edges of the ranges are accepted
+
+
 def test_aliasing_levels_repeat_objects():
     def boxes(level, kind="indoor"):
         sc = SyntheticScene(kind, "tiny", aliasing=level)

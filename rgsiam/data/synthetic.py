@@ -71,6 +71,31 @@ def default_root() -> Path:
     return Path.home() / ".cache" / "rgsiam"
 
 
+_COUNTS = ("width", "height", "sequences", "frames", "texture_size", "blur_samples")  # positive integers
+_POSITIVE = ("fps", "speed", "momentum")
+_SHARES = ("blur_prob", "blur_exposure")  # in [0, 1]
+_NON_NEGATIVE = ("noise", "exposure_std", "fog", "shake_deg", "roll_deg")
+
+
+def _check_params(params: dict) -> None:
+    """Refuse, naming the parameter, values no scene can be rendered with (before anything is written)."""
+    def bad(name: str, want: str):
+        raise ValueError(f"scene parameter {name}={params[name]!r} must be {want}")
+
+    for name in _COUNTS:
+        v = params[name]
+        if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+            bad(name, "a positive integer")
+    for name in _POSITIVE + _SHARES + _NON_NEGATIVE:
+        v = params.get(name)
+        if v is None:
+            continue
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+            bad(name, "a finite number")
+        if (name in _POSITIVE and v <= 0) or (name in _SHARES and not 0 <= v <= 1) or v < 0:
+            bad(name, "positive" if name in _POSITIVE else "in [0, 1]" if name in _SHARES else "at least 0")
+
+
 def _fmt7(v: float) -> str:
     """7-Scenes number format: ``9.9815768e-001`` (three-digit exponent)."""
     m, e = f"{v:.7e}".split("e")
@@ -94,6 +119,7 @@ class SyntheticScene:
         if bad:
             raise ValueError(f"unknown scene parameter(s) {sorted(bad)}; valid: {sorted(params)}")
         params.update(overrides)
+        _check_params(params)
         tests = params["test_sequences"]
         if not tests or any(not 1 <= s <= params["sequences"] for s in tests) or len(set(tests)) >= params["sequences"]:
             raise ValueError(f"test_sequences {tests} must be a non-empty proper subset of 1..{params['sequences']}")
