@@ -98,7 +98,9 @@ class Config:
     before cropping), ``jitter`` (photometric augmentation of training crops, 0 = none:
     ``rgsiam.data.small_transforms``), ``pairs`` (reference selection "next" | "random"), ``val_sequences`` (training sequences
     held out for validation: ``None`` = the dataset's default, none when the scene has a single training
-    sequence; ``()`` = no validation; e.g. ``(5,)``), ``cache``, ``num_workers``.
+    sequence; ``()`` = no validation; e.g. ``(5,)``), ``cache`` (keep decoded images in memory; with
+    ``num_workers`` > 0 each epoch's loader processes start empty, since they are not kept between epochs so that
+    every epoch seeds its own, and the cache then pays only within an epoch), ``num_workers``.
     Model: ``backbone`` (one of :data:`BACKBONES`), ``pretrained``, ``weights_path`` (a local torchvision state
     dict), ``freeze_blocks`` (the first k of the compact CNN's 4 blocks frozen: weights and BatchNorm
     statistics, ``rgsiam.features.FrozenStem``), ``stem_crops`` (with ``freeze_blocks`` > 0: the frozen
