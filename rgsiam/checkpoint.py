@@ -99,8 +99,9 @@ def load_checkpoint(path, map_location="cpu", expect: Config | None = None):
     model = build_model(cfg.replace(pretrained=False, weights_path=None))
     try:
         model.load_state_dict(ckpt["model"])
-    except RuntimeError as e:
+    except RuntimeError as e:  # torch's first line is a header ("Error(s) in loading ..."): name the first weight
+        lines = [line.strip() for line in str(e).splitlines() if line.strip()]
         raise CheckpointError(f"{path}: weights do not fit a SiameseNet({cfg.backbone}, hidden={cfg.hidden}): "
-                              f"{str(e).splitlines()[0]}") from None
+                              f"{lines[1] if len(lines) > 1 else lines[0]}") from None
     model.to(map_location).eval()
     return model, cfg, ckpt

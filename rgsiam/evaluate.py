@@ -122,6 +122,7 @@ PAPER_INCONSISTENCIES = {
     ("tab:rel_loss analysis:Cam", "Ours", "pos"): "Average 1.242 vs 1.233 (StMarysChurch 1.615 here, 1.650 elsewhere)",
     ("tab:metric_loss analysis:Cam", "Ours", "pos"): "Average 1.242 vs 1.233 (StMarysChurch 1.615 here, 1.650 elsewhere)",
     ("tab:rel_loss analysis:Cam", "G+R", "rot"): "Average 4.06 vs mean of scenes 3.99",
+    ("tab:metric_loss analysis:Cam", "LossTriplet", "pos"): "Average 1.258 vs mean of scenes 1.255",
 }
 
 

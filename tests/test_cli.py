@@ -478,7 +478,7 @@ def test_pretrain_never_overwrites_weights_unasked(tmp_path, monkeypatch, capsys
     assert "--force" in capsys.readouterr().err and (tmp_path / "w.pt").read_text() == "an earlier file"
 
 
-def test_train_set_reaches_every_config_field_once():
+def test_train_set_reaches_config_fields_and_each_field_is_given_once(capsys):
     from rgsiam.cli import _default_out, build_parser, config_from_args
 
     def cfg(*argv):
@@ -488,7 +488,10 @@ def test_train_set_reaches_every_config_field_once():
     assert (c.alpha, c.weight_decay, c.lr, c.seed) == (100.0, 0.0, 0.003, 2)
     assert _default_out(c).name.endswith("-seed2") and _default_out(c) != _default_out(cfg("--seed", "3"))
     assert main(["train", "--preset", "tiny", "--lr", "0.003", "--set", "lr=0.01"]) == 2
+    assert capsys.readouterr().err.strip() == "rgsiam train: error: --set lr: given by its own flag as well; give it once"
     assert main(["train", "--preset", "tiny", "--set", "not_a_field=1"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("rgsiam train: error: --set not_a_field: not a Config field (fields: alpha, amp,")
 
 
 def test_set_refuses_the_preset_and_fields_given_twice(capsys):

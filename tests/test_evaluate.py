@@ -100,6 +100,9 @@ def test_summarize_known_values_and_thresholds():
     assert s["within"] == {"0.25m/2deg": 0.25, "0.5m/5deg": 0.5, "5m/10deg": 0.75}
     s = ev.summarize([0.1, 0.2], [1.0, 9.0], thresholds=[(1.0, 5.0)])
     assert s["within"] == {"1m/5deg": 0.5}
+    # a frame exactly at a threshold counts as within it (pos <= d and rot <= a), one just beyond does not
+    s = ev.summarize([0.25, 0.25, 0.2501], [2.0, 2.001, 2.0])
+    assert s["within"]["0.25m/2deg"] == pytest.approx(1 / 3)
 
 
 def test_nan_predictions_do_not_vanish():
@@ -191,6 +194,11 @@ def test_paper_results_match_latex_rows(key):
     assert column in columns
 
 
+def _decimals(v: float) -> int:
+    text = repr(float(v))
+    return len(text.split(".")[1]) if not text.endswith(".0") else 0
+
+
 def test_paper_averages_are_means_of_scenes_where_consistent():
     checked = 0
     for table, cols in ev.PAPER_RESULTS.items():
@@ -198,11 +206,14 @@ def test_paper_averages_are_means_of_scenes_where_consistent():
             continue
         for col, d in cols.items():
             scenes = [v for k, v in d.items() if k != "Average"]
-            for j, name, slack in ((0, "pos", 0.0035), (1, "rot", 0.008)):
+            for j, name in ((0, "pos"), (1, "rot")):
                 if d["Average"][j] is None:
                     continue
-                digits = len(repr(d["Average"][j]).split(".")[1])  # 10.4 -> 1: printed to 1 decimal
-                tol = 0.5 * 10 ** -digits + slack  # rounding of the Average plus rounding of the scenes
+                # printed decimals (10.4 -> 1; a float drops trailing zeros, so the scenes take their longest):
+                # the mean of rounded scenes is off by at most half their last digit, the Average by half its own
+                avg_digits = _decimals(d["Average"][j])
+                scene_digits = max(_decimals(v[j]) for v in scenes)
+                tol = 0.5 * 10 ** -avg_digits + 0.5 * 10 ** -scene_digits
                 gap = abs(sum(v[j] for v in scenes) / len(scenes) - d["Average"][j])
                 if (table, col, name) in ev.PAPER_INCONSISTENCIES:
                     assert gap > tol  # the list names real inconsistencies only

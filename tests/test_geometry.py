@@ -204,6 +204,31 @@ def test_gradcheck_float64():
     assert torch.autograd.gradcheck(lambda m: g.matrix_to_quat(m), (R.requires_grad_(),))
 
 
+def test_gradcheck_rotations_compose_and_conversions_float64():
+    """Float64 gradcheck of qrotate, compose_pose, euler_to_quat, axis_angle_to_quat and quat_to_axis_angle.
+
+    The conversions to and from a rotation vector are smooth away from the angles where the hemisphere flips
+    (pi: w = 0) and, for quat_to_axis_angle, from the identity (|v| = 0, where its norm has infinite slope): the
+    rotation vectors here are 0.3 to 2.8 rad long, the quaternions 20 to 160 degrees from the identity, and the
+    Euler angles keep the pitch inside (-80, 80) degrees so that w stays away from 0."""
+    gen = torch.Generator().manual_seed(2)
+    d = dict(generator=gen, dtype=torch.float64)
+    q, q_ref = torch.randn(5, 4, **d).requires_grad_(), torch.randn(5, 4, **d).requires_grad_()
+    v, x_ref, x_rel = (torch.randn(5, 3, **d).requires_grad_() for _ in range(3))
+    assert torch.autograd.gradcheck(g.qrotate, (q, v))
+    assert torch.autograd.gradcheck(g.compose_pose, (x_ref, q_ref, x_rel, q))
+    euler = (torch.rand(5, 3, **d) - 0.5) * torch.tensor([2.0, 2.6, 2.0], dtype=torch.float64)  # rad
+    assert torch.autograd.gradcheck(g.euler_to_quat, (euler.requires_grad_(),))
+    axis = torch.nn.functional.normalize(torch.randn(5, 3, **d), dim=-1)
+    rotvec = axis * (0.3 + 2.5 * torch.rand(5, 1, **d))
+    assert torch.autograd.gradcheck(g.axis_angle_to_quat, (rotvec.requires_grad_(),))
+    angle = torch.deg2rad(20 + 140 * torch.rand(5, 1, **d))
+    qa = torch.cat((torch.cos(angle / 2), axis * torch.sin(angle / 2)), -1) * (0.5 + torch.rand(5, 1, **d))
+    assert torch.autograd.gradcheck(g.quat_to_axis_angle, (qa.requires_grad_(),))
+    # and the round trip is the identity, so the two gradients are each other's inverse
+    torch.testing.assert_close(g.quat_to_axis_angle(g.axis_angle_to_quat(rotvec)), rotvec)
+
+
 def _pairs_between(lo_deg: float, hi_deg: float, n: int = 6, seed: int = 0):
     """Unnormalised float64 quaternions q1, q2 ``(n, 4)`` whose rotations are lo..hi degrees apart, with random
     signs (so both hemispheres occur)."""

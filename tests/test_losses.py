@@ -334,6 +334,9 @@ def test_bad_terms(bad):
 def test_bad_metric_and_shapes():
     with pytest.raises(ValueError, match="metric"):
         L.RGSiamLoss(metric="cosine")
+    for kw in (dict(alpha=-1.0), dict(margin=-1e-3)):
+        with pytest.raises(ValueError, match="alpha and margin must be >= 0"):
+            L.RGSiamLoss(**kw)
     with pytest.raises(ValueError, match=r"\(\.\.\., 4\)"):
         L.global_loss(torch.zeros(2, 3), torch.zeros(2, 3), torch.zeros(2, 3), torch.zeros(2, 4))
     with pytest.raises(ValueError, match="same shape"):

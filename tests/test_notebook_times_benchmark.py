@@ -65,22 +65,27 @@ def test_main_writes_the_table_and_exits_1_when_a_notebook_fails(monkeypatch, tm
     assert "(FAILED)" in text
 
 
-def test_run_one_times_a_real_pytest_process(monkeypatch):
+@pytest.mark.parametrize("returncode, ok", [(0, True), (1, False)])
+def test_run_one_builds_the_pytest_command_and_times_it_around_the_process(monkeypatch, returncode, ok):
     m = _module()
-    seen = {}
+    seen, clock = {}, [100.0]
 
     class Done:
-        returncode, stdout = 0, "7 passed in 1.00s"
+        stdout = "7 passed in 1.00s"
 
     def fake_run(cmd, cwd, capture_output, text):
         seen.update(cmd=cmd, cwd=cwd)
-        return Done()
+        clock[0] += 12.5  # the process takes 12.5 s
+        done = Done()
+        done.returncode = returncode
+        return done
 
     monkeypatch.setattr(m.subprocess, "run", fake_run)
-    seconds, cells, ok = m.run_one(ROOT / "notebooks" / "01_pose_representation.ipynb")
+    monkeypatch.setattr(m.time, "perf_counter", lambda: clock[0])
+    seconds, cells, passed = m.run_one(ROOT / "notebooks" / "01_pose_representation.ipynb")
     assert seen["cmd"][1:] == ["-m", "pytest", "--nbval", "-q", "-p", "no:cacheprovider",
                                "notebooks/01_pose_representation.ipynb"]
-    assert seen["cwd"] == ROOT and (cells, ok) == (7, True) and seconds >= 0
+    assert seen["cwd"] == ROOT and (seconds, cells, passed) == (12.5, 7, ok)
 
 
 @pytest.mark.parametrize("argv", [["--repeats", "0"], ["--notebooks", "12"]])

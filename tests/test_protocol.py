@@ -53,7 +53,9 @@ def test_choose_takes_the_lowest_validation_error_and_the_earlier_entry_on_a_tie
 
 def test_t_interval_by_hand():
     m, sd, lo, hi = protocol_report.t_interval([1.0, 2.0, 3.0])
-    half = 4.302652729911275 / math.sqrt(3)  # t(0.975, 2 dof) * std / sqrt(n), std = 1
+    # Student's t with 2 dof has CDF 1/2 + t / (2 sqrt(2 + t^2)): at 0.975, t / sqrt(2 + t^2) = 0.95, so
+    # t = 0.95 sqrt(2 / (1 - 0.95^2)) = 4.3027; the half-width is t * std / sqrt(n), std = 1
+    half = 0.95 * math.sqrt(2 / (1 - 0.95**2)) / math.sqrt(3)
     assert (m, sd) == (2.0, 1.0) and lo == pytest.approx(2 - half) and hi == pytest.approx(2 + half)
     assert math.isnan(protocol_report.t_interval([0.9])[2])
 

@@ -83,6 +83,43 @@ def test_checkpoint_from_other_preset_is_refused(short_run):
         train.fit(Config.preset("cpu", device="cpu"), out_dir=short_run["out_dir"], resume=True, progress=False)
 
 
+def test_checkpoint_whose_weights_do_not_fit_its_config_is_refused(short_run, tmp_path):
+    ckpt = torch.load(short_run["out_dir"] / "last.pt", weights_only=True)
+    name = next(k for k, v in ckpt["model"].items() if v.dim() == 2)  # a linear layer of the heads
+    ckpt["model"][name] = torch.zeros(3, 5)
+    torch.save(ckpt, tmp_path / "bad.pt")
+    with pytest.raises(train.CheckpointError, match=rf"weights do not fit a SiameseNet\(compact, hidden="
+                                                    rf"{short_run['config'].hidden}\):.*{name}"):
+        train.load_checkpoint(tmp_path / "bad.pt")
+
+
+def test_a_checkpoint_write_that_fails_keeps_the_previous_file_and_leaves_no_temporary(short_run, tmp_path,
+                                                                                        monkeypatch):
+    from rgsiam import checkpoint
+
+    model, cfg, state = train.load_checkpoint(short_run["out_dir"] / "last.pt")
+    loss_fn = train.build_loss(cfg)
+    path = train.save_checkpoint(tmp_path / "last.pt", model, None, loss_fn, cfg, step=1)
+    before = path.read_bytes()
+
+    def failing_save(obj, f):
+        f.write(b"half a checkpoint")
+        raise OSError("disk full")
+
+    monkeypatch.setattr(checkpoint.torch, "save", failing_save)
+    with pytest.raises(OSError, match="disk full"):
+        train.save_checkpoint(path, model, None, loss_fn, cfg, step=2)
+    assert path.read_bytes() == before and sorted(p.name for p in tmp_path.iterdir()) == ["last.pt"]
+    monkeypatch.undo()
+    assert train.load_checkpoint(path)[2]["step"] == 1
+
+
+def test_log_every_writes_every_kth_step_to_the_history(tmp_path):
+    r = train.fit(tiny(max_steps=5, eval_every=0, log_every=2), out_dir=tmp_path, progress=False)
+    assert [s["step"] for s in r["history"]["steps"]] == [2, 4]
+    assert json.loads((tmp_path / "history.json").read_text())["steps"] == r["history"]["steps"]
+
+
 class _Evil:
     def __reduce__(self):
         return (os.system, ("echo pwned",))
