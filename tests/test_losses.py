@@ -224,6 +224,11 @@ def test_gradcheck_every_loss_float64():
     out, b = _pair_batch()
     c, r, n = out.cur, out.ref, out.neg
     gc = torch.autograd.gradcheck
+    # L_Cq and L_Rq take the nearer of q_rel and -q_rel: both branches occur in this batch (dot of either sign)
+    q_rel_c = relative_pose(c.x, qnormalize(c.q), r.x, qnormalize(r.q))[1]
+    for pred in (q_rel_c, qnormalize(out.q_rel)):
+        dots = (pred * b["q_rel"]).sum(-1)
+        assert (dots > 0.05).any() and (dots < -0.05).any()
     assert gc(lambda xp, qp: torch.stack(L.global_loss(xp, qp, b["x"], b["q"])), (c.x, c.q))
     assert gc(lambda a, bq, cx, dq: torch.stack(L.relative_pose_loss(a, bq, cx, dq, b["x_rel"], b["q_rel"])),
               (c.x, c.q, r.x, r.q))
