@@ -157,6 +157,16 @@ def test_resume_reproduces_uninterrupted_losses(tmp_path, schedule):
         assert torch.equal(v, w), k
 
 
+def _assert_same_run(resumed: dict, full: dict) -> None:
+    """A resumed run is the uninterrupted one: every logged step (but its seconds), every evaluation, every
+    weight and buffer."""
+    untimed = lambda rows: [{k: v for k, v in r.items() if k != "seconds"} for r in rows]  # noqa: E731
+    assert untimed(resumed["history"]["steps"]) == untimed(full["history"]["steps"])
+    assert resumed["history"]["evals"] == full["history"]["evals"]
+    for (k, v), w in zip(full["model"].state_dict().items(), resumed["model"].state_dict().values()):
+        assert torch.equal(v, w), k
+
+
 @pytest.fixture
 def python_sigint():
     """Python's own SIGINT handler during the test, also where the suite was started with SIGINT ignored
@@ -202,11 +212,7 @@ def test_ctrl_c_then_resume_reproduces_uninterrupted_run(tmp_path, monkeypatch, 
     monkeypatch.setattr(*target, orig)
     assert train.load_checkpoint(tmp_path / "cut" / "last.pt")[2]["step"] == saved_step
     resumed = train.fit(cfg, out_dir=tmp_path / "cut", resume=True, progress=False)
-    untimed = lambda rows: [{k: v for k, v in r.items() if k != "seconds"} for r in rows]  # noqa: E731
-    assert untimed(resumed["history"]["steps"]) == untimed(full["history"]["steps"])
-    assert resumed["history"]["evals"] == full["history"]["evals"]
-    for (k, v), w in zip(full["model"].state_dict().items(), resumed["model"].state_dict().values()):
-        assert torch.equal(v, w), k
+    _assert_same_run(resumed, full)
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # fit put the usual handler back
 
 
@@ -234,11 +240,7 @@ def test_ctrl_c_in_an_epochs_last_cached_step_then_resume_ends_that_epoch(tmp_pa
     saved = train.load_checkpoint(tmp_path / "cut" / "last.pt")[2]
     assert (saved["epoch"], saved["epoch_step"], saved["step"]) == (0, per_epoch, per_epoch)
     resumed = train.fit(cfg, out_dir=tmp_path / "cut", resume=True, progress=False)
-    untimed = lambda rows: [{k: v for k, v in r.items() if k != "seconds"} for r in rows]  # noqa: E731
-    assert untimed(resumed["history"]["steps"]) == untimed(full["history"]["steps"])
-    assert resumed["history"]["evals"] == full["history"]["evals"]
-    for (k, v), w in zip(full["model"].state_dict().items(), resumed["model"].state_dict().values()):
-        assert torch.equal(v, w), k
+    _assert_same_run(resumed, full)
 
 
 def test_resume_edge_cases(tmp_path, monkeypatch):
