@@ -76,6 +76,27 @@ def test_predict_batching_invariant_and_pair_dataset():
         assert torch.allclose(a[k], b[k])
 
 
+@pytest.mark.parametrize("wrap", [lambda o: {"x": o.x, "q": o.q, "feat": o.feat}, lambda o: (o.x, o.q, o.feat),
+                                  lambda o: [o.x, o.q]])
+def test_predict_reads_a_pose_from_a_dict_or_a_tuple_output(wrap):
+    class Wrapped(FakeNet):
+        def forward(self, img):
+            return wrap(super().forward(img))
+
+    a = ev.predict(FakeNet(offset=0.1), FakeScene(5))
+    b = ev.predict(Wrapped(offset=0.1), FakeScene(5))
+    assert all(torch.equal(a[k], b[k]) for k in ("x_pred", "q_pred"))
+
+
+def test_predict_refuses_an_output_without_a_pose():
+    class Bad(FakeNet):
+        def forward(self, img):
+            return super().forward(img).x  # one tensor: no (x, q)
+
+    with pytest.raises(ValueError, match="cannot read a pose \\(x, q\\) from a model output of type Tensor"):
+        ev.predict(Bad(), FakeScene(3))
+
+
 def test_evaluate_perfect_and_offset_model():
     res = ev.evaluate(FakeNet(), FakeScene(9))
     assert res["median_pos"] < 1e-6 and res["median_rot"] < 0.05 and res["n"] == 9 and res["n_nan"] == 0
