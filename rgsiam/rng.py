@@ -7,8 +7,9 @@ dropout), so a checkpoint stores all four states. :func:`rng_raw` is cheap enoug
 The checkpoint holds rank 0's states only. So that the other ranks of a DDP run neither repeat rank 0's crops
 and dropout masks nor need their states gathered (a Ctrl-C reaches the ranks at different moments, where no
 collective call is safe), each rank ``r > 0`` reseeds before every step from ``(seed, r, step)`` alone
-(:func:`reseed_rank`): a resumed run redraws its numbers exactly, and rank 0, the only rank of a single-process
-run, keeps the run's one seeded stream.
+(:func:`reseed_rank`): a resumed run with ``num_workers=0`` redraws its numbers exactly (loader workers are seeded
+once per epoch, from the step the epoch's loader starts at), and rank 0, the only rank of a single-process run,
+keeps the run's one seeded stream.
 """
 
 from __future__ import annotations

@@ -25,7 +25,8 @@ Only ``rgsiam.config.RUNTIME_FIELDS`` (epochs, device, ...) may change on resume
 > 1) the network *and the loss* (so s_x, s_q too) are wrapped in DistributedDataParallel, each rank gets its
 share of every epoch (``batch_size`` is per process), and only rank 0 evaluates, logs and writes files
 (``docs/design.md``: layout and conventions). Every other rank reseeds before each step from (seed, rank, step)
-(``rgsiam.rng.reseed_rank``), so the ranks draw different crops and dropout masks and a resume redraws them.
+(``rgsiam.rng.reseed_rank``), so the ranks draw different crops and dropout masks, and a resume with
+``num_workers=0`` redraws them.
 """
 
 from __future__ import annotations

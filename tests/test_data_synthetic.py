@@ -198,12 +198,13 @@ def test_bad_settings():
     ("outdoor", dict(fps=0), "fps=0 must be positive"),
     ("indoor", dict(momentum=0.0), "momentum=0.0 must be positive"),
     ("indoor", dict(noise=-0.1), "noise=-0.1 must be at least 0"),
+    ("outdoor", dict(speed=-1.0), "speed=-1.0 must be at least 0"),
     ("outdoor", dict(fog=float("nan")), "fog=nan must be a finite number"),
 ])
 def test_scene_parameters_out_of_range_are_refused_naming_them(kind, value, message):
     with pytest.raises(ValueError, match=f"scene parameter {message}"):
         SyntheticScene(kind, "tiny", **value)
-    SyntheticScene(kind, "tiny", frames=1, blur_prob=0.0, noise=0.0)  # the edges of the ranges are accepted
+    SyntheticScene(kind, "tiny", frames=1, blur_prob=0.0, noise=0.0, speed=0.0)  # the ranges' edges (still camera)
 
 
 def test_aliasing_levels_repeat_objects():

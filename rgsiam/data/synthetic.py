@@ -72,9 +72,9 @@ def default_root() -> Path:
 
 
 _COUNTS = ("width", "height", "sequences", "frames", "texture_size", "blur_samples")  # positive integers
-_POSITIVE = ("fps", "speed", "momentum")
+_POSITIVE = ("fps", "momentum")  # divided by
 _SHARES = ("blur_prob", "blur_exposure")  # in [0, 1]
-_NON_NEGATIVE = ("noise", "exposure_std", "fog", "shake_deg", "roll_deg")
+_NON_NEGATIVE = ("speed", "noise", "exposure_std", "fog", "shake_deg", "roll_deg")  # speed 0: a still camera
 
 
 def _check_params(params: dict) -> None:
