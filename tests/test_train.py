@@ -144,13 +144,17 @@ def test_resume_reproduces_uninterrupted_losses(tmp_path, schedule):
     assert n >= 6
     train.fit(cfg.replace(max_steps=4), out_dir=tmp_path / "cut", progress=False)
     resumed = train.fit(cfg, out_dir=tmp_path / "cut", resume=True, progress=False)
-    _assert_same_run(resumed, full)  # bit-identical on the CPU
+    a = [(s["step"], s["lr"], s["total"], s["L_metric"], s["s_q"]) for s in full["history"]["steps"]]
+    b = [(s["step"], s["lr"], s["total"], s["L_metric"], s["s_q"]) for s in resumed["history"]["steps"]]
+    assert a == b  # bit-identical on the CPU
     lrs = [s["lr"] for s in full["history"]["steps"]]
     if schedule == "cosine":  # lr_k = lr (1 + cos(pi k / total)) / 2 for the k-th optimiser step, k = 0 .. n-1
         assert lrs == pytest.approx([cfg.lr * (1 + math.cos(math.pi * k / n)) / 2 for k in range(n)], rel=1e-12)
     else:
         assert lrs == [cfg.lr] * n
     assert resumed["metrics"] == full["metrics"] | {"train_seconds": resumed["metrics"]["train_seconds"]}
+    for (k, v), w in zip(full["model"].state_dict().items(), resumed["model"].state_dict().values()):
+        assert torch.equal(v, w), k
 
 
 def _assert_same_run(resumed: dict, full: dict) -> None:
