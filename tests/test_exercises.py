@@ -180,8 +180,10 @@ def test_beta_and_parameter_counts_against_the_module(capsys):
 
     sc = SyntheticScene("outdoor", "tiny")
     sc.ensure()
-    tr, te = sc.dataset("train"), sc.dataset("test")
-    lx, lq = L.global_loss(tr.x.mean(0).expand_as(te.x), G.qnormalize(tr.q.mean(0)).expand_as(te.q), te.x, te.q)
+    tr = sc.dataset("train")  # section 3's frames: the mean-pose predictor on the training frames
+    # by hand, not through global_loss: the mean distance to the mean position, and to the normalised mean quaternion
+    q_mean = tr.q.mean(0) / tr.q.mean(0).norm()
+    lx, lq = (tr.x - tr.x.mean(0)).norm(dim=1).mean(), (tr.q - q_mean).norm(dim=1).mean()
     beta = 5 * (lx / lq).item()  # the street five times larger: L_Gx five times larger, L_Gq unchanged
     assert beta > 10
     assert _line(capsys, "03.3", beta) == (True, "correct")

@@ -60,11 +60,11 @@ def _check_03_3(answer: Any) -> Optional[str]:
 
     sc = SyntheticScene("outdoor", "tiny")
     sc.ensure()
-    train, test = sc.dataset("train"), sc.dataset("test")
+    train = sc.dataset("train")  # section 3 measures on the training frames (a setting never reads the test split)
     scale = 5.0  # every camera position times 5: the mean position and every position error scale with it
-    xm = scale * train.x.mean(0).expand_as(test.x)
-    qm = G.qnormalize(train.q.mean(0)).expand_as(test.q)
-    lx, lq = L.global_loss(xm, qm, scale * test.x, test.q)
+    xm = scale * train.x.mean(0).expand_as(train.x)
+    qm = G.qnormalize(train.q.mean(0)).expand_as(train.q)
+    lx, lq = L.global_loss(xm, qm, scale * train.x, train.q)
     ref = (lx / lq).item()
     a = _number(answer)
     if _close(a, ref, 0.05 * ref):
