@@ -110,7 +110,7 @@ def _late_scalar(out: Any, name: str) -> Any:
     if not isinstance(out, torch.Tensor):
         raise ValueError(f"{name} must return a torch tensor (keep the computation in torch), got {type(out).__name__}")
     if out.numel() != 1:
-        raise ValueError(f"{name} must return a scalar (sum over the batch), got shape {tuple(out.shape)}")
+        raise ValueError(f"{name} must return a scalar (one number for the whole batch), got shape {tuple(out.shape)}")
     return out.reshape(()).double()
 
 
