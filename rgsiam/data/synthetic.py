@@ -92,8 +92,12 @@ def _check_params(params: dict) -> None:
             continue
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
             bad(name, "a finite number")
-        if (name in _POSITIVE and v <= 0) or (name in _SHARES and not 0 <= v <= 1) or v < 0:
-            bad(name, "positive" if name in _POSITIVE else "in [0, 1]" if name in _SHARES else "at least 0")
+        if name in _POSITIVE and v <= 0:
+            bad(name, "positive")
+        if name in _SHARES and not 0 <= v <= 1:
+            bad(name, "in [0, 1]")
+        if name in _NON_NEGATIVE and v < 0:
+            bad(name, "at least 0")
 
 
 def _fmt7(v: float) -> str:
