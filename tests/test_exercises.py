@@ -5,6 +5,7 @@ aimed at the mistake."""
 import math
 import re
 
+import numpy as np
 import pytest
 import torch
 
@@ -72,6 +73,17 @@ def test_blank_answers_print_not_answered_yet(capsys, eid, blank):
     assert _line(capsys, eid, blank) == (False, "not answered yet")
 
 
+def test_stubs_without_source_are_blank(capsys):
+    """Defined by exec (plain Python, no notebook source for inspect): a stub with a docstring, as every notebook
+    cell has one, is still blank; a body that does something is not."""
+    ns = {}
+    exec('def stub(a, b):\n    """(N,) angles."""\n    ...\n\n'
+         'def bare(a, b):\n    ...\n\n'
+         'def works(a, b):\n    """doc"""\n    return a\n', ns)
+    assert X.is_blank(ns["stub"]) and X.is_blank(ns["bare"]) and not X.is_blank(ns["works"])
+    assert _line(capsys, "01.5", ns["stub"]) == (False, "not answered yet")
+
+
 @pytest.mark.parametrize("eid", sorted(k for k in X.EXERCISES if k[:2] <= "05"))
 @pytest.mark.parametrize("bad", ["forty-two", _raises, torch.zeros(7, 5), (1, 2, 3, 4, 5, 6), object(), True])
 def test_malformed_answers_never_raise(capsys, eid, bad):
@@ -96,18 +108,20 @@ RIGHT = {
     "01.1": math.degrees(2 * math.acos(math.cos(math.pi / 4) * math.cos(math.pi / 6))),  # orthogonal axes: w = c45 c30
     "01.2": 8.6, "01.3": -20.0,
     "02.1": 4, "02.2": (0.5, -0.5, -0.5, -0.5), "02.3": 0.49, "02.4": (True, False), "02.5": (6, 3000),
-    "03.1": 2 * math.sin(math.radians(10) / 4), "03.2": (1 + math.log(0.2), math.log(0.2)), "03.5": "preserve",
+    "03.1": 2 * math.sin(math.radians(90) / 4), "03.2": (1 + math.log(0.2), math.log(0.2)), "03.5": "preserve",
     "04.1": 2 * 512 * 512 + 512 + 512 * 3 + 3 + 512 * 4 + 4, "04.3": 15,
     "05.1": 0.0, "05.2": 7.0, "05.3": False,
 }
 
 WRONG = [  # (id, answer, a word the hint must contain)
     ("01.1", 150.0, "share an axis"), ("01.2", 2.15, "other way"), ("01.2", 4.3, "factor 2"),
-    ("01.3", 40.0, "sign"), ("02.1", 1, "each"), ("02.2", (0.5, 0.5, 0.5, 0.5), "world-to-camera"),
+    ("01.1", math.radians(RIGHT["01.1"]), "radians"), ("01.3", 40.0, "sign"), ("01.3", 20.0, "not the sign"), ("02.1", 1, "each"), ("02.2", (0.5, 0.5, 0.5, 0.5), "world-to-camera"),
     ("02.2", (-0.5, 0.5, 0.5, 0.5), "hemisphere"), ("02.3", 0.12, "resized first"), ("02.4", (True, True), "index 2"),
-    ("02.5", (5, 3000), "TestSplit"), ("02.5", (3, 3000), "TestSplit"), ("02.5", (1, 3000), "highest-numbered"),
+    ("02.5", (5, 3000), "TestSplit"), ("02.5", (3, 3000), "TestSplit"), ("02.5", (1, 3000), "docstring"),
     ("02.5", (6, 4000), "not trained on"), ("02.5", (6, 5000), "TestSplit's frames"), ("02.5", (6, 2000), "count"),
-    ("03.1", 2 * math.sin(math.radians(5)), "theta/4"), ("03.2", (0.2, 0.2), "log L"),
+    ("03.1", 2 * math.sin(math.radians(45)), "half"), ("03.1", math.radians(45), "not an angle"),
+    ("03.1", math.radians(90), "not an angle"), ("03.1", 45.0, "degrees"), ("03.2", (0.2, 0.2), "log L"),
+    ("03.2", (-0.5, math.log(0.2)), "evaluate"),
     ("03.5", "diverge", "stays finite"), ("03.5", "speed", "more steps"),
     ("04.1", 512 * 512 + 512 + 512 * 3 + 3 + 512 * 4 + 4, "2D"), ("04.1", 2 * 512 * 512 + 7 * 512, "biases"),
     ("04.1", 2 * 512 * 1024 + 1024 + 1024 * 7 + 7, "hidden layer"), ("04.3", 10, "three streams"),
@@ -252,10 +266,37 @@ def err_right(q1, q2):
     (lambda q1, q2: torch.rad2deg(2 * torch.acos((q1 * q2).sum(-1).abs().clamp(0, 1))), "normalise"),
     (lambda q1, q2: torch.rad2deg(2 * torch.acos((q1 * q2).sum(-1).abs() * (1 + 1e-15))), "NaN"),
     (lambda q1, q2: torch.zeros(len(q1), dtype=q1.dtype), "not the rotation angle"),
+    (lambda q1, q2: torch.rad2deg(2 * torch.acos((G.qnormalize(q1) * q2).sum(-1).abs().clamp(0, 1))),
+     "normalise"),  # only q1 normalised
+    (lambda q1, q2: err_right(q1, q2).float(), "float32"),
 ])
 def test_orientation_error_rejects(capsys, fn, word):
     ok, line = _line(capsys, "01.5", fn)
     assert not ok and word in line, line
+
+
+def test_a_float32_result_is_named_as_the_answers_dtype(capsys):
+    """float64 inputs, a float32 result (``torch.zeros(n)`` inside the answer): the hint names the dtype, not a
+    dtype clash inside the check."""
+    def hamilton_float32(a, b):
+        out = torch.zeros(a.shape)  # float32
+        out[...] = G.qmul(a, b)
+        return out
+    ok, line = _line(capsys, "01.4", hamilton_float32)
+    assert not ok and "torch.float32 for float64 inputs" in line and "Double" not in line, line
+
+
+@pytest.mark.parametrize("answer", [(-0.609, -1.609), (-0.61, -1.61), (1 + math.log(0.2), math.log(0.2))])
+def test_minimum_of_the_learned_weight_accepts_three_decimals(capsys, answer):
+    assert _line(capsys, "03.2", answer) == (True, "correct")
+
+
+@pytest.mark.parametrize("eid, answer", [("02.4", (np.bool_(True), np.bool_(False))),
+                                         ("02.4", (torch.tensor(True), torch.tensor([False]))),
+                                         ("05.3", np.bool_(False)), ("05.3", torch.tensor(False))])
+def test_booleans_computed_in_numpy_or_torch_are_accepted(capsys, eid, answer):
+    assert _line(capsys, eid, answer) == (True, "correct")
+    assert "True or False" in _line(capsys, "05.3", torch.tensor([True, False]))[1]
 
 
 def test_orientation_error_accepts(capsys):
@@ -290,6 +331,8 @@ def test_global_loss_accepts(capsys):
     (lambda x, q, xr, qr: (x - xr, G.qmul(q, G.qconj(qr))), "order is wrong"),
     (lambda x, q, xr, qr: (x - xr, G.qmul(qr, q)), "conjugate of q_ref is missing"),
     (lambda x, q, xr, qr: (x - xr, G.qmul(G.qconj(q), qr)), "inverse"),
+    (lambda x, q, xr, qr: (x - xr, G.qhemisphere(G.qmul(q, G.qconj(qr)))), "order is wrong"),  # on w >= 0 as asked
+    (lambda x, q, xr, qr: (x - xr, G.qhemisphere(G.qmul(G.qconj(q), qr))), "inverse"),
     (lambda x, q, xr, qr: (xr - x, G.qmul(G.qconj(qr), q)), "wrong sign"),
     (lambda x, q, xr, qr: (x - xr, G.qmul(G.qconj(qr), q)), "hemisphere"),  # the product kept off w >= 0
     (lambda x, q, xr, qr: (torch.zeros_like(x), torch.zeros_like(q)), "x_rel is wrong"),
@@ -318,6 +361,12 @@ def _rel(xp, qp, xrp, qrp, norm=True, order=False):
     (lambda xp, qp, xrp, qrp, xr, qr: (torch.zeros((), dtype=xp.dtype),) * 2, "L_Cx is wrong"),
     (lambda xp, qp, xrp, qrp, xr, qr: (_l2(xp - xrp, xr).mean(),
                                        _l2(G.qhemisphere(_rel(xp, qp, xrp, qrp)), qr).mean()), "q and -q"),
+    (lambda xp, qp, xrp, qrp, xr, qr: (_l2(xp - xrp, xr).mean(), _l2(_rel(xp, qp, xrp, qrp), qr).mean()),
+     "q and -q"),  # the plain distance, neither hemisphere nor minimum: the likeliest slip
+    (lambda xp, qp, xrp, qrp, xr, qr: (_l2(xp - xrp, xr).mean(),
+                                       torch.minimum(_l2(_rel(xp, qp, xrp, qrp, order=True), qr),
+                                                     _l2(_rel(xp, qp, xrp, qrp, order=True), -qr)).mean()),
+     "wrong order"),  # sign-invariant as asked, but the product reversed
 ])
 def test_rel_loss_rejects(capsys, fn, word):
     ok, line = _line(capsys, "05.5", fn)

@@ -3,6 +3,7 @@ own function for implement tasks), rejects the plausible wrong ones with the hin
 one line and never raises."""
 
 import math
+import re
 import sys
 from pathlib import Path
 
@@ -53,7 +54,7 @@ def comprehensive_loss(L_x, L_q, L_md, s_x, s_q):
 RIGHT = {
     "06.1": 4096, "06.2": "backbone", "06.3": L.relative_regression_loss, "06.4": "a",
     "07.1": L.metric_distance_loss, "07.2": L.triplet_loss, "07.3": (2.0, 1.0),
-    "07.4": 0.1 + 10 * 2 * math.sin(math.radians(10) / 4),
+    "07.4": 0.1 + 10 * 2 * math.sin(math.radians(60) / 4),
     "08.1": math.exp(2.0) / math.exp(-0.5), "08.2": math.log(0.3), "08.3": comprehensive_loss, "08.4": "centre crop",
     "09.1": 30, "09.2": 0.198 / 0.230, "09.3": "Stairs", "09.4": {"G+C+R", "Next"},
     "10.1": 72, "10.2": "ShopFacade", "10.3": "b", "10.4": block_energy,
@@ -102,7 +103,7 @@ def test_06_value_and_choices_hint_the_likely_mistakes(capsys):
     _wrong(capsys, "06.2", "backbone+rpru", "RPRU")
     _wrong(capsys, "06.2", "gpru+rpru", "GPRU")
     _wrong(capsys, "06.4", "b", "x_rel = x - x_ref")
-    _wrong(capsys, "06.4", "c", "conj(q_rel)")
+    _wrong(capsys, "06.4", "c", "position part is right")
     _wrong(capsys, "06.4", "d", "x_rel = x - x_ref")
 
 
@@ -204,6 +205,12 @@ def _md_no_default(f, f_ref, x, q, x_ref, q_ref, alpha):
     return L.metric_distance_loss(f, f_ref, x, q, x_ref, q_ref, alpha)
 
 
+def _md_hemisphere_dq(f, f_ref, x, q, x_ref, q_ref, alpha=10.0):
+    d_q = (G.qhemisphere(q) - G.qhemisphere(q_ref)).norm(dim=1)  # not sign-invariant near w = 0
+    m = (x - x_ref).norm(dim=1) + alpha * d_q
+    return torch.clamp(m - (f - f_ref).norm(dim=1), min=0).pow(2).sum() / (2 * f.shape[0])
+
+
 def _md_detached(f, f_ref, x, q, x_ref, q_ref, alpha=10.0):
     return L.metric_distance_loss(f.detach(), f_ref.detach(), x, q, x_ref, q_ref, alpha).detach()
 
@@ -212,6 +219,7 @@ def _md_detached(f, f_ref, x, q, x_ref, q_ref, alpha=10.0):
     (_md_mean, ["2N", "mean"]), (_md_no_square, ["square"]), (_md_no_hinge, ["clamp"]),
     (_md_wrong_sign, ["wrong sign"]), (_md_literal_dq, ["-q", "quat_distance"]), (_md_zeros, ["0"]),
     (_md_fixed_alpha, ["alpha"]), (_md_sqrt, ["sqrt"]), (_md_no_default, ["default"]), (_md_detached, ["gradient"]),
+    (_md_hemisphere_dq, ["hemisphere", "min("]),
 ])
 def test_07_1_rejects_wrong_metric_distance_losses(capsys, fn, words):
     _wrong(capsys, "07.1", fn, *words)
@@ -225,6 +233,9 @@ def test_07_1_inputs_hold_the_edge_cases():
     m = (x - x_ref).norm(dim=1) + 10 * G.quat_distance(q, q_ref)
     assert d[1] == 0 and G.quat_distance(q[0], q_ref[0]) < 1e-12           # identical features, antipodal q
     assert (q[2] - q_ref[2]).norm() > 1.9 and G.quat_distance(q[2], q_ref[2]) < 0.1  # literal d_q near 2
+    assert q[3, 0] * q_ref[3, 0] < 0 and G.quat_distance(q[3], q_ref[3]) < 0.11      # close, across w = 0:
+    assert (G.qhemisphere(q[3]) - G.qhemisphere(q_ref[3])).norm() > 1.9               # the hemisphere puts them ~2 apart
+    assert d[3] < m[3]                                                                # and the hinge acts on it
     assert (d < m).any() and (d > m).any()                                    # hinge on and off
 
 
@@ -252,9 +263,18 @@ def _tr_zeros(a, p, n, margin=1e-3):
     return a.sum() * 0
 
 
+def _tr_no_default(a, p, n, margin):
+    return L.triplet_loss(a, p, n, margin=margin)
+
+
+def _tr_other_default(a, p, n, margin=1.0):
+    return L.triplet_loss(a, p, n, margin=margin)
+
+
 @pytest.mark.parametrize("fn, words", [
     (_tr_unsquared, ["squared"]), (_tr_mean, ["sums"]), (_tr_no_hinge, ["hinge"]), (_tr_wrong_sign, ["wrong sign"]),
-    (_tr_fixed_margin, ["margin"]), (_tr_zeros, ["0"]),
+    (_tr_fixed_margin, ["margin"]), (_tr_zeros, ["0"]), (_tr_no_default, ["default value"]),
+    (_tr_other_default, ["default margin must be 1e-3"]),
 ])
 def test_07_2_rejects_wrong_triplet_losses(capsys, fn, words):
     _wrong(capsys, "07.2", fn, *words)
@@ -264,9 +284,10 @@ def test_07_values_hint_the_likely_mistakes(capsys):
     _wrong(capsys, "07.3", (2.0, 2.0), "2N")
     _wrong(capsys, "07.3", (1.0, 1.0), "plain sum")
     _wrong(capsys, "07.3", 2.0, "pair")
-    th = math.radians(10)
+    th = math.radians(60)
     _wrong(capsys, "07.4", 0.1 + 10 * th, "not the angle")
-    _wrong(capsys, "07.4", 0.1 + 20 * math.sin(th / 2), "sin(theta/4)")
+    _wrong(capsys, "07.4", 0.1 + 10 * th / 2, "not the half angle")  # close to the right 5.276, but not it
+    _wrong(capsys, "07.4", 0.1 + 20 * math.sin(th / 2), "*half*")
     _wrong(capsys, "07.4", 20 * math.sin(th / 4), "d_x")
 
 
@@ -330,6 +351,9 @@ def test_09_hints(capsys):
     _wrong(capsys, "09.4", {"Next"}, "Run keys")
     _wrong(capsys, "09.4", {"G+C+R", "Next", "Random"}, "Random pairs")
     _wrong(capsys, "09.4", {"G+C+R+M"}, "not a column")
+    ok, line = _line(capsys, "09.4", "Next")  # not a set: the example it shows is a column that is not reused
+    example = re.search(r"e\.g\. \{'(.+)'\}", line).group(1)
+    assert not ok and example not in RIGHT["09.4"], line
 
 
 def test_10_hints(capsys):

@@ -39,11 +39,20 @@ def register(exercise_id: str, notebook: str, kind: str, statement: str) -> Call
 
 
 def _stub_code(fn: Callable) -> bool:
-    """Without source: True if ``fn``'s bytecode is that of a body that only returns None (``...``)."""
+    """Without source: True if ``fn``'s bytecode is that of a body that only returns None (``...``, with or
+    without a docstring). Instructions are compared by name and value, not by constant index: a docstring takes
+    the first constant slot, so the stub's ``None`` has another index."""
+    import dis
+
     def stub(*args, **kwargs):
         ...
     code = getattr(fn, "__code__", None)
-    return code is not None and code.co_code == stub.__code__.co_code and not code.co_names
+    if code is None or code.co_names:
+        return False
+
+    def ops(c):
+        return [(i.opname, i.argval) for i in dis.get_instructions(c)]
+    return ops(code) == ops(stub.__code__)
 
 
 def _stub_body(fn: Callable) -> bool:

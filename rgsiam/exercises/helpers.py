@@ -61,13 +61,39 @@ def _as_tuple(out: Any, n: int, what: str) -> tuple:
 
 
 def _tensor_like(out: Any, shape: tuple, what: str):
+    """``out`` if it is a float64 tensor of ``shape`` (the checks feed float64 inputs); ValueError naming the
+    problem otherwise, so that a float32 result is reported as the answer's, not as a dtype clash in the check."""
     import torch
 
     if not isinstance(out, torch.Tensor):
         raise ValueError(f"{what} must return a torch.Tensor, got {type(out).__name__}")
     if tuple(out.shape) != tuple(shape):
         raise ValueError(f"{what} returned shape {tuple(out.shape)}, expected {tuple(shape)}")
+    if out.dtype != torch.float64:
+        raise ValueError(f"{what} returned {out.dtype} for float64 inputs: create new tensors with the inputs' "
+                         "dtype (torch.zeros_like(q), or dtype=q.dtype)")
     return out
+
+
+def _bool_pair(answer: Any) -> Optional[tuple]:
+    """``answer`` as a pair of Python bools (bools, numpy bools or one-element bool tensors), else None."""
+    if not isinstance(answer, (tuple, list)) or len(answer) != 2:
+        return None
+    out = tuple(_as_bool(v) for v in answer)
+    return None if None in out else out
+
+
+def _as_bool(v: Any) -> Optional[bool]:
+    """``v`` as a Python bool if it is one (a bool, a numpy bool, a one-element bool tensor), else None."""
+    if isinstance(v, bool):
+        return v
+    dtype = str(getattr(v, "dtype", ""))
+    if dtype in ("bool", "torch.bool") and getattr(v, "size", None) is not None:
+        try:
+            return bool(v.item())
+        except (ValueError, RuntimeError):  # more than one element
+            return None
+    return None
 
 
 def _gradcheck(fn: Callable, inputs: tuple) -> Optional[str]:

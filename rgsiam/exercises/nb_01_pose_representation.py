@@ -30,6 +30,8 @@ def _check_01_1(answer: Any) -> Optional[str]:
         return "that is half the angle: a unit quaternion (w, v) turns by 2 acos(|w|)"
     if _close(a, math.degrees(2 * math.pi) - ref, 0.1):
         return "that is 360° minus the angle: take the angle in [0°, 180°], 2 acos(|w|)"
+    if _close(a, math.radians(ref), 1e-3):
+        return "that is in radians: give the angle in degrees"
     return "not this angle: the angle of a unit quaternion is 2 acos(|w|), w the scalar part of the product"
 
 
@@ -61,6 +63,8 @@ def _check_01_3(answer: Any) -> Optional[str]:
         return None
     if _close(a, 40.0, 0.1):
         return "at pitch +90° yaw and roll cancel rather than add (roll - yaw stays fixed): check the sign"
+    if _close(a, 20.0, 0.1):
+        return "the size is right but not the sign: compare the two cameras' rotation matrices (G.euler_to_matrix)"
     return "at pitch ±90° only one combination of yaw and roll matters (see the shift column of the table)"
 
 
@@ -124,7 +128,9 @@ def _check_01_5(fn: Any) -> Optional[str]:
         if torch.allclose(out, no_abs, atol=1e-4):
             return "q and -q (the antipodal pair) give 360°: take |<q1, q2>| so both hemispheres count as one rotation"
         return "not the rotation angle: 2 acos(|<q1, q2>|) for unit q1, q2, in degrees"
-    out_scaled = _tensor_like(fn(q1 * scale, q2), ref.shape, "orientation_error_deg(c q1, q2)")
-    if not torch.allclose(out_scaled, ref, atol=1e-4):
-        return "a quaternion of length 2 gives a different angle: normalise q1 and q2 first (c q is the same rotation)"
+    for args, what in (((q1 * scale, q2), "c q1, q2"), ((q1, q2 * scale), "q1, c q2")):
+        out_scaled = _tensor_like(fn(*args), ref.shape, f"orientation_error_deg({what})")
+        if not torch.allclose(out_scaled, ref, atol=1e-4):
+            return ("a quaternion of length 2 gives a different angle: normalise q1 and q2 first (c q is the same "
+                    "rotation)")
     return None

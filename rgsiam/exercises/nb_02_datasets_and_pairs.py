@@ -5,7 +5,7 @@ from __future__ import annotations
 from typing import Any, Optional
 
 from .core import register
-from .helpers import _close, _number, _numbers
+from .helpers import _bool_pair, _close, _number, _numbers
 
 
 @register("02.1", "02_datasets_and_pairs", "value",
@@ -71,9 +71,10 @@ def _check_02_4(answer: Any) -> Optional[str]:
         return sorted(p) == list(range(len(p))) and all(i != j for i, j in enumerate(p))
 
     ref = (valid([1, 0, 3, 4, 2]), valid([1, 0, 2, 4, 3]))
-    if not isinstance(answer, (tuple, list)) or len(answer) != 2 or not all(isinstance(v, bool) for v in answer):
+    answer = _bool_pair(answer)
+    if answer is None:
         return "answer with a pair of booleans, e.g. (True, False)"
-    if tuple(answer) == ref:
+    if answer == ref:
         return None
     if answer[1]:
         return "in the second permutation, look at what index 2 is paired with"
@@ -111,7 +112,7 @@ def _check_02_5(answer: Any) -> Optional[str]:
         return (f"sequence {s:g} is in TestSplit: validation is taken out of the official train split, never out of "
                 "the test split")
     if s != ref[0]:
-        return "default_validation holds out the highest-numbered *training* sequence"
+        return "not the sequence default_validation holds out: read its docstring (help(default_validation))"
     if n == len(train):
         return "the held-out sequence is not trained on: its frames leave the training part"
     if n == len(train) + 1000:

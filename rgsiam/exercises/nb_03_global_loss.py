@@ -9,7 +9,7 @@ from .helpers import _as_tuple, _close, _gradcheck, _number, _numbers, _rand_qua
 
 
 @register("03.1", "03_global_loss", "value",
-          "L_Gq for a unit prediction rotated by 10° from the truth (with <q, q_hat> >= 0).")
+          "L_Gq for a unit prediction rotated by 90° from the truth (with <q, q_hat> >= 0).")
 def _check_03_1(answer: Any) -> Optional[str]:
     import math
 
@@ -18,17 +18,22 @@ def _check_03_1(answer: Any) -> Optional[str]:
     from rgsiam import geometry as G
     from rgsiam import losses as L
 
+    theta = math.radians(90)  # large enough that the chord and the half angle differ (0.765 against 0.785)
     q = _rand_quats(1, 31)[:1]
-    q_hat = G.qmul(q, G.axis_angle_to_quat(torch.tensor([[0.0, 0.0, math.radians(10)]], dtype=torch.float64)))
+    q_hat = G.qmul(q, G.axis_angle_to_quat(torch.tensor([[0.0, 0.0, theta]], dtype=torch.float64)))
     ref = L.global_loss(torch.zeros(1, 3), q_hat, torch.zeros(1, 3), q)[1].item()
     a = _number(answer)
-    if _close(a, ref, 1e-4):
+    if _close(a, ref, 1e-3):
         return None
-    if _close(a, 2 * math.sin(math.radians(10) / 2), 1e-4):
-        return "that is the chord for the half angle theta/2; a quaternion turns by half the rotation: 2 sin(theta/4)"
-    if _close(a, math.radians(10), 1e-4) or _close(a, math.radians(5), 1e-4):
-        return "L_Gq is a Euclidean distance between quaternions, not an angle: ||q - q'|| = 2 sin(theta/4)"
-    return "L_Gq = ||q - q_hat||, with q_hat = q * (rotation by 10°): 2 sin(theta / 4)"
+    if _close(a, 2 * math.sin(theta / 2), 1e-3):
+        return ("that is the chord of the rotation angle itself; a unit quaternion holds cos and sin of *half* the "
+                "angle: write q and q_hat for rotations about one axis and subtract")
+    if _close(a, theta, 1e-3) or _close(a, theta / 2, 1e-3):
+        return "L_Gq is a Euclidean distance between quaternions, ||q - q_hat||, not an angle (nor half of one)"
+    if _close(a, 90.0, 1e-3) or _close(a, 45.0, 1e-3):
+        return "L_Gq is a distance between two unit 4-vectors, at most 2, not an angle in degrees"
+    return ("L_Gq = ||q - q_hat|| with q_hat = q * (rotation by 90°): write both for rotations about one axis "
+            "and take the length of the difference")
 
 
 @register("03.2", "03_global_loss", "value",
@@ -41,12 +46,12 @@ def _check_03_2(answer: Any) -> Optional[str]:
     s = torch.tensor(where, dtype=torch.float64, requires_grad=True)
     f = 0.2 * torch.exp(-s) + s
     (grad,) = torch.autograd.grad(f, s)
-    if abs(grad.item()) < 1e-3 and _close(value, f.item(), 1e-4):
+    if abs(grad.item()) < 1e-2 and _close(value, f.item(), 1e-3):  # three decimals are enough for both
         return None
     if _close(where, 0.2, 1e-3) or _close(value, 0.2, 1e-3):
         return "the minimum sits at s = log L, not at s = L: set the derivative 1 - L exp(-s) to zero"
-    if abs(grad.item()) < 1e-3:
-        return "the argmin is right; the minimum value is f(log L) = L / L + log L"
+    if abs(grad.item()) < 1e-2:
+        return "the argmin is right; now evaluate L exp(-s) + s at it for the minimum value"
     return "set the derivative 1 - L exp(-s) to zero and put that s back into f"
 
 

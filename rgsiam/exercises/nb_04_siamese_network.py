@@ -23,7 +23,7 @@ def _check_04_1(answer: Any) -> Optional[str]:
         return "the biases are missing (each FC layer has one per output)"
     if a == count_parameters(PoseRegressionUnit(2 * 512)):
         return "that is the RPRU with the paper's hidden layer of 1024 (the table's); here the hidden layer has 512"
-    return "FC(2D, 512) + FC(512, 3) + FC(512, 4), each with its biases"
+    return "count each fully connected layer of the RPRU (its inputs, the hidden layer, its two outputs): weights plus biases"
 
 
 @register("04.2", "04_siamese_network", "value",
@@ -43,7 +43,7 @@ def _check_04_2(answer: Any) -> Optional[str]:
         return "the RPRU would still exist once: only the backbone and the GPRU are duplicated"
     if a == shared + count_parameters(m.backbone):
         return "the GPRU runs on each stream too: it would be duplicated as well"
-    return "shared model + one more backbone + one more GPRU (use the table's counts)"
+    return "list which parts each stream would own and which would stay single, then add up the table's counts"
 
 
 @register("04.3", "04_siamese_network", "value",

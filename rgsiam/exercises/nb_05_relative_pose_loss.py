@@ -5,7 +5,7 @@ from __future__ import annotations
 from typing import Any, Optional
 
 from .core import register
-from .helpers import _as_tuple, _close, _gradcheck, _number, _rand_quats, _tensor_like
+from .helpers import _as_bool, _as_tuple, _close, _gradcheck, _number, _rand_quats, _tensor_like
 
 
 @register("05.1", "05_relative_pose_loss", "value",
@@ -60,7 +60,8 @@ def _check_05_3(answer: Any) -> Optional[str]:
     from rgsiam import geometry as G
     from rgsiam import losses as L
 
-    if not isinstance(answer, bool):
+    answer = _as_bool(answer)
+    if answer is None:
         return "answer True or False"
     q, q_ref = _rand_quats(6, 55), _rand_quats(6, 56)
     g = torch.Generator().manual_seed(55)
@@ -99,20 +100,53 @@ def _check_05_4(fn: Any) -> Optional[str]:
             return "x_rel has the wrong sign: eq. e:rel_pos is x - x_ref"
         return "x_rel is wrong: eq. e:rel_pos is x - x_ref, in world coordinates"
     if not torch.allclose(oq, rq, atol=1e-9):
-        if torch.allclose(oq, G.qmul(q, G.qconj(q_ref)), atol=1e-9):
-            return "that is q * conj(q_ref): the order is wrong, eq. e:rel_ort is conj(q_ref) * q"
-        if torch.allclose(oq, G.qmul(G.qconj(q), q_ref), atol=1e-9):
-            return "that is conj(q) * q_ref, the inverse: eq. e:rel_ort conjugates the reference"
-        if torch.allclose(oq, G.qmul(q_ref, q), atol=1e-9):
-            return "the conjugate of q_ref is missing: eq. e:rel_ort is conj(q_ref) * q"
         if torch.allclose(oq, G.qmul(G.qconj(q_ref), q), atol=1e-9):
             return "the right product, but put q_rel on the hemisphere w >= 0 (G.qhemisphere), like every label"
-        return "q_rel is wrong: eq. e:rel_ort is the Hamilton product conj(q_ref) * q"
+        wrong = ((G.qmul(q, G.qconj(q_ref)), "that is q * conj(q_ref): the order is wrong, eq. e:rel_ort conjugates "
+                                             "the reference and puts it first"),
+                 (G.qmul(G.qconj(q), q_ref), "that is conj(q) * q_ref, the inverse: eq. e:rel_ort conjugates the "
+                                             "reference"),
+                 (G.qmul(q_ref, q), "the conjugate of q_ref is missing in eq. e:rel_ort"))
+        for product, hint in wrong:  # with or without the hemisphere, which the exercise asks for
+            if torch.allclose(oq, product, atol=1e-9) or torch.allclose(oq, G.qhemisphere(product), atol=1e-9):
+                return hint
+        return "q_rel is wrong: eq. e:rel_ort is a Hamilton product of q and the reference's conjugate"
     return _gradcheck(lambda a, b, c, d: torch.cat(fn(a, b, c, d), -1), (x[:3], q[:3], x_ref[:3], q_ref[:3]))
 
 
 _SIGN_HINT = ("q and -q are one rotation, and q_rel_hat, q_rel can lie on opposite sides of w = 0 (rotations near "
               "180°): take min(||q_rel_hat - q_rel||, ||q_rel_hat + q_rel||) (G.quat_distance)")
+
+
+def _rel_loss_hint(lq, qp, qrp, q_rel) -> Optional[str]:
+    """The hint for an L_Cq value ``lq`` that one of the likely mistakes gives, each alone or combined: raw
+    (unnormalised) predictions, the product in the wrong order, and a plain or hemisphere distance in place of the
+    sign-invariant one. None if no combination gives ``lq``."""
+    import itertools
+
+    import torch
+
+    from rgsiam import geometry as G
+
+    def dist(a, kind):
+        plain = (a - q_rel).norm(dim=-1)
+        if kind == "plain":
+            return plain
+        if kind == "hemisphere":
+            return (G.qhemisphere(a) - q_rel).norm(dim=-1)
+        return torch.minimum(plain, (a + q_rel).norm(dim=-1))
+
+    for unit, order, kind in itertools.product((True, False), ("right", "reversed"), ("min", "hemisphere", "plain")):
+        a, b = (G.qnormalize(qp), G.qnormalize(qrp)) if unit else (qp, qrp)
+        prod = G.qmul(G.qconj(b), a) if order == "right" else G.qmul(a, G.qconj(b))
+        if not torch.allclose(lq, dist(prod, kind).mean(), atol=1e-8):
+            continue
+        if not unit:
+            return "the predicted quaternions are used raw: normalise q_pred and q_ref_pred before eq. e:rel_ort"
+        if order == "reversed":
+            return "q_pred * conj(q_ref_pred) is the wrong order: eq. e:rel_ort puts the reference's conjugate first"
+        return _SIGN_HINT
+    return None
 
 
 @register("05.5", "05_relative_pose_loss", "implement",
@@ -141,15 +175,9 @@ def _check_05_5(fn: Any) -> Optional[str]:
             return "L_Cx is summed over the batch: take the mean"
         return "L_Cx is wrong: the mean of ||(x_pred - x_ref_pred) - x_rel||"
     if not torch.allclose(lq, ref[1], atol=1e-8):
-        raw = G.qmul(G.qconj(qrp), qp)
-        if torch.allclose(lq, (raw - q_rel).norm(dim=-1).mean(), atol=1e-8):
-            return "the predicted quaternions are used raw: normalise q_pred and q_ref_pred before eq. e:rel_ort"
-        un = G.qnormalize
-        if torch.allclose(lq, (G.qmul(un(qp), G.qconj(un(qrp))) - q_rel).norm(dim=-1).mean(), atol=1e-8):
-            return "q_pred * conj(q_ref_pred) is the wrong order: eq. e:rel_ort is conj(q_ref) * q"
-        _, literal = G.relative_pose(xp, un(qp), xrp, un(qrp))
-        if torch.allclose(lq, (literal - q_rel).norm(dim=-1).mean(), atol=1e-8):
-            return _SIGN_HINT
+        hint = _rel_loss_hint(lq, qp, qrp, q_rel)
+        if hint:
+            return hint
         return ("L_Cq is wrong: the mean of min(||q_rel_hat - q_rel||, ||q_rel_hat + q_rel||), q_rel_hat = "
                 "conj(q_ref_hat) q_hat of the normalised predictions")
     return _gradcheck(lambda a, b, c, d: torch.stack(fn(a, b, c, d, x_rel[:3], q_rel[:3])),

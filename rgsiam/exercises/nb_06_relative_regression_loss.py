@@ -144,4 +144,4 @@ def _check_06_4(answer: Any) -> Optional[str]:
         return None
     if not torch.allclose(xo, x_sw):
         return "x_rel = x - x_ref: swapping the two images swaps the terms of the difference"
-    return "q_rel = conj(q_ref) q: swapping gives conj(q) q_ref, which is conj(q_rel) (the inverse rotation)"
+    return "the position part is right; for the rotation, write eq. e:rel_ort for the swapped pair and compare it with q_rel"

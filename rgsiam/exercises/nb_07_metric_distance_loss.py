@@ -13,7 +13,8 @@ from .helpers import (
 
 def _late_md_batch(seed: int) -> tuple:
     """A float64 batch for MDLoss: some pairs inside their margin, some outside, an antipodal reference
-    quaternion (d_q = 0), a nearly antipodal one (d_q small, literal ||q - q_ref|| near 2), identical features."""
+    quaternion (d_q = 0), a nearly antipodal one (d_q small, literal ||q - q_ref|| near 2), a close pair on both
+    sides of w = 0 (d_q small, its hemisphere distance near 2), identical features."""
     import torch
 
     from ..geometry import qnormalize
@@ -32,6 +33,9 @@ def _late_md_batch(seed: int) -> tuple:
     q_ref = qnormalize(q + 0.2 * torch.randn(B, 4, generator=g, dtype=torch.float64))
     q_ref[0] = -q[0]                                                              # antipodal: the same rotation
     q_ref[2] = -qnormalize(q[2] + 0.02 * torch.randn(4, generator=g, dtype=torch.float64))  # nearly antipodal
+    # a pair across w = 0: close rotations whose stored signs differ, so the hemisphere w >= 0 puts them ~2 apart
+    q[3] = qnormalize(torch.tensor([0.05, 0.6, -0.5, 0.62], dtype=torch.float64))
+    q_ref[3] = qnormalize(torch.tensor([-0.05, 0.6, -0.5, 0.62], dtype=torch.float64))
     return f, f_ref, x, q, x_ref, q_ref
 
 
@@ -41,6 +45,7 @@ def _late_md_batch(seed: int) -> tuple:
 def _check_07_1(fn: Any) -> Optional[str]:
     import torch
 
+    from ..geometry import qhemisphere
     from ..losses import metric_distance_loss as ref_fn
 
     if not callable(fn):
@@ -56,6 +61,7 @@ def _check_07_1(fn: Any) -> Optional[str]:
         d_x = (x - x_ref).norm(dim=1)
         d_q = torch.minimum((q - q_ref).norm(dim=1), (q + q_ref).norm(dim=1))
         lit = (q - q_ref).norm(dim=1)
+        hemi = (qhemisphere(q) - qhemisphere(q_ref)).norm(dim=1)
         m = d_x + alpha * d_q
         h = torch.clamp(m - d, min=0)
         return _late_first_match(float(got), [
@@ -70,6 +76,9 @@ def _check_07_1(fn: Any) -> Optional[str]:
              "wrong sign: the hinge is max(margin - d, 0), it acts on pairs whose features are too close"),
             (float(torch.clamp(d_x + alpha * lit - d, min=0).pow(2).sum() / (2 * n)),
              "q and -q are one rotation: d_q = min(||q - q_ref||, ||q + q_ref||) (see geometry.quat_distance)"),
+            (float(torch.clamp(d_x + alpha * hemi - d, min=0).pow(2).sum() / (2 * n)),
+             "the hemisphere w >= 0 does not make d_q sign-invariant: two close rotations on both sides of w = 0 "
+             "end up about 2 apart; take min(||q - q_ref||, ||q + q_ref||)"),
             (float(torch.clamp(d_x + 10.0 * d_q - d, min=0).pow(2).sum() / (2 * n)),
              "use the alpha argument; you kept alpha = 10"),
         ]) or "your value differs from 1/(2N) sum max(d_x + alpha d_q - d, 0)^2 on a random batch"
@@ -120,6 +129,16 @@ def _check_07_2(fn: Any) -> Optional[str]:
              "wrong sign: the positive (the reference) should be the closer one, [d_p^2 - d_n^2 + m]_+"),
             (float(torch.clamp(pos2 - neg2 + 1e-3, min=0).sum()), "use the margin argument"),
         ]) or "your value differs from sum_n [||f_a - f_p||^2 - ||f_a - f_n||^2 + m]_+ on a random batch"
+    g = _late_gen(13)
+    f_a = torch.randn(8, 4, generator=g, dtype=torch.float64)
+    f_p, f_n = f_a + 0.01 * torch.randn(8, 4, generator=g, dtype=torch.float64), f_a.clone()  # hinge ~ margin
+    f_n[:4] += 0.01 * torch.randn(4, 4, generator=g, dtype=torch.float64)
+    try:
+        default = _late_scalar(fn(f_a, f_p, f_n), "triplet_loss")
+    except TypeError:
+        return "give margin a default value of 1e-3 (the paper's)"
+    if not torch.allclose(default, ref_fn(f_a, f_p, f_n), rtol=1e-6, atol=1e-12):
+        return "the default margin must be 1e-3 (the paper's)"
     g = _late_gen(12)
     f_a = torch.randn(6, 4, generator=g, dtype=torch.float64)
     f_p, f_n = f_a + torch.randn(6, 4, generator=g, dtype=torch.float64), f_a + torch.randn(6, 4, generator=g, dtype=torch.float64)
@@ -156,7 +175,7 @@ def _check_07_3(answer: Any) -> Optional[str]:
 
 @register("07.4", "07_metric_distance_loss", "value",
           "The MDLoss margin d_x + alpha d_q (alpha = 10) of a pair taken 0.1 m apart whose orientations differ "
-          "by a 10 degree rotation")
+          "by a 60 degree rotation")
 def _check_07_4(answer: Any) -> Optional[str]:
     import math
 
@@ -167,17 +186,20 @@ def _check_07_4(answer: Any) -> Optional[str]:
     v = _late_number(answer)
     if v is None:
         return "give one number (the margin, in the loss's units)"
-    theta = math.radians(10.0)
+    theta = math.radians(60.0)  # large enough that d_q (0.518) and the half angle in radians (0.524) differ
     axis = torch.tensor([0.48, -0.6, 0.64], dtype=torch.float64)  # a unit axis
     q = axis_angle_to_quat(torch.tensor([0.2, 0.1, -0.3], dtype=torch.float64))
-    q_ref = qmul(q, axis_angle_to_quat(theta * axis))  # q rotated by a further 10 degrees
-    want = 0.1 + 10.0 * float(quat_distance(q, q_ref))  # the reference: 2 sin(theta / 4), from the module
+    q_ref = qmul(q, axis_angle_to_quat(theta * axis))  # q rotated by a further 60 degrees
+    want = 0.1 + 10.0 * float(quat_distance(q, q_ref))  # the reference, from the module
     if _late_close(v, want):
         return None
     return _late_first_match(round(v, 3), [
         (round(0.1 + 10 * theta, 3), "d_q is the distance between the two unit quaternions, not the angle"),
-        (round(0.1 + 10 * 10.0, 3), "d_q is the distance between the two unit quaternions, not the angle"),
+        (round(0.1 + 10 * theta / 2, 3), "d_q is the distance between the two unit quaternions, not the half angle"),
+        (round(0.1 + 10 * 60.0, 3), "d_q is the distance between the two unit quaternions, not the angle"),
         (round(0.1 + 10 * 2 * math.sin(theta / 2), 3),
-         "the quaternion of a rotation by theta holds cos(theta/2), sin(theta/2): the distance is 2 sin(theta/4)"),
+         "a unit quaternion holds cos and sin of *half* the rotation angle: write both quaternions for rotations "
+         "about one axis and subtract"),
         (round(10 * 2 * math.sin(theta / 4), 3), "add the position part d_x = 0.1 m"),
-    ]) or "margin = d_x + alpha ||q - q_ref||; for unit quaternions theta apart ||q - q_ref|| = 2 sin(theta/4)"
+    ], rtol=2e-3) or ("margin = d_x + alpha d_q, d_q the distance between the two unit quaternions (section 1): "
+                      "write both for rotations about one axis and take the length of the difference")

@@ -80,7 +80,8 @@ def _check_09_4(answer: Any) -> Optional[str]:
     loss_keys = {r.key for _, r, *_ in TABLES["loss"][2]}
     want = {c for c, k in names.items() if k in loss_keys}  # the reference: the same training configuration
     if not isinstance(answer, (set, frozenset, list, tuple)) or not all(isinstance(a, str) for a in answer):
-        return f"answer with a set of column names, e.g. {{'{next(iter(names))}'}}"
+        example = next(c for c in names if c not in want)  # a wrong column: the example gives nothing away
+        return f"answer with a set of column names, e.g. {{'{example}'}}"
     got = {a.strip() for a in answer}
     unknown = got - set(names)
     if unknown:
