@@ -15,7 +15,7 @@ from .losses import RGSiamLoss
 from .model import SiameseNet
 
 __all__ = ["Splits", "synthetic_scene", "build_splits", "build_datasets", "validation_sequences", "build_model",
-           "freeze", "build_loss", "build_optimizer", "build_scheduler"]
+           "freeze", "build_loss", "build_optimizer", "build_scheduler", "follow_schedule"]
 
 
 class Splits(NamedTuple):
@@ -74,6 +74,8 @@ def build_splits(cfg: Config) -> Splits:
         cls = D.SevenScenes if cfg.data == "7scenes" else D.Cambridge
         load = lambda split, t: cls(cfg.root, cfg.scene, split, transform=t, cache=cfg.cache)  # noqa: E731
     train, train_eval, test = load("train", t_train), load("train", t_test), load("test", t_test)
+    if cfg.cache:  # one decoded copy of the training images for both transforms
+        train_eval.share_images(train)
     seqs = validation_sequences(cfg, train)
     if not seqs:
         return Splits(train, None, test, train_eval, ())
@@ -180,6 +182,14 @@ def build_scheduler(cfg: Config, optimizer: torch.optim.Optimizer, total_steps: 
     if total_steps < 1:
         raise ValueError(f"a cosine schedule needs at least one step, got total_steps={total_steps}")
     return torch.optim.lr_scheduler.LambdaLR(optimizer, partial(_cosine, total=total_steps))
+
+
+def follow_schedule(optimizer: torch.optim.Optimizer, scheduler) -> None:
+    """Set ``optimizer``'s lr to ``scheduler``'s value at its current step, the value LambdaLR itself computes
+    (``base_lr * lambda(step)``). A resumed optimiser carries the lr of the curve it was saved on; with another
+    ``epochs`` the new curve differs, and without this the first resumed step would still use the old one."""
+    for group, base, fn in zip(optimizer.param_groups, scheduler.base_lrs, scheduler.lr_lambdas):
+        group["lr"] = base * fn(scheduler.last_epoch)
 
 
 def _cosine(k: int, total: int) -> float:

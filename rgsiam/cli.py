@@ -56,11 +56,12 @@ def cmd_demo(a) -> int:
     train / val / test medians, write the figures and ``table.md`` into ``--out``."""
     from . import evaluate as E
     from . import plots
-    from .train import fit
+    from .train import fit, resolve_device
 
     t0 = time.perf_counter()
     cfg = demo_config(a.preset, device=a.device, **({"epochs": a.epochs} if a.epochs else {}),
                       **({"root": a.root} if a.root else {}))
+    resolve_device(cfg.device)  # a missing GPU is refused before the scene is rendered
     out = Path(a.out)
     print(f"rgsiam demo: training {cfg.backbone} at {cfg.image_size}px on the synthetic {cfg.scene} scene "
           f"({cfg.scene_size}), terms {cfg.terms}, {cfg.epochs} epochs -> {out}")
@@ -132,10 +133,12 @@ def config_from_args(a) -> Config:
         raise ValueError(f"--set {', '.join(both)}: given by its own flag as well; give it once")
     over.update(sets)
     data = over.get("data", PRESETS[a.preset]["data"])
-    if data != "synthetic" and "scene" not in over:
-        raise ValueError(f"--scene is required with --data {data} (e.g. chess, KingsCollege)")
-    if a.preset == "paper" and data == "synthetic" and "scene_size" not in over:
-        over["scene_size"] = "cpu"
+    if data != "synthetic" and "scene" not in over:  # even where the preset names one: say which scene you mean
+        raise ValueError(f"--scene is required with --data {data}: name the scene to train on (e.g. chess, "
+                         "KingsCollege)")
+    if data == "synthetic" and PRESETS[a.preset]["data"] != "synthetic":  # the paper preset's chess does not apply
+        over.setdefault("scene", "indoor")
+        over.setdefault("scene_size", "cpu")
     return Config.preset(a.preset, **over)
 
 
@@ -156,10 +159,11 @@ def cmd_train(a) -> int:
     """``train``: one run of :func:`config_from_args`'s Config into ``--out`` (refused if it holds a run, unless
     ``--resume``); print the final model's medians and what the folder holds."""
     from .build import check_root
-    from .train import fit
+    from .train import fit, resolve_device
 
     cfg = config_from_args(a)
     check_root(cfg)
+    resolve_device(cfg.device)  # a missing GPU is refused before minutes of rendering, not after
     out = Path(a.out) if a.out else _default_out(cfg)
     if (out / "last.pt").exists() and not a.resume:
         raise ValueError(f"{out} already holds a run: pass --resume to continue it or --out for a new folder")
@@ -167,8 +171,11 @@ def cmd_train(a) -> int:
         print(f"rgsiam train: --resume: {out} holds no last.pt yet, starting a new run there", file=sys.stderr)
     _render_first(cfg, progress=not a.no_progress)
     run = fit(cfg, out_dir=out, resume=a.resume, progress=not a.no_progress)
+    if int(os.environ.get("RANK", "0")) != 0:  # under torchrun, rank 0 reports for all
+        return 0
     m = run["metrics"]
-    print(f"{cfg.data}/{cfg.scene} {cfg.terms} ({cfg.metric}, {cfg.pairs}): median {m['median_pos']:.3f} m, "
+    setting = f"{cfg.metric}, {cfg.pairs}" if "M" in cfg.terms.split("+") else cfg.pairs  # the metric is M's
+    print(f"{cfg.data}/{cfg.scene} {cfg.terms} ({setting}): median {m['median_pos']:.3f} m, "
           f"{m['median_rot']:.2f}° on {m['n']} test images after {m['steps']} steps ({m['train_seconds']:.0f} s)")
     print(_splits_line(m) + (f" (validation sequences {m['val_sequences']})" if m["val"] is not None
                              else " (no validation split)"))
@@ -212,6 +219,9 @@ def cmd_evaluate(a) -> int:
     model, cfg, state = load_checkpoint(path, map_location=device)
     if a.root:
         cfg = cfg.replace(root=a.root)
+    elif cfg.data != "synthetic" and cfg.root is not None and not Path(cfg.root).is_dir():
+        raise FileNotFoundError(f"the data folder the run was trained on, {cfg.root} (stored in {path}), is not "
+                                "a folder here: pass --root with where the dataset is now")
     splits = build_splits(cfg)
     data = {"test": splits.test, "val": splits.val, "train": splits.train_eval}[a.split]
     if data is None:

@@ -227,6 +227,9 @@ class Config:
             _one_of(name, getattr(self, name), allowed)
         if self.data == "synthetic":
             _one_of("scene", self.scene, SYNTHETIC_SCENES)
+        elif self.scene_params:  # it would be ignored: a real dataset is read, not rendered
+            raise ValueError(f"scene_params shapes a rendered synthetic scene; data={self.data!r} reads a dataset "
+                             f"from disk (got scene_params={self.scene_params})")
         for name in ("image_size", "resize", "batch_size", "epochs", "hidden"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1; got {getattr(self, name)!r}")

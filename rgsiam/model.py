@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import pickle
 from pathlib import Path
 from typing import NamedTuple, Optional
 
@@ -146,7 +147,7 @@ def build_backbone(name: str = "resnet50", pretrained: bool = False,
                 raise WeightsUnavailableError(
                     f"could not obtain ImageNet weights for {name} ({type(e).__name__}: {e}). "
                     f"Download {weights.url} on a machine with internet access and either put it in {hub} "
-                    f"or pass weights_path=<file> (CLI: --weights <file>); or train with pretrained=False."
+                    f"or pass weights_path=<file> (CLI: --weights <file>); or train with pretrained=False (CLI: --no-pretrained)."
                 ) from e
         else:
             net = getattr(torchvision.models, name)(weights=None)
@@ -156,10 +157,17 @@ def build_backbone(name: str = "resnet50", pretrained: bool = False,
         path = Path(weights_path)
         if not path.is_file():
             raise FileNotFoundError(f"weights_path {path} does not exist")
-        state = torch.load(path, map_location="cpu", weights_only=True)
+        try:
+            state = torch.load(path, map_location="cpu", weights_only=True)
+        except (pickle.UnpicklingError, RuntimeError, EOFError) as e:  # a whole pickled model, or not a torch file
+            raise ValueError(f"{path} is not a file of weights that torch.load(weights_only=True) accepts "
+                             f"({type(e).__name__}): save model.state_dict(), not the model") from e
         if isinstance(state, dict) and "state_dict" in state:
             state = state["state_dict"]
-        state = {k.removeprefix("module."): v for k, v in state.items() if not k.startswith("fc.")}
+        if not isinstance(state, dict):
+            raise ValueError(f"{path} holds a {type(state).__name__}, not a state dict of weights")
+        state = {k.removeprefix("module."): v for k, v in state.items()}  # a DDP-saved model's prefix first,
+        state = {k: v for k, v in state.items() if not k.startswith("fc.")}  # then the classifier's weights
         try:
             missing, unexpected = net.load_state_dict(state, strict=False)
         except RuntimeError as e:  # shape mismatches

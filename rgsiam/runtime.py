@@ -32,6 +32,9 @@ def resolve_device(name: str = "auto") -> torch.device:
         raise ValueError(f"unknown device {name!r} ({e})") from None
     if dev.type == "cuda" and not torch.cuda.is_available():
         raise ValueError(f"device {name!r} requested but CUDA is not available here")
+    if dev.type == "cuda" and dev.index is not None and dev.index >= torch.cuda.device_count():
+        n = torch.cuda.device_count()
+        raise ValueError(f"device {name!r} requested but this machine has {n} CUDA device(s): cuda:0 to cuda:{n - 1}")
     if dev.type == "mps" and not _mps_available():
         raise ValueError(f"device {name!r} requested but MPS is not available here")
     return dev

@@ -40,7 +40,8 @@ import torch
 from torch import nn
 
 from . import distributed as dist
-from .build import build_crop_cache, build_datasets, build_loss, build_model, build_optimizer, build_scheduler
+from .build import (build_crop_cache, build_datasets, build_loss, build_model, build_optimizer, build_scheduler,
+                    follow_schedule)
 from .build import build_splits, freeze
 from .checkpoint import CHECKPOINT_FORMAT, CheckpointError, check_compatible, load_checkpoint, read_checkpoint
 from .checkpoint import save_checkpoint
@@ -144,6 +145,8 @@ def _build(run: Run, resume: bool, progress: bool = False) -> None:
         run.optimizer.load_state_dict(ckpt["optimizer"])
         if run.scheduler is not None:
             run.scheduler.load_state_dict(ckpt["scheduler"])
+            follow_schedule(run.optimizer, run.scheduler)
+            run.lr = run.optimizer.param_groups[0]["lr"]
         set_rng_state(ckpt["rng"])
     run.step_fn = _wrap(run)
     if run.main and run.out is not None:
@@ -256,11 +259,13 @@ def _train_step(run: Run, batch: dict) -> dict:
 def _non_finite(run: Run, total: torch.Tensor, parts: dict) -> NonFiniteLossError:
     """The one-line error for a NaN/inf loss: where, which parts, and what to try."""
     bad = [k for k, v in parts.items() if not math.isfinite(v)]
-    where = f" ({run.last_path} holds the last good state)" if run.last_path else ""
+    saved = run.last_path is not None and run.last_path.is_file()  # last.pt is written at epoch ends only
+    where = f" ({run.last_path} holds the last saved state)" if saved else ""
+    amp = " or --amp off" if run.amp else ""
     return NonFiniteLossError(
         f"loss is {float(total.detach())} at epoch {run.epoch}, step {run.step + 1} (non-finite parts: "
         f"{', '.join(bad) or 'total'}); training stopped before this step changed any weight{where}. "
-        f"Try a lower lr (now {run.cfg.lr:g}) or --amp off.")
+        f"Try a lower lr (now {run.cfg.lr:g}){amp}.")
 
 
 def _log(run: Run, parts: dict) -> dict | None:

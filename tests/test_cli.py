@@ -5,6 +5,7 @@ import subprocess
 import sys
 
 import pytest
+import torch
 
 from rgsiam.cli import main
 from rgsiam.config import Config
@@ -50,6 +51,11 @@ def test_every_subcommand_reaches_its_function(argv, monkeypatch):
     (["ablate", "--preset", "tiny", "--set", "alfa=3"], "--set alfa: not a Config field"),
     (["ablate", "--preset", "tiny", "--set", "lr=abc"], "lr must be a finite number; got 'abc'"),
     (["ablate", "--preset", "tiny", "--set", "epochs=2.5"], "epochs must be a whole number"),
+    (["train", "--preset", "paper", "--root", "/tmp"], "--scene is required with --data 7scenes: name the scene"),
+    (["train", "--data", "7scenes", "--scene", "chess", "--root", "/tmp", "--set", 'scene_params={"frames": 3}'],
+     "scene_params shapes a rendered synthetic scene"),
+    (["train", "--preset", "tiny", "--device", "cuda:7"], "requested but"),
+    (["demo", "--preset", "tiny", "--device", "cuda:7"], "requested but"),
 ])
 def test_bad_arguments_give_one_line_and_exit_2(argv, message, capsys):
     with pytest.raises(SystemExit) as e:
@@ -246,6 +252,61 @@ def test_ablate_shard_only_set_threads(tmp_path, monkeypatch):
     data = json.loads((tmp_path / "r" / "ablation.json").read_text())
     assert sorted(data["runs"]) == ["indoor/GC-next/seed0", "indoor/GC-next/seed1"]
     assert data["meta"]["overrides"] == {"max_steps": 1, "alpha": 100, "lr": 3e-4}
+
+
+def test_a_missing_device_is_refused_before_the_scene_is_rendered(tmp_path, monkeypatch, capsys):
+    """The device is checked before rendering (minutes for the demo's scene on a fresh clone), not after."""
+    from rgsiam.data import SyntheticScene
+
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
+    rendered = []
+    monkeypatch.setattr(SyntheticScene, "ensure", lambda self, *a, **k: rendered.append(self) or tmp_path)
+    for argv in (["train", "--preset", "tiny", "--out", str(tmp_path / "t")], ["demo", "--preset", "tiny"]):
+        assert main(argv + ["--device", "cuda", "--root", str(tmp_path), "--no-progress"]) == 2
+        assert "CUDA is not available" in capsys.readouterr().err and rendered == []
+
+
+def test_the_paper_preset_on_synthetic_data_takes_a_synthetic_scene():
+    """The paper preset names chess (a 7-Scenes scene); with --data synthetic the scene is the indoor room unless
+    --scene says otherwise, instead of refusing a 'chess' the user never gave."""
+    from rgsiam.cli import build_parser, config_from_args
+
+    cfg = config_from_args(build_parser().parse_args("train --preset paper --data synthetic --no-pretrained".split()))
+    assert (cfg.data, cfg.scene, cfg.scene_size, cfg.backbone) == ("synthetic", "indoor", "cpu", "resnet50")
+    cfg = config_from_args(build_parser().parse_args(
+        "train --preset paper --data synthetic --scene outdoor --no-pretrained".split()))
+    assert cfg.scene == "outdoor"
+
+
+def test_train_summary_shows_the_metric_only_with_m_and_only_on_rank_0(tmp_path, monkeypatch, capsys):
+    argv = ["train", "--preset", "tiny", "--max-steps", "1", "--eval-every", "0", "--no-progress", "--terms", "G+C",
+            "--metric", "triplet"]
+    assert main(argv + ["--out", str(tmp_path / "a")]) == 0
+    out = capsys.readouterr().out
+    assert "synthetic/indoor G+C (next): median" in out and "triplet" not in out, out
+    assert main(argv[:-4] + ["--out", str(tmp_path / "b")]) == 0
+    assert "G+C+R+M (md, next): median" in capsys.readouterr().out
+    monkeypatch.setenv("RANK", "1")  # another rank of a torchrun job: rank 0 reports
+    assert main(argv + ["--out", str(tmp_path / "c")]) == 0
+    assert capsys.readouterr().out == ""
+
+
+def test_evaluate_names_the_stored_data_folder_when_it_moved(tmp_path, monkeypatch, capsys):
+    from rgsiam.train import load_checkpoint
+
+    out = tmp_path / "run"
+    assert main(["train", "--preset", "tiny", "--max-steps", "1", "--eval-every", "0", "--no-progress",
+                 "--out", str(out)]) == 0
+    cfg = load_checkpoint(out / "last.pt")[1]
+    moved = cfg.replace(data="7scenes", scene="chess", root=str(tmp_path / "gone"))
+    ckpt = torch.load(out / "last.pt", weights_only=True)
+    ckpt["config"] = moved.to_dict()
+    torch.save(ckpt, tmp_path / "moved.pt")
+    capsys.readouterr()
+    assert main(["evaluate", "--checkpoint", str(tmp_path / "moved.pt"), "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert f"{tmp_path / 'gone'} (stored in {tmp_path / 'moved.pt'}), is not a folder here: pass --root" in err, err
+    assert Config.from_dict(ckpt["config"]).root == str(tmp_path / "gone")
 
 
 def test_config_from_args_is_what_train_would_use():

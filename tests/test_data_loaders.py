@@ -89,6 +89,25 @@ def test_sevenscenes_cache(seven):
     assert small[1]["image"].shape == (3, 3, 4)
 
 
+def test_share_images_holds_one_decoded_copy(seven):
+    """Two readings of one split (training and evaluation transforms) share the decoded images: an image decoded
+    through either is in both, and each still applies its own transform. Other frames or cache settings are
+    refused."""
+    from rgsiam.data import small_transforms
+
+    root, _ = seven
+    a = SevenScenes(root, "chess", "train", transform=small_transforms(8, True, resize=9), cache=True)
+    b = SevenScenes(root, "chess", "train", transform=small_transforms(8, False, resize=9), cache=True)
+    assert b.share_images(a) is b and b._cache is a._cache
+    b[2]
+    assert set(a._cache) == {2} and torch.equal(a.raw(2), SevenScenes(root, "chess", "train").raw(2))
+    assert a[2]["image"].shape == b[2]["image"].shape == (3, 8, 8)
+    with pytest.raises(ValueError, match="cached alike"):
+        SevenScenes(root, "chess", "train", cache=3).share_images(a)
+    with pytest.raises(ValueError, match="same frames"):
+        SevenScenes(root, "chess", "test", cache=True).share_images(a)
+
+
 def test_bad_cache_settings(seven):
     root, _ = seven
     for bad in (0, -3, "yes", 2.5):
@@ -125,6 +144,9 @@ def test_sevenscenes_bad_splits(seven):
         SevenScenes(root, "chess", "test")
     with pytest.raises(ValueError, match="split"):
         SevenScenes(root, "chess", "val")
+    (root / "chess/TestSplit.txt").write_text("sequence2\n# again:\nSequence2\n")  # its frames would count twice
+    with pytest.raises(ValueError, match=r"TestSplit.txt, line 3: sequence 2 is listed already \(line 1\)"):
+        SevenScenes(root, "chess", "test")
 
 
 @pytest.mark.parametrize("text,match", [

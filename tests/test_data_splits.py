@@ -129,6 +129,9 @@ def test_build_splits_and_scene_checks_render_and_read_under_the_given_root(tmp_
     scene_dir = given / SyntheticScene(cfg.scene, cfg.scene_size, **FOUR).name
     for part in (splits.train, splits.val, splits.test, splits.train_eval):
         assert Path(part.scene_dir) == scene_dir
+    # the training split read twice (training crops, evaluation) holds one decoded copy of its images
+    assert splits.train.base._cache is splits.train_eval.base._cache is splits.val.base._cache
+    assert splits.test.transform is not splits.train.base.transform
     # scene_checks builds SyntheticScene(kind, size): the same small scene, already under `given`
     monkeypatch.setattr("rgsiam.data.SyntheticScene", lambda kind, size: SyntheticScene(kind, size, **FOUR))
     rows = mean_pose_rows((cfg.scene,), size="tiny", root=given)

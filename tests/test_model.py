@@ -120,6 +120,27 @@ def test_weights_path_loads_local_state_dict(tmp_path):
         SiameseNet("resnet18", weights_path=tmp_path / "missing.pth")
 
 
+def test_weights_path_takes_a_ddp_checkpoint_and_refuses_a_pickled_model(tmp_path):
+    """A DDP-saved state dict (``module.`` prefixes, the classifier's ``module.fc.*`` still in it) loads: the
+    prefix is stripped before the classifier is dropped. A whole pickled model is refused in one ValueError."""
+    import torchvision
+
+    src = torchvision.models.resnet18(weights=None)
+    ddp = tmp_path / "r18_ddp.pth"
+    torch.save({"state_dict": {"module." + k: v for k, v in src.state_dict().items()}}, ddp)
+    assert "module.fc.weight" in torch.load(ddp, weights_only=True)["state_dict"]
+    m = SiameseNet("resnet18", weights_path=ddp)
+    assert torch.equal(m.backbone.layer4[1].conv2.weight, src.layer4[1].conv2.weight)
+    whole = tmp_path / "r18_model.pth"
+    torch.save(src, whole)
+    with pytest.raises(ValueError, match="save model.state_dict"):
+        SiameseNet("resnet18", weights_path=whole)
+    garbage = tmp_path / "notes.pth"
+    garbage.write_text("not weights")
+    with pytest.raises(ValueError, match="not a file of weights"):
+        SiameseNet("resnet18", weights_path=garbage)
+
+
 def test_pretrained_offline_gives_clear_message(monkeypatch, tmp_path):
     monkeypatch.setenv("TORCH_HOME", str(tmp_path))  # empty cache: torchvision must try to download
 

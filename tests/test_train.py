@@ -289,6 +289,41 @@ def test_nan_loss_stops_with_message_and_keeps_last_good(tmp_path, monkeypatch):
     assert not list(tmp_path.glob(".*tmp"))
 
 
+def test_nan_message_names_only_what_exists(tmp_path, monkeypatch):
+    """A NaN in the first epoch: no last.pt yet, so the message names none; amp off, so it does not suggest
+    --amp off. With amp on (bf16), it does."""
+    orig = RGSiamLoss.forward
+
+    def poisoned(self, out, batch):
+        total, parts = orig(self, out, batch)
+        return total * float("nan"), dict(parts, total=float("nan"))
+
+    monkeypatch.setattr(RGSiamLoss, "forward", poisoned)
+    with pytest.raises(train.NonFiniteLossError) as err:
+        train.fit(tiny(epochs=1, amp="off"), out_dir=tmp_path / "off", progress=False)
+    msg = str(err.value)
+    assert "epoch 0, step 1" in msg and "last.pt" not in msg and "--amp off" not in msg, msg
+    assert not (tmp_path / "off" / "last.pt").exists()
+    with pytest.raises(train.NonFiniteLossError, match="or --amp off"):
+        train.fit(tiny(epochs=1, amp="bf16"), progress=False)
+
+
+def test_resume_with_more_epochs_follows_the_new_curve_from_its_first_step(tmp_path):
+    """A finished 1-epoch cosine run ends at lr 0; resumed with epochs=3, its first new step takes the 3-epoch
+    curve's lr at that step (build_scheduler's docstring), not the 0 the optimiser was saved with."""
+    from rgsiam.build import _cosine
+
+    cfg = tiny(epochs=1, eval_every=0)
+    first = train.fit(cfg, out_dir=tmp_path, progress=False)
+    n = first["metrics"]["steps"]
+    longer = train.fit(cfg.replace(epochs=3), out_dir=tmp_path, resume=True, progress=False)
+    steps = longer["history"]["steps"]
+    assert len(steps) == 3 * n and [s["step"] for s in steps[:n + 1]] == list(range(1, n + 2))
+    for k in (n, n + 1, 2 * n):  # the resumed steps' lr: step k + 1 trains at the curve's value at k
+        assert steps[k]["lr"] == pytest.approx(cfg.lr * _cosine(k, 3 * n), rel=1e-12), k
+    assert steps[n - 1]["lr"] == pytest.approx(cfg.lr * _cosine(n - 1, n))  # the first run's own curve
+
+
 def test_triplet_metric_feeds_a_negative_image(monkeypatch):
     sizes = []
     orig = SiameseNet.forward
@@ -308,6 +343,7 @@ def _probes(monkeypatch, cuda=False, mps=False, onednn=True, flags=(), cuda_bf16
     """Set every probe rgsiam.runtime reads to a known answer: CUDA, MPS, the build's oneDNN bf16 kernels, the
     CPU flags and the GPU's native bf16."""
     monkeypatch.setattr(torch.cuda, "is_available", lambda: cuda)
+    monkeypatch.setattr(torch.cuda, "device_count", lambda: 2 if cuda else 0)
     monkeypatch.setattr(torch.backends.mps, "is_available", lambda: mps)
     if isinstance(onednn, Exception):
         def probe():
@@ -335,6 +371,9 @@ def test_auto_device_is_cuda_then_mps_then_cpu(monkeypatch, cuda, mps, want):
                 train.resolve_device(name)
     with pytest.raises(ValueError, match="unknown device"):
         train.resolve_device("tpu")
+    if cuda:  # two GPUs: a third is refused here, not later inside torch with a traceback
+        with pytest.raises(ValueError, match=r"has 2 CUDA device\(s\): cuda:0 to cuda:1"):
+            train.resolve_device("cuda:2")
 
 
 @pytest.mark.parametrize("onednn, flags, native", [

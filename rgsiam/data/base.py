@@ -110,6 +110,19 @@ class PoseDataset(Dataset):
             self.raw(i)
         return self
 
+    def share_images(self, other: PoseDataset) -> PoseDataset:
+        """Use ``other``'s decoded-image cache (the same frames, read with another transform, e.g. a training
+        split loaded once for training and once for evaluation), so each image is decoded and held once; the
+        transforms' own prefix caches stay separate. Returns ``self``; ``ValueError`` unless both cache alike and
+        list the same frames of the same folder."""
+        if self.cache is False or self.cache != other.cache:
+            raise ValueError(f"share_images needs both datasets cached alike, got cache={self.cache!r} and "
+                             f"{other.cache!r}")
+        if self.scene_dir != other.scene_dir or self.paths != other.paths:
+            raise ValueError("share_images needs the same frames of the same folder")
+        self._cache = other._cache
+        return self
+
     def _split(self):
         """(prefix, rest) of ``self.transform``, recomputed when the transform is replaced. The prefix is the run of
         leading steps of a ``v2.Compose`` that draw no random numbers (ToImage, ToDtype, Resize, CenterCrop,

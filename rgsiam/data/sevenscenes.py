@@ -38,7 +38,11 @@ def read_split(path: Path) -> list[tuple[int, int]]:
         m = _SEQ.match(s)
         if not m:
             raise ValueError(f"{path}, line {ln}: expected 'sequenceN', got {s!r}")
-        out.append((int(m.group(1)), ln))
+        seq = int(m.group(1))
+        first = next((at for n, at in out if n == seq), None)
+        if first is not None:  # its frames would be read twice, and count twice in every median
+            raise ValueError(f"{path}, line {ln}: sequence {seq} is listed already (line {first})")
+        out.append((seq, ln))
     return out
 
 
