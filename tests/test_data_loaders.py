@@ -226,6 +226,20 @@ def test_cambridge_reads_real_format(cambridge):
     assert near.paths == tr.paths[:2] and torch.equal(near.x, tr.x[:2])
 
 
+def test_cambridge_numbers_unnumbered_folders_alike_in_both_splits(cambridge):
+    """Street-style folders (img_east, ...) get one number per folder, the same in train and test: their sorted
+    order over both split files, after the numbered folders' largest number."""
+    root, q = cambridge
+    pose = " 1.0 2.0 3.0 " + " ".join(f"{v:.6f}" for v in q[0])
+    (root / "ShopFacade/dataset_train.txt").write_text(
+        HEADER + "".join(f"{d}/frame{k:05d}.png{pose}\n" for k, d in enumerate(["img_west", "img_east", "seq3"])))
+    (root / "ShopFacade/dataset_test.txt").write_text(
+        HEADER + "".join(f"{d}/frame{k:05d}.png{pose}\n" for k, d in enumerate(["img_south", "img_east"])))
+    tr, te = Cambridge(root, "ShopFacade", "train"), Cambridge(root, "ShopFacade", "test")
+    # sorted: img_east 4, img_south 5, img_west 6 (seq3 keeps its 3)
+    assert tr.seq == [6, 4, 3] and te.seq == [5, 4]
+
+
 def test_cambridge_conjugates_a_hand_made_row_to_camera_to_world(cambridge):
     """A row written by hand in Cambridge's convention: XYZ the camera centre C, WPQR the world-to-camera rotation
     R_wc (x_cam = R_wc (X - C)). The loader must give the camera-to-world rotation R_wc^T (scipy's inverse)."""
@@ -265,12 +279,14 @@ def test_cambridge_bad_rows(cambridge, body, match):
 
 
 def test_cambridge_names_without_numbers(cambridge):
-    """Folders without digits are numbered in order of appearance; a file name without digits takes its line."""
+    """Folders without digits are numbered in the sorted order of their names (a bare file's "" first), after
+    the largest numbered folder of both split files (the test file's seq1); a file name without digits takes its
+    line."""
     root, _ = cambridge
     rows = ["east/photo.png 1 2 3 1 0 0 0", "west/a.png 1 2 3 1 0 0 0", "east/b7.png 1 2 3 1 0 0 0", "top.png 1 2 3 1 0 0 0"]
     (root / "ShopFacade/dataset_train.txt").write_text(HEADER + "\n".join(rows) + "\n")
     ds = Cambridge(root, "ShopFacade", "train")
-    assert ds.seq == [1, 2, 1, 3] and ds.frame == [4, 5, 7, 7]  # HEADER is 3 lines: rows start on line 4
+    assert ds.seq == [3, 4, 3, 2] and ds.frame == [4, 5, 7, 7]  # HEADER is 3 lines: rows start on line 4
 
 
 def test_windows_line_endings_bom_and_stray_bytes(cambridge, seven):

@@ -55,6 +55,26 @@ def read_rows(path: Path) -> list[tuple[str, list[float], int]]:
     return out
 
 
+def _folder(image_path: str) -> str:
+    """The first component of a row's image path (``seq2`` of ``seq2/frame00001.png``); "" for a bare file."""
+    parts = Path(image_path).parts
+    return parts[0] if len(parts) > 1 else ""
+
+
+def _unnumbered_folders(scene_dir: Path, rows) -> dict[str, int]:
+    """Numbers for the image folders whose names hold no digits (Street's ``img_east`` ...): their sorted order
+    over *both* split files, after the largest number the numbered folders use, so that one folder has one number
+    in train and test, and no two folders share one."""
+    heads = {_folder(p) for p, _, _ in rows}
+    for split in ("train", "test"):
+        other = scene_dir / f"dataset_{split}.txt"
+        if other.is_file():
+            heads |= {_folder(p) for p, _, _ in read_rows(other)}
+    numbered = [int(_DIGITS.findall(h)[-1]) for h in heads if _DIGITS.findall(h)]
+    start = max(numbered, default=0) + 1
+    return {h: start + i for i, h in enumerate(sorted(h for h in heads if not _DIGITS.findall(h)))}
+
+
 class Cambridge(PoseDataset):
     """One Cambridge Landmarks scene split. ``root`` holds the scene folders (``<root>/KingsCollege/...``),
     ``split`` is ``"train"`` or ``"test"``.
@@ -63,8 +83,9 @@ class Cambridge(PoseDataset):
     ``q`` = ``conj(WPQR)`` normalised and put on ``w >= 0``: the **camera-to-world** rotation as a unit quaternion
     ``(w, x, y, z)`` (the file stores world-to-camera), the same convention as :class:`SevenScenes`, so that
     ``q_rel`` means one rotation for every dataset. ``.paths`` keep the file's order; ``.seq`` is
-    the number in the first path component (``seq2`` -> 2; folders without a number are numbered by first
-    appearance), ``.frame`` the number in the file name. ``max_position`` optionally drops rows whose ``|XYZ|``
+    the number in the first path component (``seq2`` -> 2; folders without a number, such as Street's
+    ``img_east``, are numbered in the sorted order of their names over both split files, after the numbered
+    ones), ``.frame`` the number in the file name. ``max_position`` optionally drops rows whose ``|XYZ|``
     exceeds it (a common clean-up of absurd SfM positions; ``None`` keeps every row).
     """
 
@@ -81,13 +102,12 @@ class Cambridge(PoseDataset):
         if not rows:
             raise ValueError(f"{split_file}: the split matches no frames (no image rows)")
         self.paths = [r[0] for r in rows]
-        dirs: dict = {}
+        unnumbered = _unnumbered_folders(self.scene_dir, rows)
         self.seq, self.frame = [], []
         for p, _, ln in rows:
-            parts = Path(p).parts
-            head = parts[0] if len(parts) > 1 else ""
+            head = _folder(p)
             m = _DIGITS.findall(head)
-            self.seq.append(int(m[-1]) if m else dirs.setdefault(head, len(dirs) + 1))
+            self.seq.append(int(m[-1]) if m else unnumbered[head])
             f = _DIGITS.findall(Path(p).stem)
             self.frame.append(int(f[-1]) if f else ln)
         v = torch.tensor([r[1] for r in rows], dtype=torch.float64)
