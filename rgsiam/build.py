@@ -135,7 +135,7 @@ def build_crop_cache(cfg: Config, stem, train, amp: bool = False, progress: bool
     ``stem``); ``None`` otherwise. Its crops replace the random crop of the training transform: each step
     draws one of each image's cached crops, so the frozen blocks never run during training. ``amp``: the
     run's resolved bf16 autocast (``rgsiam.runtime.resolve_amp``), under which the stem then runs;
-    ``progress``: a bar while the cache is built (tens of seconds for the demo's scene)."""
+    ``progress``: a bar while the cache is built."""
     if not cfg.stem_crops:
         return None
     from .features import CropFeatureCache

@@ -42,7 +42,7 @@ def _fail(cmd: str, err: BaseException) -> int:
 
 
 def _render_first(cfg: Config, progress: bool) -> None:
-    """Render a missing synthetic scene before ``fit``, with a bar (a minute for the demo's on a fresh clone):
+    """Render a missing synthetic scene before ``fit``, with a bar (the demo's scene takes a while on a fresh clone):
     ``fit`` renders silently, so that a notebook's output does not depend on whether its scene was cached.
     Under torchrun only rank 0 shows the bar; the others wait on the scene's lock."""
     if cfg.data == "synthetic":

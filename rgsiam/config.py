@@ -89,7 +89,9 @@ def parse_terms(terms: str) -> tuple[str, ...]:
 
 @dataclass
 class Config:
-    """One training run, in six groups of fields (``docs/design.md`` explains each).
+    """One training run, in six groups of fields (``docs/design.md`` explains each), and ``preset``: the name
+    of the preset it was built from ("custom" when built field by field; a checkpoint's config is refused for a
+    resume under another preset).
 
     Data: ``data`` ("synthetic" | "7scenes" | "cambridge"), ``root`` (dataset folder; synthetic: where scenes
     are rendered, default ``rgsiam.data.default_root()``), ``scene`` ("indoor" | "outdoor" for synthetic, a
@@ -181,6 +183,7 @@ class Config:
     # -- construction -------------------------------------------------------------------------------------
     @classmethod
     def from_dict(cls, d: dict) -> Config:
+        """The Config of ``d`` (e.g. :meth:`to_dict`'s or a checkpoint's), checked; unknown keys raise."""
         _check_keys(d, "Config.from_dict")
         return cls(**d)
 
@@ -193,6 +196,7 @@ class Config:
         return d
 
     def replace(self, **changes: Any) -> Config:
+        """A copy with ``changes`` applied and checked again; unknown fields raise."""
         _check_keys(changes, "Config.replace")
         return dataclasses.replace(self, **changes)
 
@@ -205,6 +209,7 @@ class Config:
 
     @classmethod
     def from_json(cls, path) -> Config:
+        """The Config of a ``config.json`` (:meth:`to_json`); ``FileNotFoundError`` or ``ValueError`` naming it."""
         path = Path(path)
         try:
             d = json.loads(path.read_text())

@@ -410,7 +410,7 @@ LOOKALIKE_THRESHOLDS = {"indoor": (1.0, 45.0), "outdoor": (10.0, 45.0)}
 """``(metres, degrees)``: a test frame is a look-alike when its nearest training image (by descriptor) was taken
 farther than this in position *or* orientation. Indoors 1 m / 45 deg (7-Scenes rooms and the synthetic room are
 3-4 m across). Outdoors 10 m / 45 deg: the synthetic street (60 m x 12 m) and the Cambridge scenes (35-140 m)
-are about ten times larger, and so are the mean-pose and retrieval errors there (data/README.md gives both).
+are about ten times larger (their mean-pose and retrieval errors: data/README.md).
 The same thresholds define ``aliased_share`` in a synthetic scene's ``scene.json``."""
 
 

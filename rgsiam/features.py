@@ -58,12 +58,14 @@ class FrozenStem:
         self.frozen.eval()
 
     def train(self, model: nn.Module) -> nn.Module:
+        """``model.train()`` with the frozen blocks kept in eval mode (their BatchNorm statistics fixed)."""
         model.train()
         self.frozen.eval()
         return model
 
     @torch.no_grad()
     def stem(self, img: Tensor) -> Tensor:
+        """The frozen blocks' output ``(B, C, h, w)`` of images ``(B, 3, H, W)``, in eval mode, without gradient."""
         was = self.frozen.training
         self.frozen.eval()
         try:
@@ -72,6 +74,7 @@ class FrozenStem:
             self.frozen.train(was)
 
     def trunk(self, f: Tensor) -> Tensor:
+        """The trainable rest of the backbone and its pooling: stem outputs ``(B, C, h, w)`` -> features ``(B, D)``."""
         return self.backbone.pool(self.rest(f)).flatten(1)
 
 
@@ -124,6 +127,8 @@ class CropFeatureCache:
         dtype: storage type (float16 halves the memory; the trunk gets float32).
         amp: run the stem under bf16 autocast, as the uncached training step does under ``Config.amp``
             (:class:`rgsiam.step.TrainStep`), so that cached and uncached steps see the stem at one precision.
+        batch: crops per stem call while the cache is built (memory, not results).
+        progress: a bar while it is built.
 
     ``feats`` ``(N, crops, C, h, w)``, on the stem's device; ``sample(idx, generator)`` -> ``(B, C, h, w)``
     float32, one crop drawn per index (``generator=None``: torch's default generator). Building it runs the
@@ -167,6 +172,7 @@ class CropFeatureCache:
         return self.feats.shape[0]
 
     def sample(self, idx: Tensor, generator: torch.Generator | None = None) -> Tensor:
+        """One cached crop of each image ``idx`` ``(B,)``, drawn from ``generator``: ``(B, C, h, w)`` float32."""
         k = torch.randint(0, self.crops, (len(idx),), generator=generator)
         return self.feats[idx.to(self.feats.device), k.to(self.feats.device)].float()
 
@@ -174,7 +180,7 @@ class CropFeatureCache:
 def pair_forward(model: SiameseNet, stem: FrozenStem, f: Tensor, f_ref: Tensor,
                  f_neg: Tensor | None = None) -> PairOut:
     """``model(img, img_ref[, img_neg])`` from the frozen stem's outputs ``f``, ``f_ref`` (and ``f_neg``, the
-    triplet loss's negative), e.g. from a :class:`CropFeatureCache`: one trunk call on the concatenated
+    triplet loss's negative), each ``(B, C, h, w)``, e.g. from a :class:`CropFeatureCache`: one trunk call on the concatenated
     streams, the GPRU on every stream, the RPRU on ``[feat, feat_ref]``. Same outputs as
     :meth:`SiameseNet.forward` on the images the features came from."""
     streams = (f, f_ref) if f_neg is None else (f, f_ref, f_neg)
@@ -189,7 +195,8 @@ def cached_pair_batch(cache: CropFeatureCache, pairs, idx: Tensor) -> dict:
     ``feat_neg`` when ``pairs.with_negative``) ``(B, C, h, w)``, each a crop drawn independently from torch's
     default generator (as the uncached random crop draws it), and the labels of :class:`PairDataset`'s items
     batched: ``x``, ``x_ref``, ``x_rel`` ``(B, 3)``, ``q``, ``q_ref``, ``q_rel`` ``(B, 4)``, ``index``,
-    ``ref_index``, ``seq``, ``frame`` ``(B,)`` (eq. ``e:rel_pos``, ``e:rel_ort`` for the relative pose)."""
+    ``ref_index``, ``seq``, ``frame`` ``(B,)`` (eq. ``e:rel_pos``, ``e:rel_ort`` for the relative pose); with
+    a negative also ``x_neg`` ``(B, 3)``, ``q_neg`` ``(B, 4)`` and ``neg_index`` ``(B,)``."""
     from .geometry import relative_pose
 
     if len(cache) != len(pairs):

@@ -138,16 +138,20 @@ def qmul(a: Tensor, b: Tensor) -> Tensor:
 
 def qhemisphere(q: Tensor) -> Tensor:
     """Put quaternions on the hemisphere ``w >= 0`` (flip the sign where ``w < 0``). ``q`` and ``-q`` are one
-    rotation; this picks one representative of each (ground-truth labels are stored that way).
+    rotation; this picks one representative of each (ground-truth labels are stored that way). On the boundary
+    ``w = 0`` (rotations by exactly 180°) both signs have ``w >= 0``; there the first nonzero of ``x, y, z`` is made
+    positive, so that ``q`` and ``-q`` still map to one quaternion.
 
     Args:
         q: ``(..., 4)`` scalar-first quaternions.
 
     Returns:
-        ``(..., 4)`` quaternions with ``w >= 0``.
+        ``(..., 4)`` quaternions with ``w >= 0`` (and ``(x, y, z)``'s first nonzero ``> 0`` where ``w = 0``).
     """
     _check_last(q, 4, "q")
-    return torch.where(q[..., :1] < 0, -q, q)
+    w, x, y, z = q.unbind(-1)
+    lead = torch.where(w != 0, w, torch.where(x != 0, x, torch.where(y != 0, y, z)))  # the first nonzero
+    return torch.where(lead.unsqueeze(-1) < 0, -q, q)
 
 
 def qrotate(q: Tensor, v: Tensor) -> Tensor:

@@ -325,6 +325,7 @@ class RGSiamLoss(nn.Module):
 
     @property
     def needs_pairs(self) -> bool:
+        """True unless the terms are G alone: every other term reads a pair (``model(img, img_ref)``)."""
         return self.terms != ("G",)
 
     def extra_repr(self) -> str:

@@ -71,8 +71,8 @@ class CompactCNN(nn.Module):
             With ``g > 1`` the last map is averaged over ``g x g`` cells and the cells are concatenated, so the
             feature keeps a coarse layout of *where* things are in the image. The hypothesis behind it: a pose
             regressor may use that layout, and four conv blocks may encode it in their channels less readily
-            than a deep ResNet; the runs did not bear it out on validation (``docs/design.md``, "The compact
-            backbone's pooling"). ``out_dim`` is ``channels[-1] * g * g``.
+            than a deep ResNet (what the runs found on validation: ``docs/design.md``, "The compact backbone's
+            pooling"). ``out_dim`` is ``channels[-1] * g * g``.
             Pooling has no weights, so the shipped pretrained weights fit every ``g``.
     """
 
@@ -147,34 +147,48 @@ def build_backbone(name: str = "resnet50", pretrained: bool = False,
                 raise WeightsUnavailableError(
                     f"could not obtain ImageNet weights for {name} ({type(e).__name__}: {e}). "
                     f"Download {weights.url} on a machine with internet access and either put it in {hub} "
-                    f"or pass weights_path=<file> (CLI: --weights <file>); or train with pretrained=False (CLI: --no-pretrained)."
+                    f"or pass weights_path=<file> (CLI: --weights <file>); or train with pretrained=False "
+                    "(CLI: --no-pretrained)."
                 ) from e
         else:
             net = getattr(torchvision.models, name)(weights=None)
         dim = net.fc.in_features
         net.fc = nn.Identity()
     if weights_path is not None:
-        path = Path(weights_path)
-        if not path.is_file():
-            raise FileNotFoundError(f"weights_path {path} does not exist")
-        try:
-            state = torch.load(path, map_location="cpu", weights_only=True)
-        except (pickle.UnpicklingError, RuntimeError, EOFError) as e:  # a whole pickled model, or not a torch file
-            raise ValueError(f"{path} is not a file of weights that torch.load(weights_only=True) accepts "
-                             f"({type(e).__name__}): save model.state_dict(), not the model") from e
-        if isinstance(state, dict) and "state_dict" in state:
-            state = state["state_dict"]
-        if not isinstance(state, dict):
-            raise ValueError(f"{path} holds a {type(state).__name__}, not a state dict of weights")
-        state = {k.removeprefix("module."): v for k, v in state.items()}  # a DDP-saved model's prefix first,
-        state = {k: v for k, v in state.items() if not k.startswith("fc.")}  # then the classifier's weights
-        try:
-            missing, unexpected = net.load_state_dict(state, strict=False)
-        except RuntimeError as e:  # shape mismatches
-            raise ValueError(f"{path} does not fit backbone {name}: {str(e).splitlines()[1].strip()}") from e
-        if missing or unexpected:
-            raise ValueError(f"{path} does not fit backbone {name}: missing {missing[:5]}, unexpected {unexpected[:5]}")
+        _load_weights_file(net, Path(weights_path), name)
     return net, dim
+
+
+def _load_weights_file(net: nn.Module, path: Path, name: str) -> None:
+    """Load the state dict at ``path`` into the backbone ``net`` (``name``, for messages): optionally under a
+    ``state_dict`` key, ``module.`` prefixes (a DDP-saved model) stripped first and the classifier's ``fc.*``
+    entries then ignored. ``FileNotFoundError`` for a missing file, ``ValueError`` for one that is not a state dict
+    of weights or does not fit ``net``."""
+    if not path.is_file():
+        raise FileNotFoundError(f"weights_path {path} does not exist")
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=True)
+    except (pickle.UnpicklingError, RuntimeError, EOFError) as e:  # a whole pickled model, or not a torch file
+        raise ValueError(f"{path} is not a file of weights that torch.load(weights_only=True) accepts "
+                         f"({type(e).__name__}): save model.state_dict(), not the model") from e
+    if isinstance(state, dict) and "state_dict" in state:
+        state = state["state_dict"]
+    if not isinstance(state, dict):
+        raise ValueError(f"{path} holds a {type(state).__name__}, not a state dict of weights")
+    state = {k.removeprefix("module."): v for k, v in state.items()}  # a DDP-saved model's prefix first,
+    state = {k: v for k, v in state.items() if not k.startswith("fc.")}  # then the classifier's weights
+    try:
+        missing, unexpected = net.load_state_dict(state, strict=False)
+    except RuntimeError as e:  # shape mismatches
+        raise ValueError(f"{path} does not fit backbone {name}: {str(e).splitlines()[1].strip()}") from e
+    if missing or unexpected:
+        raise ValueError(f"{path} does not fit backbone {name}: missing {missing[:5]}, unexpected {unexpected[:5]}")
+
+
+def _full_precision(f: Tensor) -> Tensor:
+    """``f`` in float32 when autocast produced it in bf16 / fp16; float32 and float64 stay as they are (a float64
+    network, e.g. for gradcheck, runs in float64 throughout)."""
+    return f if f.dtype in (torch.float32, torch.float64) else f.float()
 
 
 def _no_autocast(t: Tensor):
@@ -216,7 +230,8 @@ class SiameseNet(nn.Module):
 
     Args:
         backbone: ``"resnet50"`` (the paper's), ``"resnet34"``, ``"resnet18"`` or ``"compact"``.
-        pretrained: ImageNet initialisation through torchvision's weights API (needs the weights file).
+        pretrained: for a ResNet, ImageNet initialisation through torchvision's weights API (needs the weights
+            file); for ``"compact"``, the shipped family-pretrained weights (:func:`build_backbone`).
         hidden: width of the first fully connected layer of both units (1024 in the paper).
         dropout: dropout probability after that layer (0.2 in the paper).
         weights_path: (keyword only) a local backbone state dict, instead of downloading.
@@ -224,7 +239,8 @@ class SiameseNet(nn.Module):
 
     ``forward(img)`` -> ``PoseOut`` (one stream: the Testing phase). ``forward(img, img_ref)`` ->
     ``PairOut`` (training). ``forward(img, img_ref, img_neg)`` also returns the third stream ``neg`` (for the
-    triplet loss). Images are (B, 3, H, W), ImageNet-normalised, any H, W >= 32.
+    triplet loss). Images are (B, 3, H, W), ImageNet-normalised; H, W >= 32 (what ``Config`` allows: every
+    backbone halves the image five or four times, and a smaller input ends in a one-pixel map).
     """
 
     def __init__(self, backbone: str = "resnet50", pretrained: bool = False, hidden: int = 1024,
@@ -236,16 +252,17 @@ class SiameseNet(nn.Module):
         self.rpru = PoseRegressionUnit(2 * self.feat_dim, hidden, dropout)
 
     def stream(self, f: Tensor) -> PoseOut:
-        """The GPRU on backbone features, in float32 (see :meth:`forward`).
+        """The GPRU on backbone features, in float32 (float64 in a float64 network; see :meth:`forward`).
 
         Args:
             f: ``(B, D)`` backbone features (any float dtype).
 
         Returns:
-            :class:`PoseOut` with ``x`` ``(B, 3)``, raw ``q`` ``(B, 4)`` and the float32 ``feat`` ``(B, D)``.
+            :class:`PoseOut` with ``x`` ``(B, 3)``, raw ``q`` ``(B, 4)`` and the float32 (float64) ``feat``
+            ``(B, D)``.
         """
         with _no_autocast(f):
-            f = f.float()
+            f = _full_precision(f)
             x, q = self.gpru(f)
         return PoseOut(x, q, f)
 
@@ -283,9 +300,10 @@ class SiameseNet(nn.Module):
     def pair_heads(self, f_all: Tensor, n: int) -> PairOut:
         """The pose units on the stacked features ``f_all`` ``(n * B, D)`` of ``n`` streams (current,
         reference and, for n = 3, the triplet negative): one GPRU call for every stream, the RPRU on
-        ``[f, f_ref]``, all in float32. :func:`rgsiam.features.pair_forward` shares it."""
+        ``[f, f_ref]``, all in float32 (float64 in a float64 network). :func:`rgsiam.features.pair_forward`
+        shares it."""
         with _no_autocast(f_all):
-            f_all = f_all.float()
+            f_all = _full_precision(f_all)
             x_all, q_all = self.gpru(f_all)  # one GPRU call for every stream (shared weights)
             f, x, q = f_all.chunk(n), x_all.chunk(n), q_all.chunk(n)
             x_rel, q_rel = self.rpru(torch.cat((f[0], f[1]), dim=1))  # RPRU input [f, f_ref]: (B, 2D)

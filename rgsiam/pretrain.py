@@ -214,6 +214,7 @@ def save_weights(result: dict, path, recipe: str) -> Path:
 
 
 def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
+    """The ``pretrain`` command's arguments, added to ``parser`` (the CLI's subparser) or to a new parser."""
     p = parser or argparse.ArgumentParser(prog="python -m rgsiam pretrain", description=__doc__.splitlines()[0])
     p.add_argument("--out", default=str(DEFAULT_OUT),
                    help=f"weights file (default {DEFAULT_OUT}; a .json with its checksum goes beside it)")

@@ -39,6 +39,7 @@ class Protocol:
 
     @property
     def max_seeds(self) -> int:
+        """The largest number of seeds any of the tier's stages runs."""
         return max(self.seeds.values())
 
 

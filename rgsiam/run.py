@@ -57,12 +57,15 @@ class Run:
     rng_after_step: tuple | None = None  # RNG state right after the last completed step (for Ctrl-C)
 
     @property
-    def main(self) -> bool:  # rank 0 evaluates, logs and writes files
+    def main(self) -> bool:
+        """Rank 0, which evaluates, logs and writes the files."""
         return self.rank == 0
 
     @property
     def last_path(self) -> Path | None:
+        """``<out>/last.pt``, or None for a run without a folder."""
         return self.out / "last.pt" if self.out is not None else None
 
     def stop_reached(self) -> bool:
+        """Whether ``cfg.max_steps`` optimiser steps are done."""
         return self.cfg.max_steps is not None and self.step >= self.cfg.max_steps

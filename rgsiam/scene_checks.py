@@ -129,6 +129,8 @@ def similarity_rows(scenes: Sequence[str] = ("indoor", "outdoor"), size: str = "
 
 
 def similarity_markdown(rows: Sequence[dict]) -> str:
+    """:func:`similarity_rows`' rows as a markdown table in the layout of tab:dataset_details, beside the
+    paper's rows."""
     from .evaluate import PAPER_RESULTS, to_markdown
 
     header = ["Scene", "Training", "Testing", "Spatial extent (m)", "Next", "Random"]

@@ -27,6 +27,7 @@ class TrainStep(nn.Module):
         self.device_type, self.amp, self.stem = device_type, amp, stem
 
     def forward(self, batch: dict):
+        """``(total, parts)`` of :class:`rgsiam.losses.RGSiamLoss` on ``batch`` (images or cached features)."""
         with torch.autocast(self.device_type, dtype=torch.bfloat16, enabled=self.amp):
             if "feat" in batch:
                 from .features import pair_forward

@@ -26,6 +26,7 @@ class Run:
 
     @property
     def key(self) -> str:
+        """``terms|metric|pairs``, the metric ``-`` without M: two columns with one key train the same run."""
         m = self.metric if "M" in self.terms.split("+") else "-"
         return f"{self.terms}|{m}|{self.pairs}"
 
@@ -64,6 +65,7 @@ PAPER_SCENES = {"indoor": ("Chess", "Fire", "Heads", "Office", "Pumpkin", "Red K
 
 
 def paper_label(stem: str, kind: str) -> str:
+    """The paper's LaTeX label of table ``stem`` for the scene ``kind`` (e.g. ``tab:loss analysis:7Scene``)."""
     suffix = SCENES[kind][1]
     if stem == "tab:refence performance" and kind == "indoor":
         suffix = "7scene"  # the paper's own spelling of this label
@@ -80,10 +82,13 @@ def suite_runs(tables: Sequence[str], scenes: Sequence[str], seeds: int) -> list
 
 
 def run_id(kind: str, run: Run, seed: int) -> str:
+    """The run's folder under the suite's: ``<kind>/<slug>/seed<N>``."""
     return f"{kind}/{run.slug}/seed{seed}"
 
 
 def job_config(preset: str, kind: str, run: Run, seed: int, root=None, overrides: dict | None = None) -> Config:
+    """The Config of one suite job: ``preset`` on the synthetic scene ``kind`` with the run's terms, metric,
+    pairs and ``seed``, plus ``overrides``, which must not name those (the command line refuses them)."""
     over = dict(overrides or {})
     if root is not None:
         over["root"] = str(root)

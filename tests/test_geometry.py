@@ -108,6 +108,20 @@ def test_hemisphere_and_normalize():
     assert torch.equal(n, torch.zeros(2, 4)) and torch.isfinite(z.grad).all()
 
 
+def test_hemisphere_picks_one_sign_on_the_boundary_w_0():
+    """180° rotations (w = 0): q and -q both have w >= 0; the first nonzero of (x, y, z) decides, so both map to
+    one quaternion and a literal ||q - q_hat|| of a correct prediction is 0, not 2. Off the boundary, w decides."""
+    q = torch.tensor([[0.0, 1.0, 0.0, 0.0], [0.0, 0.0, -0.6, 0.8], [0.0, 0.0, 0.0, -1.0], [0.0, -0.0, 0.6, -0.8],
+                      [1e-9, -1.0, 0.0, 0.0], [-1e-9, 1.0, 0.0, 0.0]], dtype=torch.float64)
+    h, hn = g.qhemisphere(q), g.qhemisphere(-q)
+    assert torch.equal(h, hn)  # q and -q: one representative
+    expected = torch.tensor([[0.0, 1.0, 0, 0], [0, 0, 0.6, -0.8], [0, 0, 0, 1.0], [0, 0, 0.6, -0.8]], dtype=torch.float64)
+    assert torch.equal(h[:4], expected) and (h[:, 0] >= 0).all()
+    assert torch.equal(h[4], q[4]) and torch.equal(h[5], -q[5])  # a tiny w still decides
+    x, y = g.qhemisphere(torch.tensor([[0.0, 0.0, 1.0, 0.0]])), g.qhemisphere(torch.tensor([[-0.0, -0.0, -1.0, -0.0]]))
+    assert (x - y).norm() == 0
+
+
 def test_rotation_error_matches_scipy_and_is_double_cover_invariant():
     ra, qa = scipy_quats(seed=3)
     rb, qb = scipy_quats(seed=4)

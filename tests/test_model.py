@@ -120,6 +120,21 @@ def test_weights_path_loads_local_state_dict(tmp_path):
         SiameseNet("resnet18", weights_path=tmp_path / "missing.pth")
 
 
+def test_a_float64_network_stays_float64_and_passes_gradcheck():
+    """The pose units undo bf16 autocast by casting to float32, but a float64 network is not cast down: the
+    whole Siamese forward (backbone, GPRU, RPRU) runs in float64 and its input gradient passes gradcheck."""
+    torch.manual_seed(0)
+    m = SiameseNet("compact", hidden=16).double().eval()  # eval: BatchNorm statistics fixed, no dropout
+    img, ref = torch.randn(2, 3, 32, 32, dtype=torch.float64), torch.randn(2, 3, 32, 32, dtype=torch.float64)
+    out = m(img, ref)
+    assert out.cur.x.dtype == out.q_rel.dtype == out.cur.feat.dtype == torch.float64
+
+    def heads(a, b):
+        o = m(a, b)
+        return torch.cat((o.cur.x, o.cur.q, o.ref.x, o.x_rel, o.q_rel), 1)
+    assert torch.autograd.gradcheck(heads, (img.requires_grad_(), ref.requires_grad_()), fast_mode=True)
+
+
 def test_weights_path_takes_a_ddp_checkpoint_and_refuses_a_pickled_model(tmp_path):
     """A DDP-saved state dict (``module.`` prefixes, the classifier's ``module.fc.*`` still in it) loads: the
     prefix is stripped before the classifier is dropped. A whole pickled model is refused in one ValueError."""

@@ -100,10 +100,12 @@ class PairDataset(Dataset):
 
     @property
     def x(self) -> torch.Tensor:
+        """The base dataset's positions ``(N, 3)``."""
         return self.base.x
 
     @property
     def q(self) -> torch.Tensor:
+        """The base dataset's unit quaternions ``(N, 4)``."""
         return self.base.q
 
     def __len__(self) -> int:

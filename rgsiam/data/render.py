@@ -53,6 +53,8 @@ class BoxBuilder:
         self.shell = -1
 
     def add(self, name, lo, hi, tex, scale=1.0, tint=(1.0, 1.0, 1.0), faces=None, shell=False) -> int:
+        """Add the box ``lo``-``hi`` (corners, 3 numbers each); ``shell``: the room seen from inside. Returns its
+        index."""
         lo, hi = [float(v) for v in lo], [float(v) for v in hi]
         if any(a >= b for a, b in zip(lo, hi)):
             raise ValueError(f"box {name!r}: lo {lo} must be below hi {hi}")
@@ -68,6 +70,7 @@ class BoxBuilder:
         return len(self.rows) - 1
 
     def build(self) -> Boxes:
+        """The collected boxes as :class:`Boxes` tensors."""
         return Boxes(
             lo=torch.tensor([r[1] for r in self.rows]),
             hi=torch.tensor([r[2] for r in self.rows]),

@@ -71,7 +71,7 @@ def texture_sources() -> dict[str, str]:
 def texture_kinds(sources: dict | None) -> dict[str, str]:
     """``"photo"`` or ``"procedural"`` for each name of :data:`PHOTOS`, from a record of :func:`texture_sources`
     (file paths differ between machines, the kind is what decides the pixels). A missing record, or a name it
-    lacks, counts as a photograph: every scene that predates the record was rendered from them."""
+    lacks, counts as a photograph: a scene written without the record was rendered from the photographs."""
     sources = sources if isinstance(sources, dict) else {}
     return {n: ("procedural" if sources.get(n) == STAND_IN else "photo") for n in PHOTOS}
 
@@ -206,6 +206,7 @@ class TextureAtlas:
         self.tex: list[Tensor] = []
 
     def add(self, name: str, tex: Tensor) -> int:
+        """Add texture ``tex`` ``(3, S, S)`` under ``name`` (once: a known name returns its id). Returns its id."""
         if name in self.names:
             return self.names.index(name)
         if tex.shape != (3, self.size, self.size):
@@ -215,6 +216,7 @@ class TextureAtlas:
         return len(self.names) - 1
 
     def build(self):
+        """``(flat, level_offset, n_textures)``: every mip level of every texture in one ``(M, 3)`` table."""
         level = torch.stack(self.tex)  # (T, 3, S, S)
         flats, offsets, off = [], [], 0
         while True:

@@ -15,6 +15,8 @@ __all__ = ["Exercise", "EXERCISES", "register", "check", "is_blank"]
 
 @dataclass(frozen=True)
 class Exercise:
+    """One registered exercise: its notebook, kind, one-line statement and checker."""
+
     notebook: str        # e.g. "05_relative_pose_loss"
     kind: str            # "value" | "choice" | "implement"
     statement: str       # one line

@@ -29,6 +29,7 @@ class WeightsUnavailableError(RuntimeError):
 
 
 def sha256_of(path) -> str:
+    """The SHA-256 hex digest of the file at ``path``."""
     h = hashlib.sha256()
     with open(path, "rb") as f:
         for block in iter(lambda: f.read(1 << 20), b""):
