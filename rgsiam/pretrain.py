@@ -136,7 +136,9 @@ def _step_loss(net: _PretrainNet, data: FamilyBank, idx: Tensor, objective: str,
     a, r = idx.chunk(2)
     fa, fr = feat.chunk(2)
     q_r = data.q[r]
-    x_rel = qrotate(qconj(q_r), data.x_norm[a] - data.x_norm[r])  # in the reference camera's frame
+    # in the reference camera's frame, unlike rgsiam.geometry.relative_pose (world frame, eq. e:rel_pos): the
+    # family's scenes have unrelated world frames, and a camera-frame target means the same in every one
+    x_rel = qrotate(qconj(q_r), data.x_norm[a] - data.x_norm[r])
     q_rel = qhemisphere(qmul(qconj(q_r), data.q[a]))
     return _pose_loss(net.heads[0](torch.cat((fa, fr), 1)), x_rel, q_rel, beta)
 

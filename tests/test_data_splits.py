@@ -144,6 +144,7 @@ def test_the_api_contract_names_are_exported_from_rgsiam_data():
 
     # docs/design.md's API contract lists these under rgsiam.data
     for name in ("SevenScenes", "Cambridge", "SyntheticScene", "PairDataset", "paper_transforms", "small_transforms",
-                 "IMAGENET_MEAN", "IMAGENET_STD", "holdout_sequences", "default_validation", "SYNTHETIC_VALIDATION"):
+                 "IMAGENET_MEAN", "IMAGENET_STD", "holdout_sequences", "default_validation", "SYNTHETIC_VALIDATION",
+                 "SequenceSubset"):
         assert name in D.__all__ and hasattr(D, name)
     assert D.SYNTHETIC_VALIDATION is SYNTHETIC_VALIDATION

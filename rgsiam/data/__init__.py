@@ -6,10 +6,10 @@ See ``data/README.md`` for obtaining the real datasets and for how the synthetic
 from .cambridge import Cambridge
 from .pairs import PairDataset
 from .sevenscenes import SevenScenes
-from .splits import SYNTHETIC_VALIDATION, default_validation, holdout_sequences
+from .splits import SYNTHETIC_VALIDATION, SequenceSubset, default_validation, holdout_sequences
 from .synthetic import SyntheticScene, default_root
 from .transforms import IMAGENET_MEAN, IMAGENET_STD, paper_transforms, small_transforms
 
 __all__ = ["SevenScenes", "Cambridge", "SyntheticScene", "PairDataset", "paper_transforms", "small_transforms",
            "IMAGENET_MEAN", "IMAGENET_STD", "default_root", "holdout_sequences", "default_validation",
-           "SYNTHETIC_VALIDATION"]
+           "SYNTHETIC_VALIDATION", "SequenceSubset"]
