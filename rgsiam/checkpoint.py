@@ -21,7 +21,7 @@ from .config import Config
 from .rng import rng_state
 
 __all__ = ["save_checkpoint", "load_checkpoint", "read_checkpoint", "check_compatible", "CheckpointError",
-           "CHECKPOINT_FORMAT"]
+           "CHECKPOINT_FORMAT", "atomic_torch_save"]
 
 CHECKPOINT_FORMAT = "rgsiam-checkpoint-1"
 
@@ -45,6 +45,13 @@ def save_checkpoint(path, model: nn.Module, optimizer, loss_fn: nn.Module, cfg: 
         "rng": rng_state(),
         **state,
     }
+    return atomic_torch_save(obj, path)
+
+
+def atomic_torch_save(obj: Any, path) -> Path:
+    """``torch.save(obj)`` to ``path`` through a temporary file of this process in the same folder, fsync, then
+    ``os.replace``: a crash or an error never leaves a half-written ``path`` nor the temporary file."""
+    path = Path(path)
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     try:
         with open(tmp, "wb") as f:

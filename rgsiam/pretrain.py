@@ -33,7 +33,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
 import sys
 import time
 from pathlib import Path
@@ -41,6 +40,7 @@ from pathlib import Path
 import torch
 from torch import Tensor, nn
 
+from .checkpoint import atomic_torch_save
 from .config import atomic_write_text
 from .features import crop_images, resized_bank
 from .geometry import qconj, qhemisphere, qmul, qnormalize, qrotate, quat_distance
@@ -203,9 +203,7 @@ def save_weights(result: dict, path, recipe: str) -> Path:
 
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    part = path.with_name(path.name + ".part")  # then one rename: a cut write never leaves a broken file
-    torch.save(result["state_dict"], part)
-    os.replace(part, path)
+    atomic_torch_save(result["state_dict"], path)  # a cut write never leaves a broken file
     n = min(50, len(result["losses"]))
     meta = dict(sha256=sha256_of(path), recipe=recipe, backbone="compact", objective=result["objective"],
                 steps=result["steps"], batch_size=result["batch_size"], lr=result["lr"], seed=result["seed"],
