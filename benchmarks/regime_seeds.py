@@ -91,13 +91,24 @@ def report() -> str:
     return "\n".join(lines) + "\n"
 
 
+READING = "\n## What this says"  # the hand-written reading after the generated part starts here
+
+
+def with_reading(generated: str, existing: str) -> str:
+    """``generated`` followed by ``existing``'s hand-written reading (from :data:`READING` on), so that
+    regenerating the records' part keeps the prose."""
+    at = existing.find(READING)
+    return generated if at < 0 else generated.rstrip("\n") + "\n" + existing[at:]
+
+
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--shard", default="0/1", help="i/n: run every n-th job starting at i")
     ap.add_argument("--report", action="store_true", help="write results/regime.md from the records")
     a = ap.parse_args(argv)
     if a.report:
-        (OUT.parent / "regime.md").write_text(report())
+        path = OUT.parent / "regime.md"
+        path.write_text(with_reading(report(), path.read_text() if path.is_file() else ""))
         return
     torch.set_num_threads(1)
     i, n = (int(v) for v in a.shard.split("/"))

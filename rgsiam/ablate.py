@@ -50,10 +50,15 @@ _MERGED = ("runs", "similarity", "baseline", "aliasing")  # the parts of ablatio
 
 
 def load_results(path) -> dict:
-    """The results dict of ``ablation.json`` at ``path``, or an empty one."""
+    """The results dict of ``ablation.json`` at ``path``, or an empty one; ``ValueError`` naming the file if it
+    is not valid JSON (e.g. cut short)."""
     path = Path(path)
     if path.is_file():
-        return json.loads(path.read_text())
+        try:
+            return json.loads(path.read_text())
+        except json.JSONDecodeError as e:
+            raise ValueError(f"{path} is not valid JSON ({e}); restore it (git checkout, a backup) or move it away "
+                             "to start the suite afresh") from None
     return {"meta": {}, "runs": {}, "similarity": {}}
 
 
@@ -74,11 +79,17 @@ def _locked(path: Path):
             fcntl.flock(f, fcntl.LOCK_UN)
 
 
-def save_results(results: dict, json_path: Path) -> None:
-    """Write ``results``, merged under the lock with what other shards wrote since we read the file."""
+def save_results(results: dict, json_path: Path, written: Sequence[str] = ()) -> None:
+    """Write ``results``, merged under the lock with what other shards wrote since we read the file.
+
+    Run records: the file's, with this process's ``written`` run ids on top. The records ``results`` loaded
+    earlier never override the file's: another shard may have replaced one since (``results["runs"]`` is then
+    brought up to date). The other parts: ``results``' on top of the file's."""
     with _locked(json_path):
         disk = load_results(json_path)
-        for key in _MERGED:
+        runs = results.get("runs", {})
+        results["runs"] = {**disk.get("runs", {}), **{rid: runs[rid] for rid in written}}
+        for key in (k for k in _MERGED if k != "runs"):
             results[key] = {**disk.get(key, {}), **results.get(key, {})}
         results["meta"] = {**disk.get("meta", {}), **results.get("meta", {})}  # keep what another process added
         results["meta"]["loadavg_end"] = _loadavg()
@@ -94,9 +105,23 @@ def _loadavg():
 
 def run_meta(preset: str, seeds: int) -> dict:
     """What a results file records about the machine and the software that made it (``results["meta"]``)."""
-    return {"preset": preset, "seeds": seeds, "torch": str(torch.__version__), "python": platform.python_version(),
-            "cpu": cpu_info()["model"], "cores": os.cpu_count(), "threads": torch.get_num_threads(),
-            "platform": platform.platform()}
+    return {"preset": preset, "seeds": seeds, **machine_meta()}
+
+
+def machine_meta() -> dict:
+    """The machine and software part of :func:`run_meta`: written when a run is trained (``train_items``), so
+    that rebuilding a report elsewhere does not describe the rebuilding machine as the one that trained."""
+    return {"torch": str(torch.__version__), "python": platform.python_version(), "cpu": cpu_info()["model"],
+            "cores": os.cpu_count(), "threads": torch.get_num_threads(), "platform": platform.platform()}
+
+
+def check_preset(results: dict, preset: str, json_path: Path) -> None:
+    """``ValueError`` when ``results`` (read from ``json_path``) holds runs of another preset: one report would
+    put runs of two presets side by side."""
+    old = results.get("meta", {}).get("preset")
+    if results.get("runs") and old is not None and old != preset:
+        raise ValueError(f"{json_path} holds runs of the {old!r} preset, not {preset!r}: write this suite to another "
+                         "--out (and --runs)")
 
 
 def _is_recorded(rec: dict | None, cfg: Config) -> bool:
@@ -104,7 +129,15 @@ def _is_recorded(rec: dict | None, cfg: Config) -> bool:
     initialisation, the precision and the training length count)."""
     if rec is None:
         return False
-    return not Config.from_dict(rec["config"]).diff(cfg, ignore=IO_FIELDS)
+    return not _differences(rec, cfg)
+
+
+def _differences(rec: dict, cfg: Config) -> dict:
+    """The settings (outside ``IO_FIELDS``) in which record ``rec`` was trained otherwise than ``cfg``."""
+    if "config" not in rec:
+        raise ValueError(f"a run record without its config (keys {sorted(rec)}): the results file was edited or "
+                         "written by something else")
+    return Config.from_dict(rec["config"]).diff(cfg, ignore=IO_FIELDS)
 
 
 def _clear_stale(run_dir: Path, cfg: Config) -> None:
@@ -127,7 +160,8 @@ def _clear_stale(run_dir: Path, cfg: Config) -> None:
 def run_suite(preset: str = "cpu", seeds: int = 3, scenes: Sequence[str] = ("indoor", "outdoor"),
               tables: Sequence[str] = tuple(TABLES), out="results", runs_dir="runs/ablation", root=None,
               progress: bool = True, overrides: dict | None = None, shard: tuple[int, int] = (0, 1),
-              notes: str | None = None, only: Sequence[str] | None = None) -> dict:
+              notes: str | None = None, only: Sequence[str] | None = None, replace: bool = False,
+              command: str | None = None) -> dict:
     """Train and evaluate every job of ``tables`` (resumable), then write ``ablation.json``, ``ablation.md``
     and the figures into ``out``. ``overrides`` go to every run's Config (e.g. ``{"max_steps": 2}``).
 
@@ -135,8 +169,9 @@ def run_suite(preset: str = "cpu", seeds: int = 3, scenes: Sequence[str] = ("ind
     ``i = 0 .. n-1`` (one torch thread each) to use ``n`` cores; they share ``ablation.json`` (every save merges
     under a file lock). ``only`` restricts the jobs to those whose run id (``indoor/G-next/seed1``) or run key
     (``G|-|next``, see :class:`Run`) is listed. ``notes`` (Markdown) is kept in the json's meta and printed at the
-    top of ablation.md (and ``meta["command"]``, when set, as the command that wrote it).
-    Returns the results dict (as in ablation.json)."""
+    top of ablation.md, and ``command`` (the command line) as the one that wrote it. A job recorded with other
+    settings is refused unless ``replace`` (retrain it and replace its record), and so is a file of another
+    preset. Returns the results dict (as in ablation.json)."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     json_path = out / "ablation.json"
@@ -144,18 +179,19 @@ def run_suite(preset: str = "cpu", seeds: int = 3, scenes: Sequence[str] = ("ind
     if not (0 <= i < n):
         raise ValueError(f"shard must be (i, n) with 0 <= i < n; got {shard}")
     results = load_results(json_path)
-    results["meta"] = {**results.get("meta", {}), **run_meta(preset, seeds)}
+    check_preset(results, preset, json_path)
+    results["meta"] = {**results.get("meta", {}), "preset": preset, "seeds": seeds}
     results["meta"].setdefault("loadavg_start", _loadavg())
     if overrides:
         results["meta"]["overrides"] = dict(overrides)
     if notes is not None:
         results["meta"]["notes"] = notes
-    jobs = suite_runs(tables, scenes, seeds)
-    if only is not None:
-        jobs = [j for j in jobs if run_id(*j) in only or j[1].key in only]
-    jobs = jobs[i::n]
+    if command is not None:
+        results["meta"]["command"] = command
+    jobs = _select(suite_runs(tables, scenes, seeds), only)[i::n]
     configs = [job_config(preset, kind, run, seed, root, overrides) for kind, run, seed in jobs]  # bad overrides fail here
-    _train_jobs(results, json_path, jobs, configs, Path(runs_dir) / preset, progress, desc=f"ablate {preset}")
+    _train_jobs(results, json_path, jobs, configs, Path(runs_dir) / preset, progress, desc=f"ablate {preset}",
+                replace=replace)
     if i == n - 1:  # the last shard has the fewest runs
         record_scene_checks(results, json_path, preset, tables, scenes, root, progress)
     save_results(results, json_path)
@@ -163,8 +199,20 @@ def run_suite(preset: str = "cpu", seeds: int = 3, scenes: Sequence[str] = ("ind
     return results
 
 
+def _select(jobs: list, only: Sequence[str] | None) -> list:
+    """The jobs whose run id or run key ``only`` lists (all for None); ``ValueError`` naming what matches nothing."""
+    if only is None:
+        return jobs
+    unknown = [o for o in only if not any(o in (run_id(*j), j[1].key) for j in jobs)]
+    if unknown:
+        examples = ", ".join([run_id(*jobs[0]), jobs[0][1].key] if jobs else [])
+        raise ValueError(f"--only {' '.join(unknown)}: no job of this suite has that run id or run key "
+                         f"(e.g. {examples}; check --seeds, --scenes and --tables)")
+    return [j for j in jobs if run_id(*j) in only or j[1].key in only]
+
+
 def _train_jobs(results: dict, json_path: Path, jobs: list, configs: list, runs_dir: Path, progress: bool,
-                desc: str, evidence: bool = False) -> None:
+                desc: str, evidence: bool = False, replace: bool = False) -> None:
     """Train every job not yet recorded with the same configuration; record and save each at once.
 
     With ``evidence``, each record also holds ``rgsiam.evidence.run_evidence`` and the run's per-epoch history
@@ -172,16 +220,19 @@ def _train_jobs(results: dict, json_path: Path, jobs: list, configs: list, runs_
     items = [(run_id(kind, run, seed), {"scene": kind, "run": run.key, "terms": run.terms, "metric": run.metric,
                                         "pairs": run.pairs, "seed": seed}, cfg)
              for (kind, run, seed), cfg in zip(jobs, configs)]
-    train_items(results, json_path, items, runs_dir, progress, desc, evidence)
+    train_items(results, json_path, items, runs_dir, progress, desc, evidence, replace)
 
 
 def train_items(results: dict, json_path: Path, items: list, runs_dir: Path, progress: bool, desc: str,
-                evidence: bool = False) -> None:
+                evidence: bool = False, replace: bool = False) -> None:
     """Train ``items`` = ``[(run id, fields of its record, Config)]`` in order, skipping those recorded in
     ``results["runs"]`` with the same configuration (:func:`_is_recorded`); each run checkpoints into
-    ``runs_dir / run id`` (resumable) and is saved to ``json_path`` as soon as it ends."""
+    ``runs_dir / run id`` (resumable) and is saved to ``json_path`` as soon as it ends. A run recorded with
+    other settings is refused before anything trains (``ValueError`` naming them), unless ``replace``: a results
+    file keeps the runs it reports, and a suite of other settings belongs in another folder."""
     from .train import fit
 
+    _refuse_replacing(results, json_path, items, replace)
     bar = None
     if progress:
         from tqdm.auto import tqdm
@@ -209,12 +260,27 @@ def train_items(results: dict, json_path: Path, items: list, runs_dir: Path, pro
                     atomic_write_text(path, json.dumps(compact_history(res["history"])) + "\n")
                 rec["wall_seconds"] = round(time.perf_counter() - t, 2)
                 results["runs"][rid] = rec
-                save_results(results, json_path)
+                results.setdefault("meta", {}).update(machine_meta())  # the machine that trained it
+                save_results(results, json_path, written=[rid])
             if bar is not None:
                 bar.update(1)
     finally:
         if bar is not None:
             bar.close()
+
+
+def _refuse_replacing(results: dict, json_path: Path, items: list, replace: bool) -> None:
+    """``ValueError`` for the first item recorded in ``results`` with other settings than its Config (unless
+    ``replace``)."""
+    if replace:
+        return
+    for rid, _, cfg in items:
+        rec = results.get("runs", {}).get(rid)
+        diff = _differences(rec, cfg) if rec is not None else {}
+        if diff:
+            shown = ", ".join(f"{k} {a!r} there, {b!r} here" for k, (a, b) in sorted(diff.items())[:4])
+            raise ValueError(f"{json_path} holds {rid} trained with other settings ({shown}): write this suite to "
+                             "another --out (and --runs), or pass --replace to retrain and replace it")
 
 
 def record_scene_checks(results: dict, json_path: Path, preset: str, tables: Sequence[str],

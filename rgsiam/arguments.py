@@ -164,6 +164,9 @@ def _add_ablate(sub) -> None:
     ab.add_argument("--set", nargs="+", metavar="KEY=VALUE", help="Config overrides for every run of the suite "
                     "(e.g. --set alpha=100 lr=3e-4), to study one setting; use a separate --out and --runs")
     ab.add_argument("--threads", type=_positive, help="torch threads for this process (1 per shard is fastest)")
+    ab.add_argument("--replace", action="store_true",
+                    help="retrain the runs that --out records with other settings and replace their records "
+                    "(without it such a run is refused: a results folder keeps the runs it reports)")
     ab.add_argument("--protocol", action="store_true",
                     help="run results/protocol.md: choose lr, initialisation and alpha on validation (stages A, B; "
                     "selection.json), then the tables with 5 / 3 seeds (stage C; --seeds, --tables and --only are "

@@ -339,11 +339,14 @@ def cmd_ablate(a) -> int:
         from .protocol import run_protocol
 
         run_protocol(preset=a.preset, scenes=a.scenes, out=a.out, runs_dir=a.runs or "runs/protocol", root=a.root,
-                     progress=not a.no_progress, shard=shard, overrides=over)
+                     progress=not a.no_progress, shard=shard, overrides=over, replace=a.replace)
         return 0
+    from .report import suite_command
+
+    command = None if a.only else suite_command(a.preset, a.seeds, a.scenes, a.tables, over, shard[1])
     run_suite(preset=a.preset, seeds=a.seeds, scenes=a.scenes, tables=a.tables, out=a.out,
               runs_dir=a.runs or "runs/ablation", root=a.root, progress=not a.no_progress, overrides=over,
-              shard=shard, only=a.only)
+              shard=shard, only=a.only, replace=a.replace, command=command)
     return 0
 
 

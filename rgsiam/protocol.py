@@ -17,6 +17,7 @@ choice needs all of its runs. Everything is resumable: a finished run is never t
 
 from __future__ import annotations
 
+import json
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -131,17 +132,33 @@ def _wait_for(sel_path: Path, stage: str, scenes, grid, timeout: float, poll: fl
         time.sleep(poll)
 
 
+def protocol_command(preset: str, scenes: Sequence[str], shards: int, overrides: dict) -> str:
+    """The command line that runs this protocol, for the report's "Written by" line: the preset, scenes and
+    overrides only where they are not the defaults, and ``shards`` processes of one thread each."""
+    parts = ["python -m rgsiam ablate --protocol"]
+    if preset != "cpu":
+        parts.append(f"--preset {preset}")
+    if list(scenes) != ["indoor", "outdoor"]:
+        parts.append("--scenes " + " ".join(scenes))
+    parts += [f"--set {k}={json.dumps(v)}" for k, v in sorted(overrides.items())]
+    if shards > 1:
+        ids = ", ".join(str(s) for s in range(shards))
+        parts.append(f"--shard I/{shards} --threads 1 (I = {ids} in parallel)")
+    return " ".join(parts)
+
+
 def run_protocol(preset: str = "cpu", scenes: Sequence[str] = ("indoor", "outdoor"), out="results",
                  runs_dir="runs/protocol", root=None, progress: bool = True, shard: tuple[int, int] = (0, 1),
                  overrides: dict | None = None, protocol: Protocol = PROTOCOL, timeout: float = 4 * 3600,
-                 poll: float = 10.0, scene_checks: bool = True) -> dict:
+                 poll: float = 10.0, scene_checks: bool = True, replace: bool = False) -> dict:
     """Run stages A, B and C (module docstring) and write the report; returns the ablation results dict.
 
     ``overrides`` go to every run (tests: ``{"max_steps": 2}``); ``shard=(i, n)`` as in
     :func:`rgsiam.ablate.run_suite`. ``scene_checks=False`` leaves out the mean-pose baseline, the aliased pair
     and the similarity rows (GIST over every training frame, which on the tiny scene outweighs the tiny runs;
-    notebook 09's live run reads them from the committed results instead)."""
-    from .ablate import load_results, record_scene_checks, run_meta, save_results, train_items, write_report
+    notebook 09's live run reads them from the committed results instead). ``replace`` as in
+    :func:`rgsiam.ablate.train_items` (a run recorded with other settings is refused without it)."""
+    from .ablate import check_preset, load_results, record_scene_checks, save_results, train_items, write_report
 
     out, runs_dir = Path(out), Path(runs_dir) / preset
     out.mkdir(parents=True, exist_ok=True)
@@ -151,30 +168,36 @@ def run_protocol(preset: str = "cpu", scenes: Sequence[str] = ("indoor", "outdoo
     overrides = dict(overrides or {})
     sel_path, json_path = out / "selection.json", out / "ablation.json"
 
-    sel = load_results(sel_path)
+    sel, results = load_results(sel_path), load_results(json_path)
+    for res, path in ((sel, sel_path), (results, json_path)):  # before any run: both files of one preset
+        check_preset(res, preset, path)
+    sel.setdefault("meta", {})["preset"] = preset
     items = [it for k in scenes for it in _stage_items(preset, "A", k, protocol.stage_a, {}, Run("G"), protocol,
                                                        root, overrides)]
-    train_items(sel, sel_path, items[i::n], runs_dir / "selection", progress, f"protocol A {i}/{n}")
+    train_items(sel, sel_path, items[i::n], runs_dir / "selection", progress, f"protocol A {i}/{n}",
+                replace=replace)
     chosen_a = _wait_for(sel_path, "A", scenes, protocol.stage_a, timeout, poll)
 
     sel = load_results(sel_path)
     items = [it for k in scenes for it in _stage_items(preset, "B", k, protocol.stage_b, chosen_a[k], FULL,
                                                        protocol, root, overrides)]
-    train_items(sel, sel_path, items[i::n], runs_dir / "selection", progress, f"protocol B {i}/{n}")
+    train_items(sel, sel_path, items[i::n], runs_dir / "selection", progress, f"protocol B {i}/{n}",
+                replace=replace)
     chosen_b = _wait_for(sel_path, "B", scenes, protocol.stage_b, timeout, poll)
     chosen = {k: {**chosen_a[k], **chosen_b[k]} for k in scenes}
 
     results = load_results(json_path)
-    results["meta"] = {**results.get("meta", {}), **run_meta(preset, protocol.max_seeds),
+    results["meta"] = {**results.get("meta", {}), "preset": preset, "seeds": protocol.max_seeds,
                        "protocol": {"chosen": chosen, "seeds": dict(protocol.seeds),
                                     "selection_seed": protocol.selection_seed, "overrides": overrides},
-                       "command": "python -m rgsiam ablate --protocol --shard I/2 --threads 1 (I = 0, 1 in parallel)"}
+                       "command": protocol_command(preset, scenes, n, overrides)}
     jobs = protocol_jobs(scenes, protocol)[i::n]
     items = [(run_id(k, r, s), {"scene": k, "run": r.key, "terms": r.terms, "metric": r.metric, "pairs": r.pairs,
                                 "seed": s},
               job_config(preset, k, r, s, root, {**overrides, **chosen[k], "log_every": protocol.log_every}))
              for k, r, s in jobs]
-    train_items(results, json_path, items, runs_dir, progress, f"protocol C {i}/{n}", evidence=True)
+    train_items(results, json_path, items, runs_dir, progress, f"protocol C {i}/{n}", evidence=True,
+                replace=replace)
     tables = [t for t in TABLES if t in protocol.seeds or t == "similarity"]
     if i == n - 1 and scene_checks:
         record_scene_checks(results, json_path, preset, tables, scenes, root, progress)

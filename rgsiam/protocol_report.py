@@ -173,7 +173,11 @@ def curves_figure(out: Path, kind: str, max_seeds: int = 10):
         for s in range(max_seeds):
             p = out / "histories" / f"{run_id(kind, run, s)}.json"
             if p.is_file():
-                ev = json.loads(p.read_text())["evals"]
+                try:
+                    ev = json.loads(p.read_text())["evals"]
+                except (json.JSONDecodeError, KeyError) as e:
+                    raise ValueError(f"{p} is not a run history ({type(e).__name__}: {e}); the run's record keeps "
+                                     "its numbers, delete the file to draw the curves without it") from None
                 ax.plot([e["epoch"] for e in ev], [e["median_pos"] for e in ev], color=f"C{j}", lw=0.8, alpha=0.8,
                         label=run.slug if s == 0 else None)
     ax.set(xlabel="epoch", ylabel="validation median position error (m)",

@@ -176,8 +176,23 @@ def ablation_figure(table: dict):
                                     labels=("ours (synthetic)", "paper (reference)"), title=table["title"])
 
 
+def suite_command(preset: str, seeds: int, scenes: Sequence[str] = ("indoor", "outdoor"),
+                  tables: Sequence[str] = tuple(TABLES), overrides: dict | None = None, shards: int = 1) -> str:
+    """The ``ablate`` command line of a plain suite, for the report's "Written by" line: scenes, tables and
+    overrides where they are not the defaults, and ``shards`` processes of one thread each."""
+    parts = [f"python -m rgsiam ablate --preset {preset} --seeds {seeds}"]
+    if list(scenes) != ["indoor", "outdoor"]:
+        parts.append("--scenes " + " ".join(scenes))
+    if list(tables) != list(TABLES):
+        parts.append("--tables " + " ".join(tables))
+    parts += [f"--set {k}={json.dumps(v)}" for k, v in sorted((overrides or {}).items())]
+    if shards > 1:
+        parts.append(f"--shard I/{shards} --threads 1 (I = {', '.join(str(s) for s in range(shards))} in parallel)")
+    return " ".join(parts)
+
+
 def _default_command(meta: dict, seeds: int) -> str:
-    return f"python -m rgsiam ablate --preset {meta.get('preset', '?')} --seeds {seeds}"
+    return suite_command(meta.get("preset", "?"), seeds, overrides=meta.get("overrides"))
 
 
 def _save_figure(fig, path: Path) -> None:

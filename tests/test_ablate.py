@@ -7,6 +7,7 @@ import json
 import pytest
 
 from rgsiam import ablate, suite
+from rgsiam import report as ablate_report
 from rgsiam.ablate import FULL, GCR, TABLES, Run
 
 
@@ -164,6 +165,32 @@ def test_a_record_is_reused_only_for_the_same_training():
     assert not ablate._is_recorded(None, cfg)
 
 
+def test_broken_results_files_are_named(tmp_path):
+    """A results file cut short names itself; a record without its config says what is wrong, not KeyError."""
+    path = tmp_path / "ablation.json"
+    path.write_text('{"meta": {}, "runs": {"indoor/G-next/seed0": {"median_pos": 0.5,')
+    with pytest.raises(ValueError, match=rf"{path} is not valid JSON"):
+        ablate.load_results(path)
+    cfg = suite.job_config("tiny", "indoor", Run("G"), 0)
+    res = {"meta": {}, "runs": {"indoor/G-next/seed0": {"median_pos": 0.5}}}
+    with pytest.raises(ValueError, match="a run record without its config"):
+        ablate.train_items(res, path, [("indoor/G-next/seed0", {}, cfg)], tmp_path / "runs", False, "test")
+
+
+def test_only_that_matches_no_job_is_refused(tmp_path):
+    with pytest.raises(ValueError, match=r"--only indoor/G-next/seed9: no job of this suite.*e\.g\. indoor/G-next/seed0"):
+        ablate.run_suite("tiny", seeds=1, scenes=["indoor"], tables=["loss"], out=tmp_path, runs_dir=tmp_path / "r",
+                         progress=False, only=["indoor/G-next/seed9"])
+    assert not (tmp_path / "ablation.json").exists()
+
+
+def test_suite_command_names_what_is_not_the_default():
+    assert ablate_report.suite_command("cpu", 3) == "python -m rgsiam ablate --preset cpu --seeds 3"
+    assert ablate_report.suite_command("tiny", 1, ["indoor"], ["loss"], {"max_steps": 2}, shards=2) == (
+        "python -m rgsiam ablate --preset tiny --seeds 1 --scenes indoor --tables loss --set max_steps=2 "
+        "--shard I/2 --threads 1 (I = 0, 1 in parallel)")
+
+
 def test_a_run_folder_of_other_settings_is_trained_afresh(tmp_path, capsys):
     """A finished 3-step run in the job's folder must not be reported as the 2-step job it is asked for; a
     longer budget continues the folder's run instead."""
@@ -173,11 +200,15 @@ def test_a_run_folder_of_other_settings_is_trained_afresh(tmp_path, capsys):
     rid, path = "indoor/G-next/seed0", tmp_path / "ablation.json"
     res = ablate.load_results(path)
 
-    def train(c):
-        ablate.train_items(res, path, [(rid, {"seed": 0}, c)], tmp_path / "runs", False, "test")
+    def train(c, replace=True):
+        ablate.train_items(res, path, [(rid, {"seed": 0}, c)], tmp_path / "runs", False, "test", replace=replace)
         return res["runs"][rid]
 
     train(cfg)
+    with pytest.raises(ValueError, match=r"holds indoor/G-next/seed0 trained with other settings \(max_steps 3 "
+                                         r"there, 2 here\).*--replace"):
+        train(cfg.replace(max_steps=2), replace=False)  # a recorded run is not replaced unasked
+    assert res["runs"][rid]["steps"] == 3
     short = train(cfg.replace(max_steps=2))
     assert "training it afresh" in capsys.readouterr().err
     fresh = fit(cfg.replace(max_steps=2), progress=False)["metrics"]

@@ -34,6 +34,16 @@ def test_regime_report_is_the_records():
     assert len(text) > 500 and (ROOT / "results" / "regime.md").read_text().startswith(text.rstrip())
 
 
+def test_regime_report_keeps_the_hand_written_reading(tmp_path, monkeypatch):
+    """--report rewrites the records' part of results/regime.md and keeps the reading after it."""
+    mod = load("regime_seeds")
+    committed = (ROOT / "results" / "regime.md").read_text()
+    assert mod.READING in committed
+    assert mod.with_reading(mod.report(), committed) == committed
+    assert mod.with_reading("new table\n", "old table\n" + mod.READING + " (prose)\n") == "new table\n" + mod.READING + " (prose)\n"
+    assert mod.with_reading("new table\n", "") == "new table\n"
+
+
 def test_siamese_margin_report_is_the_records(tmp_path, monkeypatch):
     mod = load("siamese_margin")
     committed = (ROOT / "results" / "siamese_margin.md").read_text()

@@ -130,7 +130,7 @@ SMALL = Protocol(stage_a=({"pretrained": False, "lr": 1e-3}, {"pretrained": Fals
                  stage_b=({"alpha": 10.0},), seeds={"loss": 1})
 
 
-def test_run_protocol_end_to_end(tmp_path):
+def test_run_protocol_end_to_end(tmp_path, monkeypatch):
     out = tmp_path / "out"
     res = run_protocol("tiny", scenes=["indoor"], out=out, runs_dir=tmp_path / "runs", root=None,
                        progress=False, overrides={"max_steps": 1}, protocol=SMALL, scene_checks=False)
@@ -153,6 +153,42 @@ def test_run_protocol_end_to_end(tmp_path):
     resumed = json.loads((out / "ablation.json").read_text())
     assert resumed["runs"] == json.loads(before)["runs"]
     assert all("indoor" in resumed.get(k, {}) for k in ("baseline", "aliasing", "similarity"))
+    # the report's "Written by" is this run's command, not the committed cpu suite's
+    assert resumed["meta"]["command"] == "python -m rgsiam ablate --protocol --preset tiny --scenes indoor --set max_steps=1"
+    assert "Written by `python -m rgsiam ablate --protocol --preset tiny --scenes indoor" in (out / "ablation.md").read_text()
+    # a rebuild elsewhere, with nothing to train, keeps the training machine's description
+    import rgsiam.ablate as ablate_module
+
+    trained_on = resumed["meta"]["cpu"]
+    monkeypatch.setattr(ablate_module, "machine_meta", lambda: {"cpu": "another machine", "threads": 99})
+    run_protocol("tiny", scenes=["indoor"], out=out, runs_dir=tmp_path / "runs", root=None, progress=False,
+                 overrides={"max_steps": 1}, protocol=SMALL)
+    assert json.loads((out / "ablation.json").read_text())["meta"]["cpu"] == trained_on != "another machine"
+    # another preset into the same folder is refused before anything trains
+    with pytest.raises(ValueError, match="holds runs of the 'tiny' preset, not 'cpu'"):
+        run_protocol("cpu", scenes=["indoor"], out=out, runs_dir=tmp_path / "runs", root=None, progress=False,
+                     overrides={"max_steps": 1}, protocol=SMALL)
+
+
+def test_the_committed_report_is_what_the_code_writes_from_the_committed_records(tmp_path):
+    """results/ablation.md, rebuilt from results/ablation.json and selection.json without training (figures
+    left out, so its image lines are compared apart): every number and sentence is the code's."""
+    import shutil
+    from pathlib import Path
+
+    from rgsiam.ablate import load_results, write_report
+    from rgsiam.suite import TABLES
+
+    results = Path(__file__).resolve().parents[1] / "results"
+    for name in ("ablation.json", "selection.json"):
+        shutil.copy(results / name, tmp_path / name)
+    tables = [t for t in TABLES if t in PROTOCOL.seeds or t == "similarity"]
+    write_report(load_results(tmp_path / "ablation.json"), tmp_path, tables=tables, scenes=["indoor", "outdoor"],
+                 seeds=PROTOCOL.max_seeds, figures=False)
+    committed = (results / "ablation.md").read_text().splitlines()
+    no_images = [ln for i, ln in enumerate(committed) if not ln.startswith("![")
+                 and not (ln == "" and i > 0 and committed[i - 1].startswith("!["))]
+    assert (tmp_path / "ablation.md").read_text().splitlines() == no_images
 
 
 def test_a_shard_waits_for_the_others_and_says_so(tmp_path):
@@ -167,8 +203,23 @@ def test_a_save_keeps_meta_that_another_process_wrote(tmp_path):
     from rgsiam.ablate import load_results, save_results
 
     path = tmp_path / "ablation.json"
-    save_results({"meta": {"protocol": {"chosen": {}}}, "runs": {"a": {}}}, path)
-    save_results({"meta": {"preset": "cpu"}, "runs": {"b": {}}}, path)  # a process that loaded the file before
+    save_results({"meta": {"protocol": {"chosen": {}}}, "runs": {"a": {}}}, path, written=["a"])
+    save_results({"meta": {"preset": "cpu"}, "runs": {"b": {}}}, path, written=["b"])  # loaded the file before
     disk = load_results(path)
     assert disk["meta"]["protocol"] == {"chosen": {}} and disk["meta"]["preset"] == "cpu"
     assert set(disk["runs"]) == {"a", "b"}
+
+
+def test_a_shard_never_writes_back_a_stale_record(tmp_path):
+    """Shard P loaded record a (8 steps) at its start; shard Q has since replaced it (12 steps). When P saves its
+    own new record b, the file keeps Q's a: a process's earlier reads never override the file, only its own
+    writes do, and its in-memory records are brought up to date."""
+    from rgsiam.ablate import load_results, save_results
+
+    path = tmp_path / "ablation.json"
+    save_results({"meta": {}, "runs": {"a": {"steps": 8}}}, path, written=["a"])
+    p = load_results(path)
+    save_results({"meta": {}, "runs": {"a": {"steps": 12}}}, path, written=["a"])  # shard Q
+    p["runs"]["b"] = {"steps": 12}
+    save_results(p, path, written=["b"])
+    assert load_results(path)["runs"] == {"a": {"steps": 12}, "b": {"steps": 12}} == p["runs"]
