@@ -1,5 +1,6 @@
 """The paper's ablations (sec. Discussion) on the synthetic indoor (7-Scenes layout) and outdoor (Cambridge
-layout) scenes: ``python -m rgsiam ablate --preset cpu --seeds 3``.
+layout) scenes: ``python -m rgsiam ablate --preset cpu --seeds 3 --out DIR`` (``--protocol``: the committed
+results, ``rgsiam.protocol``).
 
 Tables (keys of :data:`TABLES`, defined in ``rgsiam.suite``), each in the paper's format, with our mean ± std
 over seeds beside the paper's published Average (``rgsiam.evaluate.PAPER_RESULTS``) as a reference -- the
@@ -13,7 +14,7 @@ synthetic scene, so only the *ordering* of the columns can be compared:
 ``similarity`` paired-image similarity (tab:dataset_details): average GIST distance of Next and Random pairs, with
                train/test counts and spatial extent (no training)
 
-This module runs the suite; every finished run is recorded in ``results/ablation.json`` at once (shards merge
+This module runs the suite; every finished run is recorded in ``<out>/ablation.json`` at once (shards merge
 under a file lock), and every run checkpoints into ``runs/ablation/<preset>/...``: an interrupted suite, started
 again, skips finished runs and resumes the interrupted one from its last epoch. The scene checks live in
 ``rgsiam.scene_checks``, the report in ``rgsiam.report``; their functions are importable from here too.
@@ -44,7 +45,7 @@ __all__ = ["Run", "TABLES", "SCENES", "suite_runs", "run_suite", "write_report",
            "similarity_markdown", "load_results", "mean_pose_rows", "aliased_pair", "aliasing_figure",
            "headline_ratios", "ablation_table", "ablation_figure", "similarity_figure", "mean_std_text",
            "ALIAS_MIN_DISTANCE", "RATIOS", "FULL", "GCR", "run_id", "job_config", "save_results", "run_meta",
-           "record_scene_checks", "train_items"]
+           "record_scene_checks", "train_items", "machine_meta", "check_folder"]
 
 _MERGED = ("runs", "similarity", "baseline", "aliasing")  # the parts of ablation.json that shards merge
 
@@ -82,13 +83,15 @@ def _locked(path: Path):
 def save_results(results: dict, json_path: Path, written: Sequence[str] = ()) -> None:
     """Write ``results``, merged under the lock with what other shards wrote since we read the file.
 
-    Run records: the file's, with this process's ``written`` run ids on top. The records ``results`` loaded
-    earlier never override the file's: another shard may have replaced one since (``results["runs"]`` is then
-    brought up to date). The other parts: ``results``' on top of the file's."""
+    Run records: the file's, with this process's ``written`` run ids on top, and ``results``' runs that the
+    file lacks. The records ``results`` loaded earlier never override the file's: another shard may have
+    replaced one since (``results["runs"]`` is then brought up to date). The other parts: ``results``' on top of
+    the file's."""
     with _locked(json_path):
         disk = load_results(json_path)
-        runs = results.get("runs", {})
-        results["runs"] = {**disk.get("runs", {}), **{rid: runs[rid] for rid in written}}
+        runs, on_disk = results.get("runs", {}), disk.get("runs", {})
+        mine = {rid: rec for rid, rec in runs.items() if rid not in on_disk or rid in written}
+        results["runs"] = {**on_disk, **mine}
         for key in (k for k in _MERGED if k != "runs"):
             results[key] = {**disk.get(key, {}), **results.get(key, {})}
         results["meta"] = {**disk.get("meta", {}), **results.get("meta", {})}  # keep what another process added
@@ -115,13 +118,21 @@ def machine_meta() -> dict:
             "cores": os.cpu_count(), "threads": torch.get_num_threads(), "platform": platform.platform()}
 
 
-def check_preset(results: dict, preset: str, json_path: Path) -> None:
-    """``ValueError`` when ``results`` (read from ``json_path``) holds runs of another preset: one report would
-    put runs of two presets side by side."""
-    old = results.get("meta", {}).get("preset")
-    if results.get("runs") and old is not None and old != preset:
+def check_folder(results: dict, json_path: Path, preset: str, protocol: bool | None = None,
+                 replace: bool = False) -> None:
+    """``ValueError`` when ``results`` (read from ``json_path``) holds runs of another preset, or (unless
+    ``replace``) runs of the other kind of suite: a plain suite's where the ``protocol`` (True) writes, or the
+    protocol's where a plain suite (False) would; ``protocol=None`` checks the preset only. One report would put
+    them side by side, or rewrite the other's report."""
+    meta, runs = results.get("meta", {}), results.get("runs")
+    old = meta.get("preset")
+    if runs and old is not None and old != preset:
         raise ValueError(f"{json_path} holds runs of the {old!r} preset, not {preset!r}: write this suite to another "
                          "--out (and --runs)")
+    if runs and not replace and protocol is not None and bool(meta.get("protocol")) != protocol:
+        mine, theirs = ("the protocol", "a plain suite's") if protocol else ("a plain suite", "the protocol's")
+        raise ValueError(f"{json_path} holds {theirs} runs: write {mine} to another --out (and --runs), or pass "
+                         "--replace to retrain and replace them")
 
 
 def _is_recorded(rec: dict | None, cfg: Config) -> bool:
@@ -161,7 +172,7 @@ def run_suite(preset: str = "cpu", seeds: int = 3, scenes: Sequence[str] = ("ind
               tables: Sequence[str] = tuple(TABLES), out="results", runs_dir="runs/ablation", root=None,
               progress: bool = True, overrides: dict | None = None, shard: tuple[int, int] = (0, 1),
               notes: str | None = None, only: Sequence[str] | None = None, replace: bool = False,
-              command: str | None = None) -> dict:
+              command: str | None = None, prepare=None) -> dict:
     """Train and evaluate every job of ``tables`` (resumable), then write ``ablation.json``, ``ablation.md``
     and the figures into ``out``. ``overrides`` go to every run's Config (e.g. ``{"max_steps": 2}``).
 
@@ -171,27 +182,27 @@ def run_suite(preset: str = "cpu", seeds: int = 3, scenes: Sequence[str] = ("ind
     (``G|-|next``, see :class:`Run`) is listed. ``notes`` (Markdown) is kept in the json's meta and printed at the
     top of ablation.md, and ``command`` (the command line) as the one that wrote it. A job recorded with other
     settings is refused unless ``replace`` (retrain it and replace its record), and so is a file of another
-    preset. Returns the results dict (as in ablation.json)."""
+    preset or of the protocol (:func:`check_folder`); ``prepare()``, when given, runs after these checks and
+    before the first run (the command line renders the scenes there). Returns the results dict (as in
+    ablation.json)."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     json_path = out / "ablation.json"
     i, n = shard
     if not (0 <= i < n):
         raise ValueError(f"shard must be (i, n) with 0 <= i < n; got {shard}")
+    jobs = _select(suite_runs(tables, scenes, seeds), only)[i::n]
+    configs = [job_config(preset, kind, run, seed, root, overrides) for kind, run, seed in jobs]  # bad overrides fail here
     results = load_results(json_path)
-    check_preset(results, preset, json_path)
+    check_folder(results, json_path, preset, protocol=False, replace=replace)
     results["meta"] = {**results.get("meta", {}), "preset": preset, "seeds": seeds}
     results["meta"].setdefault("loadavg_start", _loadavg())
     if overrides:
         results["meta"]["overrides"] = dict(overrides)
     if notes is not None:
         results["meta"]["notes"] = notes
-    if command is not None:
-        results["meta"]["command"] = command
-    jobs = _select(suite_runs(tables, scenes, seeds), only)[i::n]
-    configs = [job_config(preset, kind, run, seed, root, overrides) for kind, run, seed in jobs]  # bad overrides fail here
     _train_jobs(results, json_path, jobs, configs, Path(runs_dir) / preset, progress, desc=f"ablate {preset}",
-                replace=replace)
+                replace=replace, on_train={"command": command} if command else None, prepare=prepare)
     if i == n - 1:  # the last shard has the fewest runs
         record_scene_checks(results, json_path, preset, tables, scenes, root, progress)
     save_results(results, json_path)
@@ -212,7 +223,8 @@ def _select(jobs: list, only: Sequence[str] | None) -> list:
 
 
 def _train_jobs(results: dict, json_path: Path, jobs: list, configs: list, runs_dir: Path, progress: bool,
-                desc: str, evidence: bool = False, replace: bool = False) -> None:
+                desc: str, evidence: bool = False, replace: bool = False, on_train: dict | None = None,
+                prepare=None) -> None:
     """Train every job not yet recorded with the same configuration; record and save each at once.
 
     With ``evidence``, each record also holds ``rgsiam.evidence.run_evidence`` and the run's per-epoch history
@@ -220,19 +232,24 @@ def _train_jobs(results: dict, json_path: Path, jobs: list, configs: list, runs_
     items = [(run_id(kind, run, seed), {"scene": kind, "run": run.key, "terms": run.terms, "metric": run.metric,
                                         "pairs": run.pairs, "seed": seed}, cfg)
              for (kind, run, seed), cfg in zip(jobs, configs)]
-    train_items(results, json_path, items, runs_dir, progress, desc, evidence, replace)
+    train_items(results, json_path, items, runs_dir, progress, desc, evidence, replace, on_train, prepare)
 
 
 def train_items(results: dict, json_path: Path, items: list, runs_dir: Path, progress: bool, desc: str,
-                evidence: bool = False, replace: bool = False) -> None:
+                evidence: bool = False, replace: bool = False, on_train: dict | None = None,
+                prepare=None) -> None:
     """Train ``items`` = ``[(run id, fields of its record, Config)]`` in order, skipping those recorded in
     ``results["runs"]`` with the same configuration (:func:`_is_recorded`); each run checkpoints into
     ``runs_dir / run id`` (resumable) and is saved to ``json_path`` as soon as it ends. A run recorded with
     other settings is refused before anything trains (``ValueError`` naming them), unless ``replace``: a results
-    file keeps the runs it reports, and a suite of other settings belongs in another folder."""
+    file keeps the runs it reports, and a suite of other settings belongs in another folder. When a run trains,
+    ``results["meta"]`` takes :func:`machine_meta` and ``on_train`` (e.g. the command). ``prepare()`` runs after
+    the refusal check and before the first run."""
     from .train import fit
 
     _refuse_replacing(results, json_path, items, replace)
+    if prepare is not None:
+        prepare()
     bar = None
     if progress:
         from tqdm.auto import tqdm
@@ -260,7 +277,7 @@ def train_items(results: dict, json_path: Path, items: list, runs_dir: Path, pro
                     atomic_write_text(path, json.dumps(compact_history(res["history"])) + "\n")
                 rec["wall_seconds"] = round(time.perf_counter() - t, 2)
                 results["runs"][rid] = rec
-                results.setdefault("meta", {}).update(machine_meta())  # the machine that trained it
+                results.setdefault("meta", {}).update({**machine_meta(), **(on_train or {})})  # what trained it
                 save_results(results, json_path, written=[rid])
             if bar is not None:
                 bar.update(1)

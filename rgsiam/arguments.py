@@ -145,7 +145,8 @@ def _add_bench(sub) -> None:
 def _add_ablate(sub) -> None:
     from .ablate import TABLES
 
-    ab = _add(sub, "ablate", "the paper's ablations on the synthetic indoor and outdoor scenes -> results/ablation.{json,md}")
+    ab = _add(sub, "ablate", "the paper's ablations on the synthetic indoor and outdoor scenes -> <out>/ablation.{json,md} "
+              "(--protocol: the committed results/)")
     ab.add_argument("--preset", choices=["cpu", "tiny"], default="cpu")
     ab.add_argument("--seeds", type=_positive, default=3)
     ab.add_argument("--scenes", nargs="+", choices=["indoor", "outdoor"], default=["indoor", "outdoor"])

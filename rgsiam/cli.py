@@ -333,20 +333,22 @@ def cmd_ablate(a) -> int:
         torch.set_num_threads(a.threads)
     from .suite import FULL, job_config
 
-    for kind in a.scenes:  # each scene's first run would render it silently
-        _render_first(job_config(a.preset, kind, FULL, 0, a.root, over), progress=not a.no_progress)
+    def render():  # each scene's first run would render it silently; after the suite's checks, so a refused
+        for kind in a.scenes:  # command renders nothing
+            _render_first(job_config(a.preset, kind, FULL, 0, a.root, over), progress=not a.no_progress)
+
     if a.protocol:
         from .protocol import run_protocol
 
         run_protocol(preset=a.preset, scenes=a.scenes, out=a.out, runs_dir=a.runs or "runs/protocol", root=a.root,
-                     progress=not a.no_progress, shard=shard, overrides=over, replace=a.replace)
+                     progress=not a.no_progress, shard=shard, overrides=over, replace=a.replace, prepare=render)
         return 0
     from .report import suite_command
 
-    command = None if a.only else suite_command(a.preset, a.seeds, a.scenes, a.tables, over, shard[1])
+    command = None if a.only else suite_command(a.preset, a.seeds, a.scenes, a.tables, over, shard[1], out=a.out)
     run_suite(preset=a.preset, seeds=a.seeds, scenes=a.scenes, tables=a.tables, out=a.out,
               runs_dir=a.runs or "runs/ablation", root=a.root, progress=not a.no_progress, overrides=over,
-              shard=shard, only=a.only, replace=a.replace, command=command)
+              shard=shard, only=a.only, replace=a.replace, command=command, prepare=render)
     return 0
 
 

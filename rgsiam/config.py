@@ -43,6 +43,7 @@ import numbers
 import os
 import tempfile
 import typing
+import warnings
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 from typing import Any, Optional  # Optional, not X | None: get_type_hints must read it on Python 3.9
@@ -183,8 +184,14 @@ class Config:
     # -- construction -------------------------------------------------------------------------------------
     @classmethod
     def from_dict(cls, d: dict) -> Config:
-        """The Config of ``d`` (e.g. :meth:`to_dict`'s or a checkpoint's), checked; unknown keys raise."""
+        """The Config of ``d`` (e.g. :meth:`to_dict`'s or a checkpoint's), checked; unknown keys raise. A stored
+        real-data config with ``scene_params`` (which it never used; new configs refuse it) loads without them,
+        with a warning, so that its checkpoint can still be evaluated and resumed."""
         _check_keys(d, "Config.from_dict")
+        if d.get("data", "synthetic") != "synthetic" and d.get("scene_params"):
+            warnings.warn(f"ignoring scene_params={d['scene_params']} of a {d['data']} config: it never applied "
+                          "to a dataset read from disk", stacklevel=2)
+            d = {**d, "scene_params": {}}
         return cls(**d)
 
     def to_dict(self) -> dict:

@@ -18,6 +18,7 @@ choice needs all of its runs. Everything is resumable: a finished run is never t
 from __future__ import annotations
 
 import json
+import shlex
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -25,7 +26,7 @@ from typing import Sequence
 
 from .suite import FULL, GCR, TABLES, Run, job_config, run_id
 
-__all__ = ["Protocol", "PROTOCOL", "selection_id", "protocol_jobs", "choose", "run_protocol"]
+__all__ = ["Protocol", "PROTOCOL", "selection_id", "protocol_jobs", "choose", "run_protocol", "protocol_command"]
 
 
 @dataclass(frozen=True)
@@ -140,7 +141,7 @@ def protocol_command(preset: str, scenes: Sequence[str], shards: int, overrides:
         parts.append(f"--preset {preset}")
     if list(scenes) != ["indoor", "outdoor"]:
         parts.append("--scenes " + " ".join(scenes))
-    parts += [f"--set {k}={json.dumps(v)}" for k, v in sorted(overrides.items())]
+    parts += [f"--set {shlex.quote(f'{k}={json.dumps(v)}')}" for k, v in sorted(overrides.items())]
     if shards > 1:
         ids = ", ".join(str(s) for s in range(shards))
         parts.append(f"--shard I/{shards} --threads 1 (I = {ids} in parallel)")
@@ -150,15 +151,17 @@ def protocol_command(preset: str, scenes: Sequence[str], shards: int, overrides:
 def run_protocol(preset: str = "cpu", scenes: Sequence[str] = ("indoor", "outdoor"), out="results",
                  runs_dir="runs/protocol", root=None, progress: bool = True, shard: tuple[int, int] = (0, 1),
                  overrides: dict | None = None, protocol: Protocol = PROTOCOL, timeout: float = 4 * 3600,
-                 poll: float = 10.0, scene_checks: bool = True, replace: bool = False) -> dict:
+                 poll: float = 10.0, scene_checks: bool = True, replace: bool = False, prepare=None) -> dict:
     """Run stages A, B and C (module docstring) and write the report; returns the ablation results dict.
 
     ``overrides`` go to every run (tests: ``{"max_steps": 2}``); ``shard=(i, n)`` as in
     :func:`rgsiam.ablate.run_suite`. ``scene_checks=False`` leaves out the mean-pose baseline, the aliased pair
     and the similarity rows (GIST over every training frame, which on the tiny scene outweighs the tiny runs;
     notebook 09's live run reads them from the committed results instead). ``replace`` as in
-    :func:`rgsiam.ablate.train_items` (a run recorded with other settings is refused without it)."""
-    from .ablate import check_preset, load_results, record_scene_checks, save_results, train_items, write_report
+    :func:`rgsiam.ablate.train_items` (a run recorded with other settings is refused without it), and a folder
+    of another preset or of a plain suite is refused before stage A (:func:`rgsiam.ablate.check_folder`);
+    ``prepare()`` runs after those checks, before the first run."""
+    from .ablate import check_folder, load_results, record_scene_checks, save_results, train_items, write_report
 
     out, runs_dir = Path(out), Path(runs_dir) / preset
     out.mkdir(parents=True, exist_ok=True)
@@ -169,8 +172,10 @@ def run_protocol(preset: str = "cpu", scenes: Sequence[str] = ("indoor", "outdoo
     sel_path, json_path = out / "selection.json", out / "ablation.json"
 
     sel, results = load_results(sel_path), load_results(json_path)
-    for res, path in ((sel, sel_path), (results, json_path)):  # before any run: both files of one preset
-        check_preset(res, preset, path)
+    check_folder(sel, sel_path, preset)  # before any run: the selection of this preset, and
+    check_folder(results, json_path, preset, protocol=True, replace=replace)  # the protocol's own folder
+    if prepare is not None:
+        prepare()
     sel.setdefault("meta", {})["preset"] = preset
     items = [it for k in scenes for it in _stage_items(preset, "A", k, protocol.stage_a, {}, Run("G"), protocol,
                                                        root, overrides)]
@@ -189,15 +194,14 @@ def run_protocol(preset: str = "cpu", scenes: Sequence[str] = ("indoor", "outdoo
     results = load_results(json_path)
     results["meta"] = {**results.get("meta", {}), "preset": preset, "seeds": protocol.max_seeds,
                        "protocol": {"chosen": chosen, "seeds": dict(protocol.seeds),
-                                    "selection_seed": protocol.selection_seed, "overrides": overrides},
-                       "command": protocol_command(preset, scenes, n, overrides)}
+                                    "selection_seed": protocol.selection_seed, "overrides": overrides}}
     jobs = protocol_jobs(scenes, protocol)[i::n]
     items = [(run_id(k, r, s), {"scene": k, "run": r.key, "terms": r.terms, "metric": r.metric, "pairs": r.pairs,
                                 "seed": s},
               job_config(preset, k, r, s, root, {**overrides, **chosen[k], "log_every": protocol.log_every}))
              for k, r, s in jobs]
     train_items(results, json_path, items, runs_dir, progress, f"protocol C {i}/{n}", evidence=True,
-                replace=replace)
+                replace=replace, on_train={"command": protocol_command(preset, scenes, n, overrides)})
     tables = [t for t in TABLES if t in protocol.seeds or t == "similarity"]
     if i == n - 1 and scene_checks:
         record_scene_checks(results, json_path, preset, tables, scenes, root, progress)

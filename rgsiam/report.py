@@ -7,6 +7,7 @@ Every function reads the results dict of ``rgsiam.ablate.run_suite`` (as in ``ab
 from __future__ import annotations
 
 import json
+import shlex
 from pathlib import Path
 from typing import Sequence
 
@@ -15,7 +16,8 @@ from .evaluate import mean_std, to_markdown
 from .scene_checks import aliasing_figure, similarity_figure, similarity_markdown
 from .suite import FULL, GCR, SCENES, TABLES, Run, paper_label, run_id
 
-__all__ = ["RATIOS", "mean_std_text", "headline_ratios", "ablation_table", "ablation_figure", "write_report"]
+__all__ = ["RATIOS", "mean_std_text", "headline_ratios", "ablation_table", "ablation_figure", "write_report",
+           "suite_command"]
 
 
 def _seed_values(results: dict, kind: str, run: Run, seeds: int):
@@ -177,15 +179,18 @@ def ablation_figure(table: dict):
 
 
 def suite_command(preset: str, seeds: int, scenes: Sequence[str] = ("indoor", "outdoor"),
-                  tables: Sequence[str] = tuple(TABLES), overrides: dict | None = None, shards: int = 1) -> str:
-    """The ``ablate`` command line of a plain suite, for the report's "Written by" line: scenes, tables and
-    overrides where they are not the defaults, and ``shards`` processes of one thread each."""
+                  tables: Sequence[str] = tuple(TABLES), overrides: dict | None = None, shards: int = 1,
+                  out=None) -> str:
+    """The ``ablate`` command line of a plain suite, for the report's "Written by" line: scenes, tables,
+    overrides and ``out`` where they are not the defaults, and ``shards`` processes of one thread each."""
     parts = [f"python -m rgsiam ablate --preset {preset} --seeds {seeds}"]
+    if out is not None and str(out) != "results":
+        parts.append(f"--out {shlex.quote(str(out))}")
     if list(scenes) != ["indoor", "outdoor"]:
         parts.append("--scenes " + " ".join(scenes))
     if list(tables) != list(TABLES):
         parts.append("--tables " + " ".join(tables))
-    parts += [f"--set {k}={json.dumps(v)}" for k, v in sorted((overrides or {}).items())]
+    parts += [f"--set {shlex.quote(f'{k}={json.dumps(v)}')}" for k, v in sorted((overrides or {}).items())]
     if shards > 1:
         parts.append(f"--shard I/{shards} --threads 1 (I = {', '.join(str(s) for s in range(shards))} in parallel)")
     return " ".join(parts)

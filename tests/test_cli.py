@@ -108,8 +108,8 @@ def test_demo_tiny_prints_table_and_writes_figures(tmp_path, capsys):
 
 @pytest.mark.parametrize("flags, shown", [([], True), (["--no-progress"], False)])
 def test_demo_train_and_ablate_render_a_missing_scene_first_with_a_bar(tmp_path, monkeypatch, flags, shown):
-    """fit renders a missing scene silently; the commands render it before, with a bar unless --no-progress."""
-    from rgsiam import ablate
+    """fit renders a missing scene silently; the commands render it before, with a bar unless --no-progress
+    (ablate after its folder checks, before its first run)."""
     from rgsiam import train as train_mod
     from rgsiam.data import SyntheticScene
 
@@ -122,7 +122,6 @@ def test_demo_train_and_ablate_render_a_missing_scene_first_with_a_bar(tmp_path,
 
     monkeypatch.setattr(SyntheticScene, "ensure", spy)
     monkeypatch.setattr(train_mod, "fit", lambda *a, **k: pytest.fail("stop here"))  # only what comes before fit
-    monkeypatch.setattr(ablate, "run_suite", lambda *a, **k: pytest.fail("stop here"))
     indoor, outdoor = (SyntheticScene(kind, "tiny").name for kind in ("indoor", "outdoor"))
     for argv, first in ((["demo", "--preset", "tiny", "--out", str(tmp_path / "demo")], [indoor]),
                         (["train", "--preset", "tiny", "--out", str(tmp_path / "train")], [indoor]),
@@ -264,6 +263,18 @@ def test_a_missing_device_is_refused_before_the_scene_is_rendered(tmp_path, monk
     for argv in (["train", "--preset", "tiny", "--out", str(tmp_path / "t")], ["demo", "--preset", "tiny"]):
         assert main(argv + ["--device", "cuda", "--root", str(tmp_path), "--no-progress"]) == 2
         assert "CUDA is not available" in capsys.readouterr().err and rendered == []
+
+
+def test_a_refused_ablate_renders_nothing(tmp_path, monkeypatch, capsys):
+    """The folder checks come before the scenes are rendered (minutes on a fresh clone)."""
+    from rgsiam.ablate import save_results
+    from rgsiam.data import SyntheticScene
+
+    rendered = []
+    monkeypatch.setattr(SyntheticScene, "ensure", lambda self, *a, **k: rendered.append(self) or tmp_path)
+    save_results({"meta": {"preset": "cpu"}, "runs": {"x": {}}}, tmp_path / "ablation.json", written=["x"])
+    assert main(["ablate", "--preset", "tiny", "--out", str(tmp_path), "--root", str(tmp_path), "--no-progress"]) == 2
+    assert "holds runs of the 'cpu' preset" in capsys.readouterr().err and rendered == []
 
 
 def test_the_paper_preset_on_synthetic_data_takes_a_synthetic_scene():

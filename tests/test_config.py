@@ -120,3 +120,13 @@ def test_a_seed_numpy_cannot_take_is_refused_naming_the_field(seed):
     with pytest.raises(ValueError, match=rf"seed must be in 0..2\*\*32 - 1; got {seed}"):
         Config(seed=seed)
     assert Config(seed=0).seed == 0 and Config(seed=2**32 - 1).seed == 2**32 - 1
+
+
+def test_scene_params_are_refused_with_real_data_but_an_old_stored_config_still_loads():
+    with pytest.raises(ValueError, match="scene_params shapes a rendered synthetic scene"):
+        Config(data="7scenes", scene="chess", scene_params={"frames": 3})
+    stored = Config(data="7scenes", scene="chess").to_dict()
+    stored["scene_params"] = {"frames": 3}  # written before the refusal existed
+    with pytest.warns(UserWarning, match="ignoring scene_params"):
+        cfg = Config.from_dict(stored)
+    assert cfg.scene_params == {} and cfg.scene == "chess"

@@ -159,15 +159,49 @@ def test_run_protocol_end_to_end(tmp_path, monkeypatch):
     # a rebuild elsewhere, with nothing to train, keeps the training machine's description
     import rgsiam.ablate as ablate_module
 
+    import rgsiam.protocol as protocol_module
+
     trained_on = resumed["meta"]["cpu"]
     monkeypatch.setattr(ablate_module, "machine_meta", lambda: {"cpu": "another machine", "threads": 99})
+    monkeypatch.setattr(protocol_module, "protocol_command", lambda *a: "a rebuilding command")
     run_protocol("tiny", scenes=["indoor"], out=out, runs_dir=tmp_path / "runs", root=None, progress=False,
                  overrides={"max_steps": 1}, protocol=SMALL)
-    assert json.loads((out / "ablation.json").read_text())["meta"]["cpu"] == trained_on != "another machine"
+    rebuilt = json.loads((out / "ablation.json").read_text())["meta"]
+    assert rebuilt["cpu"] == trained_on != "another machine" and rebuilt["command"] == resumed["meta"]["command"]
     # another preset into the same folder is refused before anything trains
     with pytest.raises(ValueError, match="holds runs of the 'tiny' preset, not 'cpu'"):
         run_protocol("cpu", scenes=["indoor"], out=out, runs_dir=tmp_path / "runs", root=None, progress=False,
                      overrides={"max_steps": 1}, protocol=SMALL)
+
+
+def test_the_protocol_and_a_plain_suite_never_share_a_folder(tmp_path):
+    """A plain suite's folder is refused by the protocol before stage A trains anything, and the protocol's
+    (here the committed results/) by a plain suite, unless --replace."""
+    from pathlib import Path
+
+    from rgsiam.ablate import run_suite, save_results
+
+    plain = tmp_path / "plain"
+    plain.mkdir()
+    save_results({"meta": {"preset": "tiny"}, "runs": {"indoor/G-next/seed0": {"config": {}}}}, plain / "ablation.json",
+                 written=["indoor/G-next/seed0"])
+    with pytest.raises(ValueError, match="holds a plain suite's runs: write the protocol to another --out"):
+        run_protocol("tiny", scenes=["indoor"], out=plain, runs_dir=tmp_path / "runs", progress=False,
+                     overrides={"max_steps": 1}, protocol=SMALL, scene_checks=False)
+    assert not (plain / "selection.json").exists() and not (tmp_path / "runs").exists()
+    committed = Path(__file__).resolve().parents[1] / "results"
+    with pytest.raises(ValueError, match="holds the protocol's runs: write a plain suite to another --out"):
+        run_suite("cpu", seeds=1, scenes=["outdoor"], tables=["loss"], out=committed, runs_dir=tmp_path / "r",
+                  progress=False)
+
+
+def test_a_save_keeps_records_in_memory_that_the_file_lacks(tmp_path):
+    from rgsiam.ablate import load_results, save_results
+
+    path = tmp_path / "ablation.json"
+    res = {"meta": {}, "runs": {"a": {"steps": 1}}}
+    save_results(res, path)  # not listed as written, but not in the file either: kept
+    assert load_results(path)["runs"] == {"a": {"steps": 1}} == res["runs"]
 
 
 def test_the_committed_report_is_what_the_code_writes_from_the_committed_records(tmp_path):

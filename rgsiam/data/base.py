@@ -115,7 +115,7 @@ class PoseDataset(Dataset):
         split loaded once for training and once for evaluation), so each image is decoded and held once; the
         transforms' own prefix caches stay separate. Returns ``self``; ``ValueError`` unless both cache alike and
         list the same frames of the same folder."""
-        if self.cache is False or self.cache != other.cache:
+        if self.cache is False or type(self.cache) is not type(other.cache) or self.cache != other.cache:
             raise ValueError(f"share_images needs both datasets cached alike, got cache={self.cache!r} and "
                              f"{other.cache!r}")
         if self.scene_dir != other.scene_dir or self.paths != other.paths:
