@@ -44,7 +44,7 @@ from .suite import FULL, GCR, SCENES, TABLES, Run, job_config, run_id, suite_run
 __all__ = ["Run", "TABLES", "SCENES", "suite_runs", "run_suite", "write_report", "similarity_rows",
            "similarity_markdown", "load_results", "mean_pose_rows", "aliased_pair", "aliasing_figure",
            "headline_ratios", "ablation_table", "ablation_figure", "similarity_figure", "mean_std_text",
-           "ALIAS_MIN_DISTANCE", "RATIOS", "FULL", "GCR", "run_id", "job_config", "save_results", "run_meta",
+           "ALIAS_MIN_DISTANCE", "RATIOS", "FULL", "GCR", "run_id", "job_config", "save_results",
            "record_scene_checks", "train_items", "machine_meta", "check_folder"]
 
 _MERGED = ("runs", "similarity", "baseline", "aliasing")  # the parts of ablation.json that shards merge
@@ -106,14 +106,10 @@ def _loadavg():
         return None
 
 
-def run_meta(preset: str, seeds: int) -> dict:
-    """What a results file records about the machine and the software that made it (``results["meta"]``)."""
-    return {"preset": preset, "seeds": seeds, **machine_meta()}
-
-
 def machine_meta() -> dict:
-    """The machine and software part of :func:`run_meta`: written when a run is trained (``train_items``), so
-    that rebuilding a report elsewhere does not describe the rebuilding machine as the one that trained."""
+    """What a results file records about the machine and the software that trained its runs
+    (``results["meta"]``): written when a run is trained (``train_items``), so that rebuilding a report elsewhere
+    does not describe the rebuilding machine as the one that trained."""
     return {"torch": str(torch.__version__), "python": platform.python_version(), "cpu": cpu_info()["model"],
             "cores": os.cpu_count(), "threads": torch.get_num_threads(), "platform": platform.platform()}
 

@@ -17,8 +17,6 @@ choice needs all of its runs. Everything is resumable: a finished run is never t
 
 from __future__ import annotations
 
-import json
-import shlex
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -136,16 +134,9 @@ def _wait_for(sel_path: Path, stage: str, scenes, grid, timeout: float, poll: fl
 def protocol_command(preset: str, scenes: Sequence[str], shards: int, overrides: dict) -> str:
     """The command line that runs this protocol, for the report's "Written by" line: the preset, scenes and
     overrides only where they are not the defaults, and ``shards`` processes of one thread each."""
-    parts = ["python -m rgsiam ablate --protocol"]
-    if preset != "cpu":
-        parts.append(f"--preset {preset}")
-    if list(scenes) != ["indoor", "outdoor"]:
-        parts.append("--scenes " + " ".join(scenes))
-    parts += [f"--set {shlex.quote(f'{k}={json.dumps(v)}')}" for k, v in sorted(overrides.items())]
-    if shards > 1:
-        ids = ", ".join(str(s) for s in range(shards))
-        parts.append(f"--shard I/{shards} --threads 1 (I = {ids} in parallel)")
-    return " ".join(parts)
+    from .report import suite_command
+
+    return suite_command(preset, None, scenes, overrides=overrides, shards=shards, protocol=True)
 
 
 def run_protocol(preset: str = "cpu", scenes: Sequence[str] = ("indoor", "outdoor"), out="results",

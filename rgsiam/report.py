@@ -178,17 +178,21 @@ def ablation_figure(table: dict):
                                     labels=("ours (synthetic)", "paper (reference)"), title=table["title"])
 
 
-def suite_command(preset: str, seeds: int, scenes: Sequence[str] = ("indoor", "outdoor"),
+def suite_command(preset: str, seeds: int | None, scenes: Sequence[str] = ("indoor", "outdoor"),
                   tables: Sequence[str] = tuple(TABLES), overrides: dict | None = None, shards: int = 1,
-                  out=None) -> str:
-    """The ``ablate`` command line of a plain suite, for the report's "Written by" line: scenes, tables,
-    overrides and ``out`` where they are not the defaults, and ``shards`` processes of one thread each."""
-    parts = [f"python -m rgsiam ablate --preset {preset} --seeds {seeds}"]
+                  out=None, protocol: bool = False) -> str:
+    """The ``ablate`` command line of a plain suite (or with ``protocol`` of the protocol, which sets its own
+    seeds and tables), for the report's "Written by" line: scenes, tables, overrides and ``out`` where they are
+    not the defaults, and ``shards`` processes of one thread each."""
+    if protocol:
+        parts = ["python -m rgsiam ablate --protocol"] + ([f"--preset {preset}"] if preset != "cpu" else [])
+    else:
+        parts = [f"python -m rgsiam ablate --preset {preset} --seeds {seeds}"]
     if out is not None and str(out) != "results":
         parts.append(f"--out {shlex.quote(str(out))}")
     if list(scenes) != ["indoor", "outdoor"]:
         parts.append("--scenes " + " ".join(scenes))
-    if list(tables) != list(TABLES):
+    if not protocol and list(tables) != list(TABLES):
         parts.append("--tables " + " ".join(tables))
     parts += [f"--set {shlex.quote(f'{k}={json.dumps(v)}')}" for k, v in sorted((overrides or {}).items())]
     if shards > 1:
