@@ -146,13 +146,14 @@ def _add_ablate(sub) -> None:
     from .ablate import TABLES
 
     ab = _add(sub, "ablate", "the paper's ablations on the synthetic indoor and outdoor scenes -> <out>/ablation.{json,md} "
-              "(--protocol: the committed results/)")
+              "(--protocol with the default --out: the committed results/)")
     ab.add_argument("--preset", choices=["cpu", "tiny"], default="cpu")
     ab.add_argument("--seeds", type=_positive, default=3)
     ab.add_argument("--scenes", nargs="+", choices=["indoor", "outdoor"], default=["indoor", "outdoor"])
     ab.add_argument("--tables", nargs="+", choices=list(TABLES), default=list(TABLES),
                     help="which tables to run (default all)")
-    ab.add_argument("--out", default="results", help="folder for ablation.json, ablation.md and figures")
+    ab.add_argument("--out", default="results", help="folder for ablation.json, ablation.md and figures (default "
+                    "results/, the protocol's: a plain suite is refused there unless --replace)")
     ab.add_argument("--runs", help="folder for the per-run checkpoints (resumable; default runs/ablation, "
                     "runs/protocol with --protocol)")
     ab.add_argument("--root")
@@ -166,8 +167,10 @@ def _add_ablate(sub) -> None:
                     "(e.g. --set alpha=100 lr=3e-4), to study one setting; use a separate --out and --runs")
     ab.add_argument("--threads", type=_positive, help="torch threads for this process (1 per shard is fastest)")
     ab.add_argument("--replace", action="store_true",
-                    help="retrain the runs that --out records with other settings and replace their records "
-                    "(without it such a run is refused: a results folder keeps the runs it reports)")
+                    help="retrain the runs that --out records with other settings and replace their records, and "
+                    "let a plain suite write into the protocol's folder or the protocol into a plain suite's "
+                    "(without it both are refused: a results folder keeps the runs it reports); a folder of "
+                    "another preset is refused even so")
     ab.add_argument("--protocol", action="store_true",
                     help="run results/protocol.md: choose lr, initialisation and alpha on validation (stages A, B; "
                     "selection.json), then the tables with 5 / 3 seeds (stage C; --seeds, --tables and --only are "
