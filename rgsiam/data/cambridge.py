@@ -61,18 +61,19 @@ def _folder(image_path: str) -> str:
     return parts[0] if len(parts) > 1 else ""
 
 
-def _unnumbered_folders(scene_dir: Path, rows) -> dict[str, int]:
+def _unnumbered_folders(scene_dir: Path) -> dict[str, int]:
     """Numbers for the image folders whose names hold no digits (Street's ``img_east`` ...): their sorted order
-    over *both* split files, after the largest number the numbered folders use, so that one folder has one number
-    in train and test, and no two folders share one."""
-    heads = {_folder(p) for p, _, _ in rows}
+    over *both* split files as written (before any ``max_position`` filter), after the largest number the
+    numbered folders use, so that one folder has one number in train and test, whatever rows a filter drops, and
+    no two folders share one."""
+    heads = set()
     for split in ("train", "test"):
-        other = scene_dir / f"dataset_{split}.txt"
-        if other.is_file():
-            heads |= {_folder(p) for p, _, _ in read_rows(other)}
-    numbered = [int(_DIGITS.findall(h)[-1]) for h in heads if _DIGITS.findall(h)]
-    start = max(numbered, default=0) + 1
-    return {h: start + i for i, h in enumerate(sorted(h for h in heads if not _DIGITS.findall(h)))}
+        path = scene_dir / f"dataset_{split}.txt"
+        if path.is_file():
+            heads |= {_folder(p) for p, _, _ in read_rows(path)}
+    numbers = {h: _DIGITS.findall(h) for h in heads}
+    start = max((int(d[-1]) for d in numbers.values() if d), default=0) + 1
+    return {h: start + i for i, h in enumerate(sorted(h for h, d in numbers.items() if not d))}
 
 
 class Cambridge(PoseDataset):
@@ -102,7 +103,7 @@ class Cambridge(PoseDataset):
         if not rows:
             raise ValueError(f"{split_file}: the split matches no frames (no image rows)")
         self.paths = [r[0] for r in rows]
-        unnumbered = _unnumbered_folders(self.scene_dir, rows)
+        unnumbered = _unnumbered_folders(self.scene_dir)
         self.seq, self.frame = [], []
         for p, _, ln in rows:
             head = _folder(p)

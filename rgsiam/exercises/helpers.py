@@ -87,13 +87,12 @@ def _as_bool(v: Any) -> Optional[bool]:
     """``v`` as a Python bool if it is one (a bool, a numpy bool, a one-element bool tensor), else None."""
     if isinstance(v, bool):
         return v
-    dtype = str(getattr(v, "dtype", ""))
-    if dtype in ("bool", "torch.bool") and getattr(v, "size", None) is not None:
-        try:
-            return bool(v.item())
-        except (ValueError, RuntimeError):  # more than one element
-            return None
-    return None
+    if str(getattr(v, "dtype", "")) not in ("bool", "torch.bool"):
+        return None
+    try:
+        return bool(v.item())
+    except (ValueError, RuntimeError):  # more than one element
+        return None
 
 
 def _gradcheck(fn: Callable, inputs: tuple) -> Optional[str]:
