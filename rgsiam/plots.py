@@ -18,6 +18,7 @@ import torch
 from matplotlib.figure import Figure
 
 from rgsiam.data.transforms import IMAGENET_MEAN, IMAGENET_STD
+from rgsiam.evaluate import mean_std
 from rgsiam.geometry import position_error, quat_to_matrix, rotation_error_deg
 
 __all__ = [
@@ -371,9 +372,9 @@ def average_error_bars(configs: Mapping[str, object], paper: Mapping[str, object
             v = configs[n]
             if not isinstance(v, (Sequence, np.ndarray)) or len(v) != 2:
                 raise ValueError(f"configs[{n!r}] must be (pos, rot) or (pos_seeds, rot_seeds), got {v!r}")
-            s = np.atleast_1d(to_numpy(v[j]))
-            mean.append(s.mean())
-            std.append(s.std(ddof=1) if s.size > 1 else 0.0)
+            m, sd = mean_std(np.atleast_1d(to_numpy(v[j])))
+            mean.append(m)
+            std.append(sd)
         off = -width / 2 if paper else 0.0
         ax.bar(xs + off, mean, width, yerr=std if any(std) else None, capsize=3, label=labels[0])
         if paper:

@@ -13,6 +13,7 @@ from pathlib import Path
 from typing import Sequence
 
 from .evaluate import mean_std, to_markdown
+from .report import mean_std_text
 from .suite import FULL, GCR, SCENES, Run, run_id
 
 __all__ = ["PROTOCOL_RATIOS", "t_interval", "paired", "ratio_rows", "protocol_markdown", "curves_figure"]
@@ -99,10 +100,8 @@ def ratio_rows(results: dict, kind: str) -> list[list[str]]:
 
 
 def _cell(values: list[float], digits: int = 3) -> str:
-    if not values:
-        return "—"
-    m, sd = mean_std(values)
-    return f"{m:.{digits}f} ± {sd:.{digits}f}" if len(values) > 1 else f"{m:.{digits}f}"
+    """:func:`rgsiam.report.mean_std_text` of ``values``, or a dash for none."""
+    return mean_std_text(values, digits) if values else "—"
 
 
 def _records(results: dict, kind: str, run: Run) -> list[dict]:
