@@ -21,7 +21,7 @@ import statistics
 
 import torch
 
-from .geometry import quat_distance
+from .losses import metric_margin
 
 __all__ = ["lookalike_mask", "lookalike_kind", "loss_shares", "active_share", "feature_margins", "compact_history", "run_evidence"]
 
@@ -103,7 +103,7 @@ def feature_margins(model, test, alpha: float) -> dict[str, float]:
     ref = next_references(test.seq, test.frame)
     x, q = torch.as_tensor(test.x).float(), torch.as_tensor(test.q).float()
     d = (f - f[ref]).norm(dim=1)
-    margin = (x - x[ref]).norm(dim=1) + alpha * quat_distance(q, q[ref])
+    margin = metric_margin(x, q, x[ref], q[ref], alpha)
     return {"median_d": float(d.median()), "median_margin": float(margin.median()),
             "below_margin": float((d < margin).float().mean())}
 

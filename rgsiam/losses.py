@@ -34,6 +34,7 @@ __all__ = [
     "relative_pose_loss",
     "relative_regression_loss",
     "metric_distance_loss",
+    "metric_margin",
     "contrastive_loss",
     "triplet_loss",
     "LearnedWeighting",
@@ -183,6 +184,13 @@ def relative_regression_loss(x_rel_pred: Tensor, q_rel_pred: Tensor, x_rel: Tens
     return _l2(x_rel, x_rel_pred).mean(), quat_distance(q_rel, qnormalize(q_rel_pred)).mean()
 
 
+def metric_margin(x: Tensor, q: Tensor, x_ref: Tensor, q_ref: Tensor, alpha: float = 10.0) -> Tensor:
+    """The adaptive margin ``d_x + alpha d_q`` of MDLoss (eq. ``e:metric_distance_loss``), ``(B,)`` for ``(B, 3)``
+    positions and ``(B, 4)`` unit quaternions, with the sign-invariant ``d_q`` of
+    :func:`metric_distance_loss` (:func:`rgsiam.geometry.quat_distance`)."""
+    return _l2(x, x_ref) + alpha * quat_distance(q, q_ref)  # q and -q are one rotation
+
+
 def metric_distance_loss(f: Tensor, f_ref: Tensor, x: Tensor, q: Tensor, x_ref: Tensor, q_ref: Tensor,
                          alpha: float = 10.0) -> Tensor:
     """Adaptive metric distance loss (MDLoss), eq. ``e:metric_distance_loss``:
@@ -220,8 +228,7 @@ def metric_distance_loss(f: Tensor, f_ref: Tensor, x: Tensor, q: Tensor, x_ref: 
     if x.shape[0] != f.shape[0]:
         raise ValueError(f"features {tuple(f.shape)} and poses {tuple(x.shape)} have different batch sizes")
     _check_same(x, x_ref, "x", "x_ref")  # with the two _check_pose calls, q and q_ref then match too
-    d_q = quat_distance(q, q_ref)  # sign-invariant: q and -q are one rotation
-    margin = _l2(x, x_ref) + alpha * d_q  # eq. e:metric_distance_loss: margin = d_x + alpha d_q
+    margin = metric_margin(x, q, x_ref, q_ref, alpha)
     hinge = torch.clamp(margin - _l2(f, f_ref), min=0)  # max(d_x + alpha d_q - ||f - f_ref||, 0)
     return hinge.pow(2).sum() / (2 * f.shape[0])  # L_MD = 1/(2N) sum_n hinge^2
 

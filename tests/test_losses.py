@@ -140,6 +140,16 @@ def test_metric_distance_loss_by_hand():
     assert L.metric_distance_loss(f, f_ref, x, q, x_ref, q_ref, alpha=1.0).item() == pytest.approx(expected_a1)
 
 
+def test_metric_margin_by_hand():
+    # d_x = 1 and d_q = |(1,0,0,0) - (S,0,0,S)| for the first pair; the second has q_ref = -q, the same rotation
+    x, x_ref = torch.tensor([[0.0, 0, 0], [0.0, 0, 0]]), torch.tensor([[1.0, 0, 0], [0.0, 3, 4]])
+    q = torch.tensor([[1.0, 0, 0, 0], [S, 0, 0, S]])
+    q_ref = torch.tensor([[S, 0, 0, S], [-S, 0, 0, -S]])
+    d_q = math.sqrt((1 - S) ** 2 + S**2)
+    margin = L.metric_margin(x, q, x_ref, q_ref, alpha=10.0)
+    assert margin.tolist() == pytest.approx([1 + 10 * d_q, 5.0], rel=1e-6)
+
+
 def test_metric_distance_loss_is_sign_invariant_in_q():
     # q_ref = -q is the same rotation: d_q = 0, so the margin is d_x alone (the literal ||q - q_ref|| would be 2)
     f, f_ref = torch.zeros(1, 2), torch.tensor([[0.5, 0.0]])
