@@ -140,6 +140,8 @@ def _add_bench(sub) -> None:
                    "larger images, resnet18): what sets the step ratio")
     b.add_argument("--threads", type=_positive, nargs="+", help="torch thread counts for the compact presets' step "
                    "comparison (default: the current count and 1)")
+    b.add_argument("--also", nargs="*", choices=list(PRESETS), help="more presets for the step comparison "
+                   "(default: the other of cpu/tiny)")
 
 
 def _add_ablate(sub) -> None:

@@ -26,6 +26,7 @@ from pathlib import Path
 
 import torch
 
+from .arguments import _positive
 from .build import build_loss, build_model, build_optimizer
 from .config import PRESETS, Config
 from .runtime import cpu_info, resolve_amp, resolve_channels_last, resolve_device, to_device
@@ -239,15 +240,21 @@ def _render_steps(results: dict) -> list:
     lines += [verdict(results)[1], ""]
     compact = [r for r in results["steps"].values() if r["backbone"] == "compact"]
     if compact:
-        lo, hi = min(r["extra_ms"] for r in compact), max(r["extra_ms"] for r in compact)
+        one = len(compact) == 1
         lines += [f"The compact CNN of the `cpu` and `tiny` presets is a stand-in chosen for speed, not the paper's "
-                  f"model: its whole backbone step takes {min(r['plain_s'] for r in compact) * 1000:.0f}-"
-                  f"{max(r['plain_s'] for r in compact) * 1000:.0f} ms, and the Siamese step adds {lo:.1f}-{hi:.1f} ms "
+                  f"model: its whole backbone step takes {_span([r['plain_s'] * 1000 for r in compact], '.0f')} ms, "
+                  f"and the Siamese step adds {_span([r['extra_ms'] for r in compact], '.1f')} ms "
                   "to it (the GPRU and RPRU forward and backward, dropout's random masks, the losses' autograd graph, "
-                  "Adam over the heads; `python benchmarks/profile_overhead.py` lists them by operator): ratios "
-                  f"{min(r['ratio'] for r in compact):.2f}-{max(r['ratio'] for r in compact):.2f}"
+                  "Adam over the heads; `python benchmarks/profile_overhead.py` lists them by operator): "
+                  f"ratio{'' if one else 's'} {_span([r['ratio'] for r in compact], '.2f')}"
                   f"{', above the bound' if all(r['ratio'] > BOUND for r in compact) else ''}.", ""]
     return lines
+
+
+def _span(values: list[float], fmt: str) -> str:
+    """``"lo-hi"`` of ``values`` formatted with ``fmt``, or the one value when both ends print alike."""
+    lo, hi = format(min(values), fmt), format(max(values), fmt)
+    return lo if lo == hi else f"{lo}-{hi}"
 
 
 def _render_sweep(results: dict) -> list:
@@ -301,18 +308,18 @@ def _render_latency(results: dict) -> list:
 def _parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="rgsiam bench", description=__doc__.splitlines()[0])
     ap.add_argument("--preset", choices=list(PRESETS), default="cpu")
-    ap.add_argument("--also", nargs="*", default=None, help="more presets for the step comparison "
-                    "(default: the other of cpu/tiny)")
+    ap.add_argument("--also", nargs="*", default=None, choices=list(PRESETS), help="more presets for the step "
+                    "comparison (default: the other of cpu/tiny)")
     ap.add_argument("--no-paper", action="store_true", help="do not time the paper's model (resnet50, 224 px), "
                     "on which the 1.10 bound is checked")
     ap.add_argument("--sweep", action="store_true", help="also time variants of the cpu preset (narrower heads, "
                     "larger images, resnet18): what sets the ratio")
     ap.add_argument("--out", default=str(ROOT / "results" / "bench.md"))
-    ap.add_argument("--repeats", type=int, default=10)
+    ap.add_argument("--repeats", type=_positive, default=10)
     ap.add_argument("--device", default=None)
     ap.add_argument("--quick", action="store_true", help="few repeats and no paper model (a smoke test, not a "
                     "measurement)")
-    ap.add_argument("--threads", type=int, nargs="+", default=None,
+    ap.add_argument("--threads", type=_positive, nargs="+", default=None,
                     help="torch thread counts for the step comparison of the compact presets (default: the current "
                     "count and 1, the ablation suite's one thread per process; the paper preset uses the current)")
     return ap
@@ -352,25 +359,58 @@ def _time_sweep(cfg: Config, device, reps: int) -> dict:
     return sweep
 
 
+def bench_command(a) -> str:
+    """The command that reruns this benchmark as parsed in ``a`` (options left at their defaults are omitted)."""
+    parts = ["python -m rgsiam bench --preset", a.preset]
+    parts += [f for f, on in (("--sweep", a.sweep), ("--no-paper", a.no_paper), ("--quick", a.quick)) if on]
+    if a.also is not None:
+        parts += ["--also", *a.also]
+    if a.threads:
+        parts += ["--threads", *map(str, a.threads)]
+    if a.repeats != 10 and not a.quick:
+        parts += ["--repeats", str(a.repeats)]
+    if a.device:
+        parts += ["--device", a.device]
+    return " ".join(parts)
+
+
+def _load() -> float | None:
+    return round(os.getloadavg()[0], 2) if hasattr(os, "getloadavg") else None
+
+
 def _machine(a, cfg: Config, device, step: dict, load_start) -> dict:
-    command = "python -m rgsiam bench --preset " + a.preset + "".join(
-        f" {f}" for f, on in (("--sweep", a.sweep), ("--no-paper", a.no_paper), ("--quick", a.quick)) if on)
+    """The header's facts; the model, batch and thread count are those of the preset's own row (``step``), which
+    is what was timed (the paper preset runs 8 pairs a step on a CPU)."""
     return {
-        "preset": a.preset, "command": command, "date": time.strftime("%Y-%m-%d"), "cpu": cpu_info()["model"],
-        "cores": os.cpu_count(), "threads": torch.get_num_threads(), "torch": str(torch.__version__),
-        "python": platform.python_version(), "platform": platform.platform(), "device": str(device),
-        "amp": step["amp"], "channels_last": step["channels_last"], "backbone": cfg.backbone,
-        "image_size": cfg.image_size, "batch_size": cfg.batch_size, "num_workers": cfg.num_workers,
-        "cache": cfg.cache, "load_start": load_start,
-        "load_end": os.getloadavg()[0] if hasattr(os, "getloadavg") else None,
+        "preset": a.preset, "command": bench_command(a), "date": time.strftime("%Y-%m-%d"), "cpu": cpu_info()["model"],
+        "cores": os.cpu_count(), "threads": step.get("threads", torch.get_num_threads()),
+        "torch": str(torch.__version__), "python": platform.python_version(), "platform": platform.platform(),
+        "device": str(device), "amp": step["amp"], "channels_last": step["channels_last"],
+        "backbone": step["backbone"], "image_size": step["image_size"], "batch_size": step["batch_size"],
+        "num_workers": cfg.num_workers, "cache": cfg.cache, "load_start": load_start, "load_end": _load(),
     }
+
+
+def _output_path(out: str) -> Path:
+    """``--out`` checked before minutes of timing: its folder is created, a folder or an unwritable place is
+    refused in one line."""
+    path = Path(out)
+    if path.is_dir():
+        raise ValueError(f"--out {out} is a folder; give a file name, e.g. {path / 'bench.md'}")
+    if any(d.exists() and not d.is_dir() for d in path.parents):
+        raise NotADirectoryError(f"--out {out}: {next(d for d in path.parents if d.exists())} is a file, not a folder")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    if not os.access(path.parent, os.W_OK) or (path.exists() and not os.access(path, os.W_OK)):
+        raise PermissionError(f"--out {out}: cannot write there")
+    return path
 
 
 def main(argv=None) -> int:
     """Time, write ``--out`` and print it; exit status 1 when the paper's model was timed above the bound."""
     a = _parser().parse_args(argv)
+    out = _output_path(a.out)
     reps = 2 if a.quick else a.repeats
-    load_start = os.getloadavg()[0] if hasattr(os, "getloadavg") else None
+    load_start = _load()
     cfg = Config.preset(a.preset, **({"device": a.device} if a.device else {}))
     device = resolve_device(cfg.device)
     results = {"steps": _time_presets(a, cfg, device, reps)}
@@ -381,10 +421,8 @@ def main(argv=None) -> int:
     results["latency"] = bench_latency(cfg, device, repeats=5 if a.quick else 30)
     results["machine"] = _machine(a, cfg, device, results["steps"][a.preset], load_start)
     text = render(results)
-    out = Path(a.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
+    print(text)  # first: the measurements survive a write that fails
     out.write_text(text)
-    print(text)
     print(f"written {out}")
     ok, sentence = verdict(results)
     print(sentence.replace("**", ""))

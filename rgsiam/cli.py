@@ -23,8 +23,8 @@ __all__ = ["main", "build_parser", "config_from_args", "demo_config"]
 
 # Failures that are the user's to fix (bad arguments or config values, a missing dataset or checkpoint, a
 # checkpoint from another run, a diverged run): one line. Anything else is a bug and keeps its traceback.
-_EXPECTED = (FileNotFoundError, NotADirectoryError, ValueError, NonFiniteLossError, TimeoutError,
-             WeightsChecksumError, WeightsUnavailableError)
+_EXPECTED = (FileNotFoundError, NotADirectoryError, IsADirectoryError, PermissionError, ValueError,
+             NonFiniteLossError, TimeoutError, WeightsChecksumError, WeightsUnavailableError)
 
 
 def _fail(cmd: str, err: BaseException) -> int:
@@ -268,7 +268,8 @@ def cmd_bench(a) -> int:
     return bench_main(["--preset", a.preset, "--out", a.out, "--repeats", str(a.repeats)]
                     + (["--device", a.device] if a.device else []) + (["--quick"] if a.quick else [])
                     + (["--no-paper"] if a.no_paper else [])
-                    + (["--sweep"] if a.sweep else []) + (["--threads", *map(str, a.threads)] if a.threads else []))
+                    + (["--sweep"] if a.sweep else []) + (["--threads", *map(str, a.threads)] if a.threads else [])
+                    + (["--also", *a.also] if a.also is not None else []))
 
 
 def _settings(items) -> dict:

@@ -1,6 +1,7 @@
 """Command line (python -m rgsiam ...): help, one-line errors, and tiny end-to-end runs."""
 
 import json
+import re
 import subprocess
 import sys
 
@@ -577,3 +578,58 @@ def test_train_resume_without_a_run_says_it_starts_one(tmp_path, capsys):
     out = tmp_path / "new"
     assert main(["train", "--preset", "tiny", "--max-steps", "1", "--out", str(out), "--resume", "--no-progress"]) == 0
     assert "holds no last.pt yet, starting a new run" in capsys.readouterr().err and (out / "last.pt").is_file()
+
+
+def _fake_bench(monkeypatch):
+    """bench.main with fake timings (no model runs): each step row says what it was timed with."""
+    mod = _bench_module()
+
+    def steps(cfg, device, repeats):
+        return dict(siamese_s=0.06, plain_s=0.05, ratio=1.2, extra_ms=10.0, cpu_ratio=1.1, amp=False,
+                    channels_last=False, images_per_step=2 * cfg.batch_size, train_images_per_s=100.0,
+                    backbone=cfg.backbone, image_size=cfg.image_size, batch_size=cfg.batch_size)
+
+    monkeypatch.setattr(mod, "bench_steps", steps)
+    monkeypatch.setattr(mod, "bench_latency", lambda cfg, device, repeats: {"latency_fp32_ms": 1.0})
+    monkeypatch.setattr(mod, "bench_loader", lambda cfg, max_batches: {"cold_images_per_s": 1.0,
+                                                                       "warm_images_per_s": 2.0})
+    return mod
+
+
+def test_bench_refuses_a_bad_out_before_timing(tmp_path, monkeypatch, capsys):
+    mod = _bench_module()
+    monkeypatch.setattr(mod, "bench_steps", lambda *a, **k: pytest.fail("timed before checking --out"))
+    assert main(["bench", "--preset", "tiny", "--quick", "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("rgsiam bench: error: --out") and "is a folder" in err and len(err.splitlines()) == 1
+    blocker = tmp_path / "file"
+    blocker.write_text("")
+    assert main(["bench", "--preset", "tiny", "--quick", "--out", str(blocker / "bench.md")]) == 2
+    assert "rgsiam bench: error:" in capsys.readouterr().err
+
+
+def test_bench_header_describes_the_timed_row_and_the_command_reruns_it(tmp_path, monkeypatch, capsys):
+    _fake_bench(monkeypatch)
+    out = tmp_path / "bench.md"
+    assert main(["bench", "--preset", "paper", "--device", "cpu", "--threads", "1", "--out", str(out)]) in (0, 1)
+    text = out.read_text()
+    assert "- model: resnet50 at 224 px, batch 8 pairs (16 images per step)" in text  # the CPU's 8 pairs
+    assert "`python -m rgsiam bench --preset paper --threads 1 --device cpu`" in text
+    assert "# Benchmarks" in capsys.readouterr().out  # printed as well as written
+    assert main(["bench", "--preset", "tiny", "--no-paper", "--also", "cpu", "--repeats", "3", "--out", str(out)]) == 0
+    text = out.read_text()
+    assert "`python -m rgsiam bench --preset tiny --no-paper --also cpu --repeats 3`" in text
+    assert "ms, and the Siamese step adds 10.0 ms" in text and "ratios 1.20" in text  # no "10.0-10.0"
+    load = next(line for line in text.splitlines() if "load average" in line)
+    assert re.search(r"load average \d+(\.\d{1,2})? at the start", load), load  # rounded, not 1.7734375
+
+
+def test_bench_script_checks_its_arguments(capsys):
+    from benchmark_script import load
+
+    script = load("bench_step")
+    for bad in (["--repeats", "0"], ["--threads", "0"], ["--also", "bogus"]):
+        with pytest.raises(SystemExit) as e:
+            script.main(["--quick", *bad])
+        assert e.value.code == 2
+    assert "invalid choice: 'bogus'" in capsys.readouterr().err
