@@ -73,6 +73,15 @@ def trajectory_3d(pred: Mapping, error_lines: bool = True, max_lines: int | None
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
     ax.set_zlabel("z (m)")
+    pts = np.vstack([x, xp[np.isfinite(xp).all(axis=1)]])
+    pad = 0.05 * max(np.ptp(pts, axis=0).max(), 1e-6)
+    lo, hi = pts.min(axis=0) - pad, pts.max(axis=0) + pad
+    ax.set(xlim=(lo[0], hi[0]), ylim=(lo[1], hi[1]), zlim=(lo[2], hi[2]))
+    ax.set_box_aspect(hi - lo)  # one metre is as long on every axis: a flat room looks flat
+    from matplotlib.ticker import MaxNLocator
+
+    for axis, r in zip((ax.xaxis, ax.yaxis, ax.zaxis), (hi - lo) / (hi - lo).max()):
+        axis.set_major_locator(MaxNLocator(nbins=max(1, round(8 * r))))  # a short axis gets fewer ticks
     ax.legend(loc="upper left")
     ax.set_title(title or "Trajectory (3-D)")
     return fig
@@ -137,6 +146,9 @@ def _errors_of(run) -> tuple[np.ndarray, np.ndarray]:
     if isinstance(run, Mapping) and "pos" in run and "rot" in run:
         p, r = to_numpy(run["pos"]).reshape(-1), to_numpy(run["rot"]).reshape(-1)
     elif isinstance(run, Mapping) and "x_pred" in run:
+        missing = [k for k in ("x", "q", "q_pred") if k not in run]
+        if missing:
+            raise ValueError(f"a prediction dict needs x_pred, q_pred, x and q; {', '.join(missing)} missing")
         p = to_numpy(position_error(torch.as_tensor(run["x_pred"]), torch.as_tensor(run["x"])))
         r = to_numpy(rotation_error_deg(torch.as_tensor(run["q_pred"]), torch.as_tensor(run["q"])))
     else:
@@ -145,6 +157,12 @@ def _errors_of(run) -> tuple[np.ndarray, np.ndarray]:
     if len(p) == 0 or p.shape != r.shape:
         raise ValueError(f"pos and rot must be non-empty and of equal length, got {p.shape} and {r.shape}")
     return np.where(np.isnan(p), np.inf, p), np.where(np.isnan(r), np.inf, r)  # NaN = failure, never dropped
+
+
+def _right_edge(errors: Sequence[np.ndarray], limit: float | None) -> float:
+    """The largest finite error of all ``errors``, or ``limit`` when larger (1.0 when nothing is finite)."""
+    finite = [float(e[np.isfinite(e)].max()) for e in errors if np.isfinite(e).any()]
+    return max(finite + [limit or 0.0]) or 1.0
 
 
 def error_cdf(runs, thresholds: Sequence[tuple[float, float]] | None = ((0.25, 2.0), (0.5, 5.0)),
@@ -158,13 +176,17 @@ def error_cdf(runs, thresholds: Sequence[tuple[float, float]] | None = ((0.25, 2
     if not isinstance(runs, Mapping) or not runs:
         raise ValueError("runs must be a run dict or a non-empty dict label -> run")
     fig, (ax_p, ax_r) = plt.subplots(1, 2, figsize=(10, 3.8))
-    for label, run in runs.items():
-        p, r = _errors_of(run)
+    errors = {label: _errors_of(run) for label, run in runs.items()}
+    # every curve runs on, flat at its final share, to the largest error of any run (or the axis limit)
+    right_p = _right_edge([p for p, _ in errors.values()], max_pos)
+    right_r = _right_edge([r for _, r in errors.values()], max_rot)
+    for label, (p, r) in errors.items():
         n = len(p)
-        for ax, e in ((ax_p, p), (ax_r, r)):
+        for ax, e, right in ((ax_p, p, right_p), (ax_r, r, right_r)):
             e = np.sort(e)
-            ax.step(np.concatenate([[0.0], e[np.isfinite(e)]]),
-                    np.concatenate([[0.0], np.arange(1, np.isfinite(e).sum() + 1) / n]), where="post",
+            f = e[np.isfinite(e)]
+            ax.step(np.concatenate([[0.0], f, [right]]),
+                    np.concatenate([[0.0], np.arange(1, len(f) + 1) / n, [len(f) / n]]), where="post",
                     label=f"{label} (median {np.median(e):.3g})")
     for d, a in thresholds or ():
         ax_p.axvline(d, color="0.7", ls=":")
@@ -223,9 +245,21 @@ def _set_loss_scale(ax, values: Sequence[float]) -> None:
         ax.set_yscale("symlog", linthresh=1e-3)
 
 
+def _eval_epochs(evals: Sequence[Mapping]) -> list[Mapping]:
+    """``evals`` with ``"epoch"`` as a fraction where a run stopped within an epoch (``max_steps``): its last
+    evaluation then records the completed epochs, the same number as the evaluation before it, and is placed at
+    ``step / steps_per_epoch`` instead (steps per epoch read from the evaluations at epoch ends)."""
+    ends = [e["step"] / e["epoch"] for e in evals if e.get("epoch") and e.get("step")]
+    if not ends:
+        return list(evals)
+    per_epoch = min(ends)  # an evaluation within an epoch has step >= epoch * steps_per_epoch
+    return [dict(e, epoch=e["step"] / per_epoch) if e.get("step") else e for e in evals]
+
+
 def _eval_panel(ax_e, evals: Sequence[Mapping]) -> bool:
     """Median position (left axis) and orientation (twin right axis) errors of the evaluations over epochs;
     False if there is nothing to draw."""
+    evals = _eval_epochs(evals)
     xs, ys = _series(evals, "epoch", "median_pos")
     if ys:
         ax_e.plot(xs, ys, "o-", color="tab:blue", label="median position (m)")
@@ -263,19 +297,19 @@ def training_curves(history: Mapping, title: str | None = None) -> Figure:
         values = []
         for k in group:
             xs, ys = _series(steps, "step", k)
-            ax.plot(xs, ys, label=k, **_line_style(k))
+            ax.plot(xs, ys, label=k, marker="." if len(xs) < 2 else None, **_line_style(k))
             values += ys
         _set_loss_scale(ax, values)
         ax.set_title(name)
     for k, color in (("s_x", "tab:blue"), ("s_q", "tab:orange")):
         xs, ys = _series(steps, "step", k)
         if ys:
-            axd["s"].plot(xs, ys, label=k, color=color)
+            axd["s"].plot(xs, ys, label=k, color=color, marker="." if len(xs) < 2 else None)
     axd["s"].set_title("learned weights s_x, s_q (eq. final_loss)")
     has_evals = _eval_panel(axd["err"], evals)
     split = {e.get("split", "test") for e in evals}
-    axd["err"].set_title("validation median errors" if split == {"val"} else
-                         f"{'/'.join(sorted(split)) or 'test'}-split median errors (diagnostic)")
+    axd["err"].set_title("median errors (no evaluations)" if not evals else "validation median errors"
+                         if split == {"val"} else f"{'/'.join(sorted(split))}-split median errors (diagnostic)")
     for key, ax in axd.items():
         ax.set_xlabel("epoch" if key == "err" else "step")
         if not (has_evals if key == "err" else ax.lines):
@@ -450,4 +484,5 @@ def margin_figure(alpha: float = 10.0, d_x: float = 0.1, d_q: float = 0.05, d_ma
     ax.set_title(f"MDLoss hinge (α = {alpha:g}, d_x = {d_x:g} m, d_q = {d_q:g})")
     ax.grid(alpha=0.3)
     ax.legend()
+    fig.tight_layout()
     return fig

@@ -79,6 +79,10 @@ def _explorer(controls: Mapping[str, W.Widget], render: Callable[..., tuple], ti
 
 
 def _slider(description: str, value: float, lo: float, hi: float, step: float) -> W.FloatSlider:
+    """A float slider starting at ``value``; a start outside ``[lo, hi]`` is refused (ipywidgets would clamp it
+    without a word, showing another value than the one asked for)."""
+    if not lo <= value <= hi:
+        raise ValueError(f"{description} must be in [{lo:g}, {hi:g}], got {value:g}")
     return W.FloatSlider(value=value, min=lo, max=hi, step=step, description=description, continuous_update=False,
                          style={"description_width": "initial"}, layout=W.Layout(width="420px"))
 

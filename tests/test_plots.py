@@ -71,6 +71,12 @@ def test_trajectories():
         plots.trajectory_topdown(pred, highlight=99)
     with pytest.raises(ValueError):
         plots.trajectory_3d({"x": torch.zeros(3, 3)})
+    flat = dict(pred, x=pred["x"] * torch.tensor([4.0, 3.0, 0.1]), x_pred=pred["x_pred"] * torch.tensor([4.0, 3.0, 0.1]))
+    ax3 = plots.trajectory_3d(flat).axes[0]
+    ranges = np.array([np.ptp(ax3.get_xlim()), np.ptp(ax3.get_ylim()), np.ptp(ax3.get_zlim())])
+    box = ax3.get_box_aspect()
+    assert box / box[0] == pytest.approx(ranges / ranges[0], rel=1e-6)  # a metre is a metre on every axis
+    assert ranges[2] < 0.2 * ranges[0]  # the flat trajectory stays flat
 
 
 def test_trajectories_draw_one_ground_truth_line_per_sequence():
@@ -94,8 +100,13 @@ def test_error_cdf_overlays_runs_and_keeps_nan_as_failure():
     ys = ax_p.get_lines()[1].get_ydata()
     assert ys.max() == pytest.approx(39 / 40)  # the NaN frame never counts as a success
     assert "A (median" in ax_p.get_legend().get_texts()[0].get_text()
+    ends = [ln.get_xdata()[-1] for ln in ax_p.get_lines()[:2]]
+    assert ends == pytest.approx([1.0, 1.0])  # both curves run on, flat, to the axis limit
+    assert ax_p.get_lines()[0].get_ydata()[-1] == 1.0 and ys[-1] == pytest.approx(39 / 40)
     fig = plots.error_cdf(pose_errors(a), thresholds=None)  # a single run
     assert len(fig.axes[0].get_lines()) == 1
+    with pytest.raises(ValueError, match="q_pred missing"):
+        plots.error_cdf({k: v for k, v in a.items() if k != "q_pred"})
     with pytest.raises(ValueError):
         plots.error_cdf({})
     with pytest.raises(ValueError):
@@ -163,6 +174,9 @@ def test_margin_figure():
     assert "0.500" in ax.get_legend().get_texts()[0].get_text()
     with pytest.raises(ValueError):
         plots.margin_figure(alpha=-1)
+    fig.canvas.draw()
+    label = ax.xaxis.label.get_window_extent()
+    assert label.y0 >= 0 and label.x0 >= 0  # inside the saved figure, subscript and all
 
 
 def test_pair_grid_on_a_real_pair_dataset():

@@ -96,3 +96,22 @@ def test_training_curves_names_the_split_of_the_evaluations():
     assert plots.training_curves(h).axes[4].get_title() == "test-split median errors (diagnostic)"
     h["evals"] = [dict(e, split="val") for e in h["evals"]]
     assert plots.training_curves(h).axes[4].get_title() == "validation median errors"
+
+
+def test_an_evaluation_within_an_epoch_sits_at_its_fraction():
+    # a run stopped by max_steps at step 7 of 3-step epochs: its last evaluation records 2 completed epochs
+    evals = [dict(step=3, epoch=1, split="val", median_pos=1.0), dict(step=6, epoch=2, split="val", median_pos=0.9),
+             dict(step=7, epoch=2, split="val", median_pos=1.2)]
+    fig = plots.training_curves({"steps": [], "evals": evals})
+    xs = list(fig.axes[4].get_lines()[0].get_xdata())
+    assert xs == pytest.approx([1.0, 2.0, 7 / 3])  # not two points at epoch 2
+    assert fig.axes[4].get_xlabel() == "epoch"
+
+
+def test_training_curves_without_evaluations_or_with_one_step():
+    fig = plots.training_curves({"steps": [dict(step=0, epoch=0, total=1.0, L_Gx=0.5, s_x=0.0)]})
+    assert fig.axes[4].get_title() == "median errors (no evaluations)"  # not a "test-split" claim
+    lines = fig.axes[0].get_lines() + fig.axes[3].get_lines()
+    assert lines and all(ln.get_marker() == "." for ln in lines)  # one point is drawn, not an empty line
+    many = plots.training_curves(_full_history())
+    assert all(ln.get_marker() in ("None", None, "") for ln in many.axes[0].get_lines())

@@ -44,6 +44,10 @@ def test_margin_explorer():
     box.controls["alpha"].value = 0.0
     assert "= 0.100" in box.info and box.n_updates == 2
     assert "α = 0" in box.figure.axes[0].get_title()
+    with pytest.raises(ValueError, match=r"α must be in \[0, 500\], got 1000"):
+        widgets.margin_explorer(alpha=1000)
+    with pytest.raises(ValueError, match="pitch"):
+        widgets.orientation_explorer(pitch=120)
 
 
 def test_pair_browser():
