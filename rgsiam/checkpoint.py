@@ -50,17 +50,27 @@ def save_checkpoint(path, model: nn.Module, optimizer, loss_fn: nn.Module, cfg: 
 
 def atomic_torch_save(obj: Any, path) -> Path:
     """``torch.save(obj)`` to ``path`` through a temporary file of this process in the same folder, fsync, then
-    ``os.replace``: a crash or an error never leaves a half-written ``path`` nor the temporary file."""
+    ``os.replace``: a crash or an error never leaves a half-written ``path`` nor the temporary file.
+
+    The temporary file has ``path``'s own name, inside a private temporary folder: torch names the zip archive
+    inside the file after it, so the bytes (and a recorded sha256) are those a plain ``torch.save(obj, path)``
+    writes."""
     path = Path(path)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    tmp_dir = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    tmp = tmp_dir / path.name
     try:
-        with open(tmp, "wb") as f:
-            torch.save(obj, f)
-            f.flush()
-            os.fsync(f.fileno())
+        tmp_dir.mkdir(exist_ok=True)
+        torch.save(obj, str(tmp))
+        fd = os.open(tmp, os.O_RDONLY)
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
         os.replace(tmp, path)
     finally:
         tmp.unlink(missing_ok=True)
+        if tmp_dir.is_dir():
+            tmp_dir.rmdir()
     return path
 
 

@@ -23,7 +23,7 @@ __all__ = ["main", "build_parser", "config_from_args", "demo_config"]
 
 # Failures that are the user's to fix (bad arguments or config values, a missing dataset or checkpoint, a
 # checkpoint from another run, a diverged run): one line. Anything else is a bug and keeps its traceback.
-_EXPECTED = (FileNotFoundError, NotADirectoryError, IsADirectoryError, PermissionError, ValueError,
+_EXPECTED = (FileNotFoundError, NotADirectoryError, IsADirectoryError, PermissionError, ValueError, FloatingPointError,
              NonFiniteLossError, TimeoutError, WeightsChecksumError, WeightsUnavailableError)
 
 

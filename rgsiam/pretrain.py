@@ -23,7 +23,8 @@ Deterministic: the crops, batches and initial weights come from ``seed`` alone; 
 bit-identical between runs (tests/test_pretrain.py).
 
 CLI: ``python -m rgsiam pretrain [--out PATH] [--force] [--threads N] [--steps N] ...`` (:func:`main`). It writes
-to ``runs/pretrain/`` by default and never overwrites a file without ``--force``: the shipped weights
+to ``runs/pretrain/`` by default and never overwrites a file, or the ``.json`` beside it, without ``--force``
+(``--out``, the root, the lr and the seed are checked before anything renders or trains): the shipped weights
 (``rgsiam/weights/compact_pretrained.pt``, which every cpu/tiny run starts from) change only when asked to, with
 ``--out rgsiam/weights/compact_pretrained.pt --force`` and the recipe recorded in the JSON beside them.
 """
@@ -33,6 +34,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import shlex
 import sys
 import time
 from pathlib import Path
@@ -40,13 +42,14 @@ from pathlib import Path
 import torch
 from torch import Tensor, nn
 
+from .arguments import _positive
 from .checkpoint import atomic_torch_save
 from .config import atomic_write_text
 from .features import crop_images, resized_bank
 from .geometry import qconj, qhemisphere, qmul, qnormalize, qrotate, quat_distance
 from .model import CompactCNN
 
-__all__ = ["pretrain", "main", "FamilyBank", "save_weights", "DEFAULT_OUT", "SHIPPED_OUT"]
+__all__ = ["pretrain", "main", "FamilyBank", "save_weights", "same_weights", "DEFAULT_OUT", "SHIPPED_OUT"]
 
 DEFAULT_OUT = Path("runs") / "pretrain" / "compact_pretrained.pt"  # relative to the working directory
 SHIPPED_OUT = Path(__file__).resolve().parent / "weights" / "compact_pretrained.pt"
@@ -163,6 +166,10 @@ def pretrain(members=None, steps: int = 1500, batch_size: int = 64, lr: float = 
         raise ValueError(f"objective must be one of {OBJECTIVES}, got {objective!r}")
     if steps < 1 or batch_size < 2:
         raise ValueError(f"need steps >= 1 and batch_size >= 2, got {steps}, {batch_size}")
+    if not (math.isfinite(lr) and lr > 0) or not (math.isfinite(weight_decay) and weight_decay >= 0):
+        raise ValueError(f"need a finite lr > 0 and weight_decay >= 0, got {lr}, {weight_decay}")
+    if not 0 <= seed < 2**63 - 1:
+        raise ValueError(f"seed must be in [0, 2**63 - 1), got {seed}")
     if data is None:
         from .data.family import family
 
@@ -183,7 +190,8 @@ def pretrain(members=None, steps: int = 1500, batch_size: int = 64, lr: float = 
         idx = torch.randint(0, len(data), (batch_size // (2 if objective == "relative" else 1),), generator=g)
         loss = _step_loss(net, data, idx, objective, image_size, beta, max_gap, g)
         if not torch.isfinite(loss):
-            raise FloatingPointError(f"pretraining loss became {float(loss)} at step {step}")
+            raise FloatingPointError(f"pretraining loss became {float(loss.detach())} at step {step}; "
+                                     f"a smaller --lr than {lr:g} may train")
         opt.zero_grad(set_to_none=True)
         loss.backward()
         opt.step()
@@ -193,24 +201,46 @@ def pretrain(members=None, steps: int = 1500, batch_size: int = 64, lr: float = 
             bar.set_postfix(loss=f"{sum(losses[-20:]) / len(losses[-20:]):.3f}")
     state = {k: v.detach().clone() for k, v in net.backbone.state_dict().items()}
     return dict(state_dict=state, losses=losses, seconds=time.perf_counter() - t0, members=list(data.names),
-                objective=objective, steps=steps, batch_size=batch_size, lr=lr, seed=seed)
+                objective=objective, steps=steps, batch_size=batch_size, lr=lr, seed=seed,
+                weight_decay=weight_decay, image_size=image_size, resize=resize, beta=beta, max_gap=max_gap)
 
 
 def save_weights(result: dict, path, recipe: str) -> Path:
     """Write the backbone state dict to ``path`` and ``path.with_suffix('.json')`` with its sha256, the
-    ``recipe`` (the exact command), the family members and the final loss."""
+    ``recipe`` (the exact command), the settings and versions the weights depend on, the family members and
+    the final loss.
+
+    The sha256 covers the file's bytes, which include the zip archive's name, the file's stem: the same weights
+    saved as another file name have another checksum (compare tensors with :func:`same_weights` then). The
+    ``.pt`` is replaced before the ``.json``; a crash between the two leaves a pair that
+    :func:`rgsiam.weights.load_shipped` refuses as replaced, never one it accepts."""
+    from .data.family import FAMILY_VERSION
+    from .data.synthetic import VERSION
+    from .data.textures import texture_kinds, texture_sources
     from .weights import sha256_of
 
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     atomic_torch_save(result["state_dict"], path)  # a cut write never leaves a broken file
     n = min(50, len(result["losses"]))
-    meta = dict(sha256=sha256_of(path), recipe=recipe, backbone="compact", objective=result["objective"],
-                steps=result["steps"], batch_size=result["batch_size"], lr=result["lr"], seed=result["seed"],
+    settings = {k: result[k] for k in ("objective", "steps", "batch_size", "lr", "seed", "weight_decay",
+                                       "image_size", "resize", "beta", "max_gap") if k in result}
+    kinds = set(texture_kinds(texture_sources()).values())
+    meta = dict(sha256=sha256_of(path), recipe=recipe, backbone="compact", **settings,
                 members=result["members"], final_loss=round(sum(result["losses"][-n:]) / n, 4),
-                torch=torch.__version__, threads=torch.get_num_threads(), seconds=round(result["seconds"], 1))
+                torch=torch.__version__, threads=torch.get_num_threads(), seconds=round(result["seconds"], 1),
+                family_version=FAMILY_VERSION, render_version=VERSION,
+                photographs="procedural stand-ins" if kinds == {"procedural"} else
+                "bundled files" if kinds == {"photo"} else "some bundled, some stand-ins")
     atomic_write_text(path.with_suffix(".json"), json.dumps(meta, indent=1) + "\n")
     return path
+
+
+def same_weights(a, b) -> bool:
+    """Whether the state dicts in files ``a`` and ``b`` hold the same keys and bit-identical tensors (what a
+    rerun of the recipe into another file name reproduces, when the sha256 cannot agree)."""
+    sa, sb = (torch.load(p, map_location="cpu", weights_only=True) for p in (a, b))
+    return sa.keys() == sb.keys() and all(torch.equal(sa[k], sb[k]) for k in sa)
 
 
 def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
@@ -220,7 +250,7 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
                    help=f"weights file (default {DEFAULT_OUT}; a .json with its checksum goes beside it)")
     p.add_argument("--force", action="store_true",
                    help=f"overwrite an existing --out (needed to replace the shipped {SHIPPED_OUT.name})")
-    p.add_argument("--threads", type=int, default=None, help="torch threads (1 gives bit-identical weights)")
+    p.add_argument("--threads", type=_positive, default=None, help="torch threads (1 gives bit-identical weights)")
     p.add_argument("--steps", type=int, default=1500)
     p.add_argument("--batch-size", type=int, default=64)
     p.add_argument("--lr", type=float, default=1e-3)
@@ -239,14 +269,32 @@ def main(argv=None) -> Path:
     return run(args, argv)
 
 
+def _check_out(out: Path, force: bool) -> Path:
+    """``--out`` checked before the pretraining: a weights file (not ``.json``, which is the checksum record's
+    name, and not a folder) whose folder can exist; neither it nor its ``.json`` is overwritten without
+    ``force``."""
+    if out.suffix == ".json":
+        raise ValueError(f"--out {out}: the weights file cannot end in .json (its checksum record "
+                         f"{out.name} would replace it); use a .pt name")
+    if out.is_dir():
+        raise IsADirectoryError(f"--out {out} is a folder; give a file name, e.g. {out / 'compact_pretrained.pt'}")
+    if any(d.exists() and not d.is_dir() for d in out.parents):
+        raise NotADirectoryError(f"--out {out}: {next(d for d in out.parents if d.exists())} is a file")
+    taken = [p for p in (out, out.with_suffix(".json")) if p.exists()]
+    if taken and not force:
+        shipped = " (the shipped weights every cpu/tiny run starts from)" if out.resolve() == SHIPPED_OUT else ""
+        raise ValueError(f"{' and '.join(map(str, taken))} exist{'s' if len(taken) == 1 else ''}{shipped}: pass "
+                         "--force to overwrite, or another --out")
+    return out
+
+
 def run(args: argparse.Namespace, argv=None) -> Path:
     """Run the pretraining an argparse ``Namespace`` of :func:`build_parser` describes (for the CLI)."""
     from .data.family import family
 
-    out = Path(args.out)
-    if out.exists() and not args.force:  # before the pretraining, not after it
-        shipped = " (the shipped weights every cpu/tiny run starts from)" if out.resolve() == SHIPPED_OUT else ""
-        raise ValueError(f"{out} exists{shipped}: pass --force to overwrite it, or another --out")
+    out = _check_out(Path(args.out), args.force)
+    if args.root is not None and Path(args.root).exists() and not Path(args.root).is_dir():
+        raise NotADirectoryError(f"--root {args.root} is a file, not a folder")
     if args.threads is not None:
         torch.set_num_threads(args.threads)
     res = pretrain(family(args.indoor, args.outdoor), steps=args.steps, batch_size=args.batch_size, lr=args.lr,
@@ -254,8 +302,8 @@ def run(args: argparse.Namespace, argv=None) -> Path:
     argv = sys.argv[1:] if argv is None else list(argv)
     if argv[:1] == ["pretrain"]:  # called from `python -m rgsiam pretrain ...`
         argv = argv[1:]
-    recipe = "python -m rgsiam pretrain " + " ".join(a for a in argv)
-    out = save_weights(res, out, recipe.strip())
+    recipe = shlex.join(["python", "-m", "rgsiam", "pretrain", *argv])
+    out = save_weights(res, out, recipe)
     print(f"wrote {out} ({res['seconds']:.0f} s, final loss {sum(res['losses'][-50:]) / min(50, len(res['losses'])):.3f})")
     return out
 

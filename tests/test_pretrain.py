@@ -1,6 +1,8 @@
 """Pretraining family, pretraining, the shipped weights and their checksum, frozen stem and feature cache."""
 
 import json
+import os
+import shlex
 import shutil
 
 import numpy as np
@@ -12,7 +14,7 @@ from rgsiam.data import SyntheticScene
 from rgsiam.data.family import FamilyScene, family
 from rgsiam.features import CropFeatureCache, FrozenStem, crop_images, pair_forward, resized_bank
 from rgsiam.model import CompactCNN, SiameseNet
-from rgsiam.pretrain import FamilyBank, pretrain, save_weights
+from rgsiam.pretrain import FamilyBank, build_parser, pretrain, same_weights, save_weights
 
 SMALL = dict(width=48, height=36, frames=6, sequences=2, texture_size=64)
 
@@ -62,13 +64,39 @@ def test_pretrain_two_steps_bit_identical(small_family):
     assert np.isfinite(rel["losses"]).all()
 
 
+# The sha256 of the weights every committed cpu/tiny number was trained from: a replaced file (even a
+# self-consistent .pt/.json pair written by `pretrain --force`) fails here, on purpose.
+SHIPPED_SHA256 = "31225845dcfd2c976f08ad61d06554d3b7548892085bff183dba154cc7d060d0"
+
+
 def test_shipped_weights_checksum_and_recipe():
     path = W.shipped_path("compact")
     meta = json.loads(path.with_suffix(".json").read_text())
-    assert W.sha256_of(path) == meta["sha256"]
-    assert meta["recipe"].startswith("python -m rgsiam pretrain")
+    assert W.sha256_of(path) == meta["sha256"] == SHIPPED_SHA256
     assert path.stat().st_size <= 8 * 2**20
     assert set(W.load_shipped("compact")) == set(CompactCNN().state_dict())
+    # the recipe is a pretrain command whose settings are the recorded ones
+    argv = shlex.split(meta["recipe"])
+    assert argv[:4] == ["python", "-m", "rgsiam", "pretrain"]
+    a = build_parser().parse_args(argv[4:])
+    assert (a.steps, a.batch_size, a.lr, a.seed, a.objective, a.threads) == (
+        meta["steps"], meta["batch_size"], meta["lr"], meta["seed"], meta["objective"], meta["threads"])
+    assert [m.name for m in family(a.indoor, a.outdoor)] == meta["members"]
+    assert W.load_shipped("compact")["features.1.num_batches_tracked"] == meta["steps"]
+
+
+def test_atomic_torch_save_writes_the_bytes_of_a_plain_save(tmp_path):
+    from rgsiam.checkpoint import atomic_torch_save
+
+    state = CompactCNN().state_dict()
+    torch.save(state, tmp_path / "plain.pt")
+    (tmp_path / "atomic").mkdir()
+    atomic_torch_save(state, tmp_path / "atomic" / "plain.pt")  # torch names the archive inside after the file
+    assert (tmp_path / "atomic" / "plain.pt").read_bytes() == (tmp_path / "plain.pt").read_bytes()
+    assert [p.name for p in (tmp_path / "atomic").iterdir()] == ["plain.pt"]  # no temporary left behind
+    shipped = W.shipped_path("compact")
+    atomic_torch_save(W.load_shipped("compact"), tmp_path / shipped.name)
+    assert W.sha256_of(tmp_path / shipped.name) == SHIPPED_SHA256  # the recipe can reproduce the checksum
 
 
 def test_pretrained_compact_loads_exactly_the_shipped_tensors():
@@ -100,10 +128,76 @@ def test_corrupted_weights_give_a_clear_error(tmp_path, monkeypatch):
 
 def test_save_weights_round_trip(tmp_path):
     res = dict(state_dict=CompactCNN().state_dict(), losses=[1.0, 0.5], objective="pose", steps=2, batch_size=8,
-               lr=1e-3, seed=0, members=["m"], seconds=0.1)
+               lr=1e-3, seed=0, members=["m"], seconds=0.1, weight_decay=1e-5, image_size=64, resize=72, beta=1.0,
+               max_gap=10)
     path = save_weights(res, tmp_path / "w.pt", "python -m rgsiam pretrain --steps 2")
     state = W.load_shipped(path=path)
     assert all(torch.equal(state[k], res["state_dict"][k]) for k in state)
+    meta = json.loads((tmp_path / "w.json").read_text())
+    assert {k: meta[k] for k in ("image_size", "resize", "beta", "weight_decay", "max_gap")} == dict(
+        image_size=64, resize=72, beta=1.0, weight_decay=1e-5, max_gap=10)
+    assert meta["family_version"] >= 1 and set(meta["render_version"]) == {"indoor", "outdoor"}
+    assert meta["photographs"] in ("bundled files", "procedural stand-ins", "some bundled, some stand-ins")
+    umask = os.umask(0)
+    os.umask(umask)
+    assert (tmp_path / "w.json").stat().st_mode & 0o777 == 0o666 & ~umask  # as readable as the .pt
+    other = tmp_path / "sub" / "v.pt"
+    other.parent.mkdir()
+    torch.save(res["state_dict"], other)
+    assert same_weights(path, other) and W.sha256_of(path) != W.sha256_of(other)  # another name, other bytes
+    changed = dict(res["state_dict"], **{"features.0.weight": res["state_dict"]["features.0.weight"] + 1})
+    torch.save(changed, other)
+    assert not same_weights(path, other)
+
+
+def _pretrain_cli(argv, capsys):
+    from rgsiam.cli import main
+
+    code = main(["pretrain", "--no-progress", *argv])
+    return code, capsys.readouterr().err.strip()
+
+
+def test_pretrain_refuses_bad_outputs_and_settings_before_rendering(tmp_path, monkeypatch, capsys):
+    import rgsiam.pretrain as P
+
+    monkeypatch.setattr(P, "FamilyBank", lambda *a, **k: pytest.fail("rendered before checking the arguments"))
+    (tmp_path / "keep.json").write_text("{}")
+    (tmp_path / "afile").write_text("")
+    (tmp_path / "adir").mkdir()
+    cases = [(["--out", str(tmp_path / "w.json")], "cannot end in .json"),
+             (["--out", str(tmp_path / "keep")], "keep.json exists"),  # its checksum record would go there
+             (["--out", str(tmp_path / "adir"), "--force"], "is a folder"),
+             (["--out", str(tmp_path / "afile" / "w.pt")], "afile is a file"),
+             (["--out", str(tmp_path / "w.pt"), "--root", str(tmp_path / "afile")], "is a file, not a folder"),
+             (["--out", str(tmp_path / "w.pt"), "--lr", "-1"], "finite lr > 0"),
+             (["--out", str(tmp_path / "w.pt"), "--lr", "nan"], "finite lr > 0"),
+             (["--out", str(tmp_path / "w.pt"), "--seed", str(2**64)], "seed must be")]
+    for argv, message in cases:
+        code, err = _pretrain_cli(argv, capsys)
+        assert code == 2 and err.startswith("rgsiam pretrain: error:") and message in err, (argv, err)
+        assert len(err.splitlines()) == 1
+    assert (tmp_path / "keep.json").read_text() == "{}"
+    with pytest.raises(SystemExit) as e:
+        _pretrain_cli(["--threads", "0"], capsys)
+    assert e.value.code == 2
+
+
+def test_pretrain_recipe_is_shell_quoted(small_family, tmp_path, capsys):
+    root, members = small_family
+    import rgsiam.pretrain as P
+
+    out = tmp_path / "my dir" / "w.pt"
+    argv = ["--steps", "1", "--batch-size", "4", "--indoor", "1", "--outdoor", "0", "--root", str(root),
+            "--out", str(out), "--no-progress"]
+    real = P.pretrain
+    P.pretrain = lambda members, **k: real(members=[FamilyScene("indoor", 0, **SMALL)], **dict(k, image_size=32,
+                                                                                            resize=36))
+    try:
+        assert P.main(argv) == out
+    finally:
+        P.pretrain = real
+    recipe = json.loads(out.with_suffix(".json").read_text())["recipe"]
+    assert shlex.split(recipe)[4:] == argv
 
 
 def test_frozen_stem_and_pair_forward_match_the_model():

@@ -10,12 +10,14 @@ What differs from the evaluation scenes is the world and the walk:
   4 x 3 x 2.5) with a table at a random place, 3-6 pieces of furniture at random places along random walls,
   2-5 posters and 1-3 lights; each outdoor member is a street of its own length (35-70 m) and width with its
   own building widths, heights, facades, signs and street ends;
-* **camera paths**: drawn from the member's own random streams (seeds ``10_000 + index`` and above, which the
-  evaluation scenes, seeded 0, 1, 2, ..., never use) in the member's own free space, so no trajectory repeats.
+* **camera paths**: drawn from random streams seeded ``10_000 + index`` (which the evaluation scenes, seeded 0,
+  1, 2, ..., never use; indoor member ``i`` and outdoor member ``i`` share the seed, in different worlds) in
+  the member's own free space, so no trajectory repeats one of the evaluation scenes'.
 
 Texture overlap: the photographs are the same bundled files (:data:`rgsiam.data.textures.PHOTOS`: brick,
 grass, gravel, camera, astronaut, coffee, chelsea, rocket, motorcycle, color, grace_hopper), with other tints,
-on other objects and at other places; every procedural texture (wood, plaster, stripes, tiles, facade modules)
+on other objects and at other places (a street's windows reflect them untinted, as the evaluation street's do,
+behind glass of the member's own tint); every procedural texture (wood, plaster, stripes, tiles, facade modules)
 is drawn with a seed and colours of the member's own, so none of them is pixel-identical to the evaluation
 scenes'. A pretrained backbone can thus have seen the poster photographs, never the evaluation room or street.
 """
