@@ -42,11 +42,17 @@ def test_family_members_are_deterministic_and_distinct(small_family, tmp_path):
     (Ce, _) = ev.trajectories()[0]
     assert not np.allclose(C0, Ce) and not np.allclose(C0, C1)
     assert not torch.equal(indoor._world[0].lo[:2], ev._world[0].lo[:2])
+    ev_boxes = {tuple(lo) + tuple(hi) for lo, hi in zip(ev._world[0].lo[1:].tolist(), ev._world[0].hi[1:].tolist())}
+    fam_boxes = {tuple(lo) + tuple(hi) for lo, hi in zip(indoor._world[0].lo[1:].tolist(),
+                                                         indoor._world[0].hi[1:].tolist())}
+    assert not ev_boxes & fam_boxes  # no table, furniture or poster of the evaluation room, at any index
     assert indoor.name.startswith("family-indoor-000-") and outdoor.name.startswith("family-outdoor-001-")
     assert json.loads((root / indoor.name / "scene.json").read_text())["generator"] == "rgsiam.data.family"
     assert len(family(3, 1)) == 4
     with pytest.raises(ValueError, match="index"):
         FamilyScene("indoor", -1)
+    with pytest.raises(ValueError, match="draws its own size"):
+        FamilyScene("indoor", 0, room=[5.0, 4.0, 3.0])  # would change the name, not the room
 
 
 def test_pretrain_two_steps_bit_identical(small_family):

@@ -199,6 +199,8 @@ class FamilyScene(SyntheticScene):
             raise ValueError(f"family kind must be 'indoor' or 'outdoor', got {kind!r}")
         if not isinstance(index, (int, np.integer)) or index < 0:
             raise ValueError(f"family index must be an int >= 0, got {index!r}")
+        if kind == "indoor" and "room" in overrides:  # the builder draws each room's size from its seed
+            raise ValueError("a family room draws its own size; the 'room' override is not used, leave it out")
         sizes = dict(_SIZES[kind], **(_street_size(int(index)) if kind == "outdoor" else {}))
         super().__init__(kind, "cpu", seed=FAMILY_SEED + int(index), aliasing="none", **{**sizes, **overrides})
         self.index = int(index)
