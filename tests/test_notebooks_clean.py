@@ -1,6 +1,7 @@
 """Every committed notebook (notebooks/ and solutions/) opens clean in JupyterLab: the installed kernelspec (no
-"unsaved" mark on opening), no widget or progress-bar text standing in for a figure, no split stream outputs (a
-plain save would duplicate them), every code cell executed, no errors, result tables as Markdown.
+"unsaved" mark on opening), no widget or progress-bar text standing in for a figure, every widget view backed by
+the saved widget state (else "Error displaying widget: model not found"), no split stream outputs (a plain save
+would duplicate them), every code cell executed, no errors, result tables as Markdown.
 
 Fix a failure with ``jupyter nbconvert --to notebook --execute --inplace NB`` then ``python notebooks/tidy.py NB``.
 """
@@ -15,6 +16,8 @@ ROOT = Path(__file__).resolve().parents[1]
 NOTEBOOKS = sorted((ROOT / "notebooks").glob("*.ipynb")) + sorted((ROOT / "solutions").glob("*.ipynb"))
 _INITIAL_BAR = re.compile(r"(?<!\d)0%\|")  # a tqdm bar saved as first displayed (100%| is fine)
 IDS = [f"{p.parent.name}/{p.name}" for p in NOTEBOOKS]
+_VIEW = "application/vnd.jupyter.widget-view+json"
+_STATE = "application/vnd.jupyter.widget-state+json"
 
 
 def _load(path):
@@ -53,6 +56,16 @@ def test_no_widget_or_progress_bar_text(path):
 
 
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=IDS)
+def test_widget_views_have_saved_state(path):
+    """Every widget view's model is in the notebook's saved widget state: JupyterLab renders the view from it."""
+    nb = _load(path)
+    state = nb["metadata"].get("widgets", {}).get(_STATE, {}).get("state", {})
+    bad = [(i, o["data"][_VIEW].get("model_id")) for i, c in _code_cells(nb) for o in c.get("outputs", [])
+           if _VIEW in o.get("data", {}) and o["data"][_VIEW].get("model_id") not in state]
+    assert not bad, f"widget views without saved state (cell, model_id): {bad}; re-execute with nbconvert and tidy"
+
+
+@pytest.mark.parametrize("path", NOTEBOOKS, ids=IDS)
 def test_no_adjacent_streams_of_the_same_name(path):
     bad = []
     for i, c in _code_cells(_load(path)):
@@ -87,11 +100,22 @@ def test_clean_checks_catch_a_dirty_notebook(tmp_path):
             {"output_type": "stream", "name": "stdout", "text": "| Scene | G |\n"},
             {"output_type": "display_data", "data": {"text/plain": "  0%|          | 0/40"}},
             {"output_type": "display_data", "data": {"text/plain": "100%|##########| 40/40"}},
+            {"output_type": "display_data", "data": {_VIEW: {"model_id": "gone", "version_major": 2}}},
             {"output_type": "error", "ename": "E", "evalue": "", "traceback": []}]}]}
     p = tmp_path / "dirty.ipynb"
     p.write_text(json.dumps(dirty))
-    for check in (test_installed_kernelspec, test_no_widget_or_progress_bar_text,
+    for check in (test_installed_kernelspec, test_no_widget_or_progress_bar_text, test_widget_views_have_saved_state,
                   test_no_adjacent_streams_of_the_same_name, test_every_code_cell_executed_without_error,
                   test_result_tables_render_as_markdown):
         with pytest.raises(AssertionError):
             check(p)
+
+
+def test_widget_state_check_accepts_a_saved_view(tmp_path):
+    """A view whose model is in metadata.widgets passes (the check above is not failing everything)."""
+    nb = {"metadata": {"widgets": {_STATE: {"state": {"abc": {"model_name": "HBoxModel", "state": {}}}}}},
+          "cells": [{"cell_type": "code", "source": "x", "execution_count": 1, "outputs": [
+              {"output_type": "display_data", "data": {_VIEW: {"model_id": "abc"}, "text/plain": "bar"}}]}]}
+    p = tmp_path / "saved.ipynb"
+    p.write_text(json.dumps(nb))
+    test_widget_views_have_saved_state(p)
