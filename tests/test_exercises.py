@@ -115,12 +115,12 @@ RIGHT = {
 
 WRONG = [  # (id, answer, a word the hint must contain)
     ("01.1", 150.0, "share an axis"), ("01.2", 2.15, "other way"), ("01.2", 4.3, "factor 2"),
-    ("01.1", math.radians(RIGHT["01.1"]), "radians"), ("01.3", 40.0, "sign"), ("01.3", 20.0, "not the sign"), ("02.1", 1, "each"), ("02.2", (0.5, 0.5, 0.5, 0.5), "world-to-camera"),
+    ("01.1", math.radians(RIGHT["01.1"]), "radians"), ("01.3", 40.0, "sign"), ("01.3", 20.0, "rotation matrices"), ("02.1", 1, "each"), ("02.2", (0.5, 0.5, 0.5, 0.5), "world-to-camera"),
     ("02.2", (-0.5, 0.5, 0.5, 0.5), "hemisphere"), ("02.3", 0.12, "resized first"), ("02.4", (True, True), "index 2"),
     ("02.5", (5, 3000), "TestSplit"), ("02.5", (3, 3000), "TestSplit"), ("02.5", (1, 3000), "docstring"),
     ("02.5", (6, 4000), "not trained on"), ("02.5", (6, 5000), "TestSplit's frames"), ("02.5", (6, 2000), "count"),
     ("03.1", 2 * math.sin(math.radians(45)), "half"), ("03.1", math.radians(45), "not an angle"),
-    ("03.1", math.radians(90), "not an angle"), ("03.1", 45.0, "degrees"), ("03.2", (0.2, 0.2), "log L"),
+    ("03.1", math.radians(90), "not an angle"), ("03.1", 45.0, "degrees"), ("03.2", (0.2, 0.2), "not at s = L"),
     ("03.2", (-0.5, math.log(0.2)), "evaluate"),
     ("03.5", "diverge", "stays finite"), ("03.5", "speed", "more steps"),
     ("04.1", 512 * 512 + 512 + 512 * 3 + 3 + 512 * 4 + 4, "2D"), ("04.1", 2 * 512 * 512 + 7 * 512, "biases"),
@@ -140,6 +140,21 @@ def test_wrong_answers_get_a_specific_hint(capsys, eid, answer, word):
     ok, line = _line(capsys, eid, answer)
     assert not ok and word in line, line
     assert_hint_hides(line, RIGHT[eid])
+
+
+# the likeliest first guesses, whose hint must point at the method without giving the answer as a formula or a
+# near-answer ("the minimum sits at s = log L", "the size is right but not the sign")
+GIVEAWAYS = [  # (id, answer, texts the hint must not contain)
+    ("03.2", (0.2, 0.2), ("log L", "log(L)", "ln L", "log 0.2")),
+    ("01.3", 20.0, ("size is right", "roll - yaw", "yaw - roll", "-20")),
+    ("01.3", 40.0, ("size is right", "roll - yaw", "yaw - roll", "-20")),
+]
+
+
+@pytest.mark.parametrize("eid, answer, banned", GIVEAWAYS)
+def test_first_guess_hints_name_the_method_not_the_answer(capsys, eid, answer, banned):
+    ok, line = _line(capsys, eid, answer)
+    assert not ok and not any(b in line for b in banned), line
 
 
 def assert_hint_hides(line: str, answer) -> None:

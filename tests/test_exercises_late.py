@@ -302,7 +302,8 @@ def test_08_values_and_choice_hint_the_likely_mistakes(capsys):
     _wrong(capsys, "08.1", math.exp(2), "exp(-s_x)")
     _wrong(capsys, "08.1", math.exp(1.5), "product")
     _wrong(capsys, "08.2", -math.log(0.3), "sign")
-    _wrong(capsys, "08.2", 0.3, "exp(s) = L")
+    line = _wrong(capsys, "08.2", 0.3, "L itself", "derivative")
+    assert not any(b in line for b in ("exp(s) = L", "log L", "log(L)", "ln L")), line  # the method, not the answer
     _wrong(capsys, "08.4", "random crop", "augmentation")
 
 

@@ -62,9 +62,10 @@ def _check_01_3(answer: Any) -> Optional[str]:
     if torch.allclose(R[0], R[1], atol=1e-6):
         return None
     if _close(a, 40.0, 0.1):
-        return "at pitch +90° yaw and roll cancel rather than add (roll - yaw stays fixed): check the sign"
+        return "at pitch +90° yaw and roll do not simply add: check the sign with which each enters"
     if _close(a, 20.0, 0.1):
-        return "the size is right but not the sign: compare the two cameras' rotation matrices (G.euler_to_matrix)"
+        return ("not the same camera: check the signs with which yaw and roll enter at pitch +90° by comparing "
+                "the two cameras' rotation matrices (G.euler_to_matrix)")
     return "at pitch ±90° only one combination of yaw and roll matters (see the shift column of the table)"
 
 

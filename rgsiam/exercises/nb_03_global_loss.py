@@ -49,7 +49,8 @@ def _check_03_2(answer: Any) -> Optional[str]:
     if abs(grad.item()) < 1e-2 and _close(value, f.item(), 1e-3):  # three decimals are enough for both
         return None
     if _close(where, 0.2, 1e-3) or _close(value, 0.2, 1e-3):
-        return "the minimum sits at s = log L, not at s = L: set the derivative 1 - L exp(-s) to zero"
+        return ("the minimum is not at s = L (nor is its value L): set the derivative of L exp(-s) + s with respect "
+                "to s to zero, solve for s, and put that s back into the sum")
     if abs(grad.item()) < 1e-2:
         return "the argmin is right; now evaluate L exp(-s) + s at it for the minimum value"
     return "set the derivative 1 - L exp(-s) to zero and put that s back into f"

@@ -56,7 +56,7 @@ def _check_08_2(answer: Any) -> Optional[str]:
     if abs(v + want) < 2e-3:
         return "the sign: set the derivative -L exp(-s) + 1 to 0"
     if abs(v - L) < 1e-6:
-        return "that is L itself; at the optimum exp(s) = L"
+        return "that is L itself, not the s that minimises L exp(-s) + s: set its derivative in s to zero and solve"
     return "set the derivative of L exp(-s) + s to zero and solve for s"
 
 
