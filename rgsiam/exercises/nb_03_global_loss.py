@@ -66,7 +66,7 @@ def _check_03_3(answer: Any) -> Optional[str]:
 
     sc = SyntheticScene("outdoor", "tiny")
     sc.ensure()
-    train = sc.dataset("train")  # section 3 measures on the training frames (a setting never reads the test split)
+    train = sc.dataset("train")  # as section 3: the official train split, sequences 1 and 2 (a setting never reads test)
     scale = 5.0  # every camera position times 5: the mean position and every position error scale with it
     xm = scale * train.x.mean(0).expand_as(train.x)
     qm = G.qnormalize(train.q.mean(0)).expand_as(train.q)
