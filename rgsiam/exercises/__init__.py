@@ -1,9 +1,10 @@
 """Exercise checks for the course notebooks.
 
 Each exercise has an id like ``"05.2"`` (notebook 05, exercise 2), a kind (``"value"``, ``"choice"`` or
-``"implement"``), a one-line statement and a checker. A notebook cell holds the student's answer, blank at first
-(``None``, ``...`` or a function whose body is ``...``), and the next cell calls ``check("05.2", answer)``, which
-prints exactly one line: ``not answered yet``, ``correct`` or a hint aimed at the likely mistake.
+``"implement"``), a one-line statement and a checker. A notebook's exercise cell holds the student's answer, blank
+at first (``None``, ``...`` or a function whose body is ``...``), and ends with ``check("05.2", answer)``, which
+prints exactly one line: ``not answered yet``, ``correct`` or a hint aimed at the likely mistake. Every notebook
+imports ``check`` in its first code cell, so any exercise cell runs on its own after that one.
 
 Checkers never look at the notebook's own variables: each computes its reference from ``rgsiam`` on fixed inputs
 (seeded random batches, edge cases such as antipodal quaternions), so a wrong notebook cannot agree with itself.
