@@ -105,6 +105,8 @@ def _add_evaluate(sub) -> None:
     e.add_argument("--root", help="dataset folder, if it moved since training")
     e.add_argument("--device", help="auto, cpu, cuda, mps")
     e.add_argument("--json", help="also write the summary to this file")
+    e.add_argument("--no-lookalike", action="store_true", help="on the test split, skip the median over the "
+                   "look-alike frames (GIST of every training and test image: seconds to a minute)")
     e.add_argument("--no-progress", action="store_true")
 
 
@@ -121,7 +123,7 @@ def _add_similarity(sub) -> None:
                                 "(tab:dataset_details)")
     s.add_argument("--scenes", nargs="+", choices=["indoor", "outdoor"], default=["indoor", "outdoor"])
     s.add_argument("--size", choices=["tiny", "cpu"], default="cpu")
-    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--seed", type=int, default=0, help="seed of the Random pairs (the scenes are the standard ones)")
     s.add_argument("--root")
     s.add_argument("--no-progress", action="store_true")
 

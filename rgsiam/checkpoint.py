@@ -84,6 +84,9 @@ def read_checkpoint(path, map_location="cpu") -> dict:
         ckpt = torch.load(path, map_location=map_location, weights_only=True)
     except Exception as e:
         lines = [ln.strip() for ln in str(e).splitlines() if ln.strip()] or [type(e).__name__]
+        if any(ln.startswith("Unsupported operand") for ln in lines):  # not a pickle, let alone a checkpoint
+            raise CheckpointError(f"{path} is not a torch checkpoint file (neither a zip archive nor a "
+                                  "pickle)") from None
         first = next((ln for ln in lines if "Unsupported global" in ln), lines[0])
         raise CheckpointError(f"cannot load {path} as a plain-weights checkpoint (weights_only=True refuses "
                               f"anything that could run code): {first}") from None
@@ -110,6 +113,8 @@ def load_checkpoint(path, map_location="cpu", expect: Config | None = None):
     architecture, preset, loss, ...) is refused with a :class:`CheckpointError` naming the mismatching fields.
     """
     ckpt = read_checkpoint(path, map_location)
+    if not isinstance(ckpt.get("config"), dict):
+        raise CheckpointError(f"{path} has no stored configuration: the model cannot be rebuilt from it")
     cfg = Config.from_dict(ckpt["config"])
     if expect is not None:
         check_compatible(cfg, expect, path)

@@ -14,6 +14,7 @@ import time
 from pathlib import Path
 
 from .arguments import build_parser
+from .checkpoint import read_checkpoint
 from .config import PRESETS, Config
 from .demo import DEMO_BASE, DEMO_CHOSEN, DEMO_LEVERS, DEMO_SCENE, demo_config  # noqa: F401 (re-exported)
 from .train import NonFiniteLossError
@@ -198,13 +199,41 @@ def _checkpoint_path(a) -> Path:
 
 
 def _describe(path: Path, cfg: Config, state: dict) -> str:
-    """Which model a checkpoint holds: validation-selected (best.pt), final, or an unfinished run's latest."""
+    """Which model a checkpoint holds: validation-selected (best.pt; also the final one when the run ended at
+    that step), final, or an unfinished run's latest."""
     where = f"step {state.get('step')}, epoch {state.get('epoch')}"
     if state.get("selected_on") == "val" or path.name == "best.pt":
+        last = path.with_name("last.pt")
+        final_step = read_checkpoint(last).get("step") if last.is_file() and last != path else None
+        done = final_step == state.get("step") and _finished(cfg, state)
         return (f"{path}: the validation-selected model (lowest validation median position error, "
-                f"{state.get('best', float('nan')):.3f} m, at {where}), not the final one")
-    done = state.get("epoch", 0) >= cfg.epochs or (cfg.max_steps is not None and state.get("step", 0) >= cfg.max_steps)
-    return f"{path}: the final model ({where})" if done else f"{path}: an unfinished run's latest state ({where})"
+                f"{state.get('best', float('nan')):.3f} m, at {where}), "
+                + ("which is also the final one" if done else "not the final one"))
+    return (f"{path}: the final model ({where})" if _finished(cfg, state)
+            else f"{path}: an unfinished run's latest state ({where})")
+
+
+def _finished(cfg: Config, state: dict) -> bool:
+    """Whether a checkpoint's state is the end of its run (all epochs, or ``max_steps``)."""
+    return state.get("epoch", 0) >= cfg.epochs or (cfg.max_steps is not None and state.get("step", 0) >= cfg.max_steps)
+
+
+def _lookalike_line(E, ev: dict, splits, cfg: Config) -> tuple[str, dict]:
+    """The look-alike row of ``evaluate --split test`` (issue 12's second median) and its JSON entry."""
+    from .evidence import lookalike_kind
+
+    kind = lookalike_kind(cfg)
+    look = E.lookalike_evaluation(ev["pred"], splits.train_eval, splits.test, kind=kind, nan="inf")
+    max_pos, max_rot = E.LOOKALIKE_THRESHOLDS[kind]
+    head = (f"look-alike test frames (nearest training image by GIST taken > {max_pos:g} m or > {max_rot:g}° away): "
+            f"{look['n_lookalike']} of {len(splits.test)}")
+    entry = {"n_lookalike": look["n_lookalike"], "share": round(look["share"], 4), "max_pos": max_pos,
+             "max_rot": max_rot}
+    if look["lookalike"] is None:
+        return head + ", so no median", entry
+    m = look["lookalike"]
+    entry.update(median_pos=m["median_pos"], median_rot=m["median_rot"])
+    return head + f", median {E.format_pair(m['median_pos'], m['median_rot'])}", entry
 
 
 def cmd_evaluate(a) -> int:
@@ -216,9 +245,18 @@ def cmd_evaluate(a) -> int:
 
     device = resolve_device(a.device or "auto")
     path = _checkpoint_path(a)
+    if a.json and not Path(a.json).parent.is_dir():  # before the evaluation, not after it
+        raise NotADirectoryError(f"--json {a.json}: the folder {Path(a.json).parent} does not exist")
     model, cfg, state = load_checkpoint(path, map_location=device)
     if a.root:
         cfg = cfg.replace(root=a.root)
+        if cfg.data == "synthetic":
+            from .build import synthetic_scene
+
+            scene = synthetic_scene(cfg)
+            if not scene.is_valid(Path(a.root) / scene.name):
+                print(f"{scene.name} is not in --root {a.root}: rendering it there, as training did (a mistyped "
+                      "--root renders a new copy)", flush=True)
     elif cfg.data != "synthetic" and cfg.root is not None and not Path(cfg.root).is_dir():
         raise FileNotFoundError(f"the data folder the run was trained on, {cfg.root} (stored in {path}), is not "
                                 "a folder here: pass --root with where the dataset is now")
@@ -232,6 +270,9 @@ def cmd_evaluate(a) -> int:
     print(E.to_markdown(E.results_table(rows, average=False)))
     summary = {k: v for k, v in ev.items() if k in ("n", "n_nan", "median_pos", "median_rot", "mean_pos",
                                                      "mean_rot", "within")}
+    if a.split == "test" and not a.no_lookalike:
+        line, summary["lookalike"] = _lookalike_line(E, ev, splits, cfg)
+        print(line)
     summary.update(checkpoint=str(path), split=a.split, selected_on_validation=state.get("selected_on") == "val")
     print(json.dumps(summary, indent=1))
     if a.json:

@@ -27,8 +27,8 @@ from rgsiam.geometry import position_error, qnormalize, rotation_error_deg
 
 __all__ = [
     "PAPER_RESULTS", "PAPER_INCONSISTENCIES", "DEFAULT_THRESHOLDS", "predict", "pose_errors", "summarize",
-    "evaluate", "format_pair", "mean_std", "format_mean_std", "results_table", "to_markdown", "paper_table", "paper_result",
-    "mean_pose_baseline", "LOOKALIKE_THRESHOLDS", "lookalike_frames", "lookalike_summary", "lookalike_evaluation",
+    "evaluate", "format_pair", "training_modes", "restore_modes", "mean_std", "format_mean_std", "results_table", "to_markdown", "paper_table", "paper_result",
+    "mean_pose_baseline", "LOOKALIKE_GIST_SIZE", "LOOKALIKE_THRESHOLDS", "lookalike_frames", "lookalike_summary", "lookalike_evaluation",
 ]
 
 DEFAULT_THRESHOLDS = ((0.25, 2.0), (0.5, 5.0), (5.0, 10.0))  # (metres, degrees), both must hold
@@ -192,7 +192,7 @@ def predict(model: torch.nn.Module, dataset, batch_size: int = 64, device=None, 
         from tqdm.auto import tqdm
 
         loader = tqdm(loader, desc="predict", leave=False)
-    was_training = model.training
+    modes = training_modes(model)
     model.eval()
     parts: dict[str, list[torch.Tensor]] = {}
     try:
@@ -204,7 +204,7 @@ def predict(model: torch.nn.Module, dataset, batch_size: int = 64, device=None, 
                     if k != "image":
                         parts.setdefault(k, []).append(v)
     finally:
-        model.train(was_training)
+        restore_modes(modes)
     pred = {k: torch.cat(v) for k, v in parts.items()}
     pred["x"], pred["q"] = pred["x"].float(), pred["q"].float()
     return pred
@@ -294,6 +294,19 @@ def format_pair(pos_m, rot_deg, pos_digits: int = 3, rot_digits: int = 2) -> str
     p = "N/A" if pos_m is None else f"{float(pos_m):.{pos_digits}f}m"
     r = "N/A" if rot_deg is None else f"{float(rot_deg):.{rot_digits}f}°"
     return f"{p}, {r}"
+
+
+def training_modes(model: torch.nn.Module) -> dict:
+    """Every submodule's ``training`` flag, for :func:`restore_modes`: ``model.train(flag)`` would switch all of
+    them alike, waking up a frozen stem's BatchNorm (``rgsiam.features.FrozenStem``) that must stay in eval
+    mode."""
+    return {m: m.training for m in model.modules()}
+
+
+def restore_modes(modes: dict) -> None:
+    """Give each module of :func:`training_modes` its recorded ``training`` flag back."""
+    for m, flag in modes.items():
+        m.training = flag
 
 
 def mean_std(values) -> tuple[float, float]:
@@ -406,6 +419,10 @@ def paper_table(table: str, columns: Sequence[str] | None = None, pos_digits: in
 # Look-alike test frames: where MDLoss should help
 # ----------------------------------------------------------------------------------------------------------
 
+LOOKALIKE_GIST_SIZE = 64
+"""GIST's image size for look-alike frames (:func:`lookalike_evaluation`, ``rgsiam.evidence.lookalike_mask``),
+one value so that every report finds the same frames."""
+
 LOOKALIKE_THRESHOLDS = {"indoor": (1.0, 45.0), "outdoor": (10.0, 45.0)}
 """``(metres, degrees)``: a test frame is a look-alike when its nearest training image (by descriptor) was taken
 farther than this in position *or* orientation. Indoors 1 m / 45 deg (7-Scenes rooms and the synthetic room are
@@ -438,7 +455,10 @@ def lookalike_frames(test_features, train_features, test_x, test_q, train_x, tra
 
     test_x, test_q = torch.as_tensor(test_x), torch.as_tensor(test_q)
     train_x, train_q = torch.as_tensor(train_x), torch.as_tensor(train_q)
-    for name, f, x in (("test", test_features, test_x), ("train", train_features, train_x)):
+    for name, f, x, q in (("test", test_features, test_x, test_q), ("train", train_features, train_x, train_q)):
+        if x.ndim != 2 or x.shape[1] != 3 or tuple(q.shape) != (x.shape[0], 4):
+            raise ValueError(f"{name}_x and {name}_q must be (N, 3) and (N, 4), one row per {name} frame, got "
+                             f"{tuple(x.shape)} and {tuple(q.shape)}")
         if not isinstance(f, torch.Tensor) or f.ndim != 2 or f.shape[0] != x.shape[0]:
             shape = tuple(f.shape) if isinstance(f, torch.Tensor) else type(f).__name__
             raise ValueError(f"{name}_features must be ({x.shape[0]}, D), one row per {name} frame, got {shape}")
@@ -482,7 +502,8 @@ def lookalike_evaluation(pred: Mapping[str, torch.Tensor], train, test, kind: st
             part when a validation split is held out).
         kind: ``"indoor"`` or ``"outdoor"``, for :data:`LOOKALIKE_THRESHOLDS`.
         features: ``None`` for GIST of the untransformed images (``gist_kwargs`` go to
-            :func:`rgsiam.gist.image_gist`), or ``(test_features, train_features)``.
+            :func:`rgsiam.gist.image_gist`; ``size`` defaults to :data:`LOOKALIKE_GIST_SIZE`), or
+            ``(test_features, train_features)``.
         nan: what a NaN error does, as in :func:`summarize` (``"raise"``, or ``"inf"``: counted as a failure).
 
     Returns:
@@ -496,6 +517,7 @@ def lookalike_evaluation(pred: Mapping[str, torch.Tensor], train, test, kind: st
     if features is None:
         from rgsiam.gist import image_gist
 
+        gist_kwargs.setdefault("size", LOOKALIKE_GIST_SIZE)
         features = (image_gist(test, **gist_kwargs), image_gist(train, **gist_kwargs))
     max_pos, max_rot = LOOKALIKE_THRESHOLDS[kind]
     frames = lookalike_frames(features[0], features[1], test.x, test.q, train.x, train.q, max_pos, max_rot)

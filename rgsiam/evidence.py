@@ -29,16 +29,16 @@ _MASKS: dict = {}  # caller's key of (data, scene, split) -> look-alike mask; th
 
 
 def lookalike_mask(kind: str, train, test, key) -> torch.Tensor:
-    """``(M,)`` bool: the look-alike frames of ``test`` against the training part ``train`` (GIST at 64 px,
-    :data:`rgsiam.evaluate.LOOKALIKE_THRESHOLDS` of ``kind``), memoised per ``key`` because it depends on the
-    images and poses only. ``key`` must name the data exactly (dataset, root, scene, its parameters and the
-    validation split, as :func:`run_evidence` builds it): two scenes with equal frame counts must not share a
-    mask. ``None`` computes the mask without memoising it."""
+    """``(M,)`` bool: the look-alike frames of ``test`` against the training part ``train`` (GIST at
+    :data:`rgsiam.evaluate.LOOKALIKE_GIST_SIZE` px, :data:`rgsiam.evaluate.LOOKALIKE_THRESHOLDS` of ``kind``),
+    memoised per ``key`` because it depends on the images and poses only. ``key`` must name the data exactly
+    (dataset, root, scene, its parameters and the validation split, as :func:`run_evidence` builds it): two
+    scenes with equal frame counts must not share a mask. ``None`` computes the mask without memoising it."""
     from . import evaluate as E
     from .gist import image_gist
 
     if key is None or key not in _MASKS:
-        feats = (image_gist(test, size=64), image_gist(train, size=64))
+        feats = (image_gist(test, size=E.LOOKALIKE_GIST_SIZE), image_gist(train, size=E.LOOKALIKE_GIST_SIZE))
         max_pos, max_rot = E.LOOKALIKE_THRESHOLDS[kind]
         mask = E.lookalike_frames(feats[0], feats[1], test.x, test.q, train.x, train.q, max_pos, max_rot)["mask"]
         if key is None:
@@ -77,16 +77,16 @@ def _features(model, dataset, batch_size: int = 128) -> torch.Tensor:
     """``(N, D)`` backbone features of ``dataset``'s images (eval mode; the training mode is restored)."""
     from torch.utils.data import DataLoader
 
-    from .evaluate import _collate
+    from .evaluate import _collate, restore_modes, training_modes
 
-    was = model.training
+    modes = training_modes(model)
     model.eval()
     device = next(model.parameters()).device
     try:
         feats = [model(b["image"].to(device)).feat.float().cpu()
                  for b in DataLoader(dataset, batch_size=batch_size, shuffle=False, collate_fn=_collate)]
     finally:
-        model.train(was)
+        restore_modes(modes)
     return torch.cat(feats)
 
 

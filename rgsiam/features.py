@@ -87,8 +87,8 @@ def resized_bank(dataset, resize: int) -> Tensor:
     for i in range(len(dataset)):
         img = dataset.image(i)
         h, w = img.shape[1:]
-        s = resize / min(h, w)
-        size = (round(h * s), round(w * s))
+        # torchvision's Resize(int): the shorter side becomes ``resize``, the longer one is truncated, not rounded
+        size = (resize, int(resize * w / h)) if h <= w else (int(resize * h / w), resize)
         r = F.interpolate(img[None], size=size, mode="bilinear", antialias=True, align_corners=False)[0]
         if out is None:
             out = torch.empty(len(dataset), 3, *size, dtype=torch.uint8)

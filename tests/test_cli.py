@@ -445,10 +445,34 @@ def test_train_reports_splits_and_evaluate_says_which_checkpoint(tmp_path, capsy
     assert f"evaluating {out / 'last.pt'}: the final model (step" in text and "validation-selected" not in text
     last = json.loads((tmp_path / "last.json").read_text())
     assert last["median_pos"] == pytest.approx(trained["median_pos"], rel=1e-6) and not last["selected_on_validation"]
+    # the look-alike frames: nearest training-part image by GIST far away, against the training part only
+    from rgsiam import evaluate as E
+    from rgsiam.build import build_splits
+    from rgsiam.train import load_checkpoint
+
+    model, cfg, _ = load_checkpoint(out / "last.pt")
+    splits = build_splits(cfg)
+    want = E.lookalike_evaluation(E.predict(model, splits.test), splits.train_eval, splits.test, nan="inf")
+    assert last["lookalike"]["n_lookalike"] == want["n_lookalike"] > 0
+    assert last["lookalike"]["median_pos"] == pytest.approx(want["lookalike"]["median_pos"], rel=1e-6)
+    assert (last["lookalike"]["max_pos"], last["lookalike"]["max_rot"]) == (1.0, 45.0)
+    assert f"look-alike test frames (nearest training image by GIST taken > 1 m or > 45° away): " \
+           f"{want['n_lookalike']} of {len(splits.test)}, median" in text
+    assert main(["evaluate", "--checkpoint", str(out), "--no-progress", "--no-lookalike", "--json",
+                 str(tmp_path / "plain.json")]) == 0
+    assert "look-alike" not in capsys.readouterr().out
+    assert "lookalike" not in json.loads((tmp_path / "plain.json").read_text())
+    assert main(["evaluate", "--checkpoint", str(out), "--no-progress", "--json", str(tmp_path / "no" / "m.json")]) == 2
+    assert "does not exist" in capsys.readouterr().err  # before evaluating, not after
     assert main(["evaluate", "--checkpoint", str(out), "--best", "--no-progress", "--split", "val",
                  "--json", str(tmp_path / "best.json")]) == 0
     text = capsys.readouterr().out
     assert f"evaluating {out / 'best.pt'}: the validation-selected model (lowest validation median" in text
+    best_step = torch.load(out / "best.pt", weights_only=True)["step"]
+    last_step = torch.load(out / "last.pt", weights_only=True)["step"]
+    assert ("which is also the final one" in text) == (best_step == last_step)
+    assert ("not the final one" in text) == (best_step != last_step)
+    assert "look-alike" not in text  # only on the test split
     best = json.loads((tmp_path / "best.json").read_text())
     best_eval = min(json.loads((out / "history.json").read_text())["evals"], key=lambda e: e["median_pos"])
     assert best["selected_on_validation"] and best["split"] == "val"
@@ -633,3 +657,30 @@ def test_bench_script_checks_its_arguments(capsys):
             script.main(["--quick", *bad])
         assert e.value.code == 2
     assert "invalid choice: 'bogus'" in capsys.readouterr().err
+
+
+def test_evaluate_says_when_the_selected_model_is_also_the_final_one(tmp_path):
+    from rgsiam import cli
+    from rgsiam.checkpoint import CHECKPOINT_FORMAT
+
+    cfg = Config.preset("tiny", epochs=4)
+    for name, step in (("best.pt", 12), ("last.pt", 12)):
+        torch.save({"format": CHECKPOINT_FORMAT, "step": step, "epoch": 4}, tmp_path / name)
+    state = dict(step=12, epoch=4, best=0.5, selected_on="val")
+    assert cli._describe(tmp_path / "best.pt", cfg, state).endswith("at step 12, epoch 4), which is also the final one")
+    torch.save({"format": CHECKPOINT_FORMAT, "step": 16, "epoch": 4}, tmp_path / "last.pt")
+    assert cli._describe(tmp_path / "best.pt", cfg, state).endswith("not the final one")
+    assert cli._describe(tmp_path / "last.pt", cfg, dict(step=16, epoch=4)).endswith("the final model (step 16, epoch 4)")
+    assert "unfinished" in cli._describe(tmp_path / "last.pt", cfg, dict(step=8, epoch=2))
+
+
+def test_evaluate_names_a_file_that_is_no_checkpoint(tmp_path, capsys):
+    (tmp_path / "garbage.pt").write_text("garbage")
+    assert main(["evaluate", "--checkpoint", str(tmp_path / "garbage.pt")]) == 2
+    err = capsys.readouterr().err
+    assert "is not a torch checkpoint file" in err and "weights_only` set to `False`" not in err
+    from rgsiam.checkpoint import CHECKPOINT_FORMAT
+
+    torch.save({"format": CHECKPOINT_FORMAT, "model": {}}, tmp_path / "noconfig.pt")
+    assert main(["evaluate", "--checkpoint", str(tmp_path / "noconfig.pt")]) == 2
+    assert "has no stored configuration" in capsys.readouterr().err

@@ -69,6 +69,15 @@ def test_predict_single_stream_eval_mode_and_restores_training():
     assert torch.allclose(pred["x"], ds.x) and torch.allclose(pred["q"], ds.q)
 
 
+def test_predict_gives_every_submodule_its_own_mode_back():
+    ds, net = FakeScene(4), FakeNet()
+    net.frozen = nn.BatchNorm1d(2)  # a frozen stem's BatchNorm: eval mode inside a training model
+    net.train()
+    net.frozen.eval()
+    ev.predict(net, ds)
+    assert net.training and not net.frozen.training  # model.train(True) would have woken it up
+
+
 def test_predict_batching_invariant_and_pair_dataset():
     a = ev.predict(FakeNet(offset=0.1), FakeScene(7), batch_size=1)
     b = ev.predict(FakeNet(offset=0.1), FakeScene(7, pairs=True), batch_size=64, progress=True)

@@ -111,6 +111,29 @@ def test_lookalike_evaluation_with_gist():
     assert LOOKALIKE_THRESHOLDS == {"indoor": (1.0, 45.0), "outdoor": (10.0, 45.0)}
 
 
+def test_lookalike_frames_refuses_poses_that_are_not_one_row_per_frame():
+    with pytest.raises(ValueError, match=r"train_x and train_q must be \(N, 3\) and \(N, 4\)"):
+        lookalike_frames(TEST_F, TRAIN_F, TEST_X, TEST_Q, TRAIN_X, TRAIN_Q[:2])  # had raised an IndexError
+    with pytest.raises(ValueError, match="train_x and train_q"):
+        lookalike_frames(TEST_F, TRAIN_F, TEST_X, TEST_Q, TRAIN_X, torch.cat([TRAIN_Q, TRAIN_Q]))  # had paired wrongly
+    with pytest.raises(ValueError, match="test_x and test_q"):
+        lookalike_frames(TEST_F, TRAIN_F, TEST_X[:, :2], TEST_Q, TRAIN_X, TRAIN_Q)
+
+
+def test_lookalike_evaluation_and_the_protocol_use_one_gist_size(monkeypatch):
+    import rgsiam.gist as G
+    from rgsiam import evaluate as E
+
+    sizes = []
+    monkeypatch.setattr(G, "image_gist", lambda ds, size=128, **k: sizes.append(size) or torch.eye(len(ds.x), 4))
+    ds = type("DS", (), {"x": TRAIN_X, "q": TRAIN_Q})()
+    E.lookalike_evaluation({"x": TRAIN_X, "q": TRAIN_Q, "x_pred": TRAIN_X, "q_pred": TRAIN_Q}, ds, ds)
+    from rgsiam import evidence
+
+    evidence.lookalike_mask("indoor", ds, ds, key=None)
+    assert sizes == [E.LOOKALIKE_GIST_SIZE] * 4 and E.LOOKALIKE_GIST_SIZE == 64
+
+
 def test_a_diverged_run_counts_its_nan_frames_as_failures():
     """fit evaluates with nan="inf"; the look-alike medians of such a run must not raise, and count the NaN frame
     as a failure (an infinite error), as summarize does."""

@@ -242,3 +242,21 @@ def test_crop_feature_cache_holds_the_stem_output_of_its_crops(small_family):
     torch.testing.assert_close(cache.feats[i, k], stem.stem(img)[0])
     g = torch.Generator().manual_seed(0)
     assert cache.sample(torch.tensor([0, 1]), g).shape == (2, 32, 16, 16)
+
+
+def test_resized_bank_sizes_follow_torchvision_resize():
+    from torchvision.transforms import v2
+
+    class Images:
+        def __init__(self, h, w):
+            self.img = torch.rand(3, h, w)
+
+        def __len__(self):
+            return 1
+
+        def image(self, i):
+            return self.img
+
+    for (h, w), resize in (((100, 150), 73), ((120, 161), 72), ((161, 120), 72), ((60, 80), 36), ((45, 80), 72)):
+        want = v2.Resize(resize)(torch.zeros(3, h, w)).shape[1:]
+        assert tuple(resized_bank(Images(h, w), resize).shape[2:]) == tuple(want), (h, w, resize)

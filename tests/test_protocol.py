@@ -132,6 +132,14 @@ SMALL = Protocol(stage_a=({"pretrained": False, "lr": 1e-3}, {"pretrained": Fals
 
 def test_run_protocol_end_to_end(tmp_path, monkeypatch):
     out = tmp_path / "out"
+    searched = []  # what each look-alike search compared the test frames with
+    real_mask = evidence.lookalike_mask
+
+    def recording_mask(kind, train, test, key):
+        searched.append((train, test))
+        return real_mask(kind, train, test, key)
+
+    monkeypatch.setattr(evidence, "lookalike_mask", recording_mask)
     res = run_protocol("tiny", scenes=["indoor"], out=out, runs_dir=tmp_path / "runs", root=None,
                        progress=False, overrides={"max_steps": 1}, protocol=SMALL, scene_checks=False)
     assert not any(res.get(k) for k in ("baseline", "aliasing", "similarity"))  # left out: the run below adds them
@@ -144,6 +152,10 @@ def test_run_protocol_end_to_end(tmp_path, monkeypatch):
         assert rec["config"]["lr"] == chosen["lr"] and rec["config"]["seed"] == 0
         assert 0 <= rec["evidence"]["lookalike_share"] <= 1 and "feature_margins" in rec["evidence"]
         assert json.loads((out / "histories" / f"{rid}.json").read_text())["epochs"]
+    assert searched
+    for train, test in searched:  # the training part: no validation or test sequence
+        seqs = {int(v) for v in train.seq}
+        assert not seqs & {int(v) for v in test.seq} and not seqs & {2}  # the tiny scene validates on sequence 2
     assert res["runs"][run_id("indoor", FULL, 0)]["evidence"]["metric_active"] is not None
     md = (out / "ablation.md").read_text()
     assert "## Paired ratios" in md and "## Mechanism" in md and "chosen pretrained=False" in md
