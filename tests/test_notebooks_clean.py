@@ -65,6 +65,21 @@ def test_widget_views_have_saved_state(path):
     assert not bad, f"widget views without saved state (cell, model_id): {bad}; re-execute with nbconvert and tidy"
 
 
+_ASSIGNS_CHECK = re.compile(r"^\s*(?:for\s+)?check\s*(?:=(?!=)|,|\s+in\b)|^\s*def\s+check\b", re.M)
+
+
+@pytest.mark.parametrize("path", NOTEBOOKS, ids=IDS)
+def test_exercise_grader_imported_in_the_setup_cell(path):
+    """check comes from the first code cell, so any exercise cell runs after a restart, and no cell rebinds it."""
+    cells = _code_cells(_load(path))
+    srcs = ["".join(c["source"]) for _, c in cells]
+    if not any("check(" in s for s in srcs):
+        return
+    assert "from rgsiam.exercises import check" in srcs[0], "import check in the first code cell"
+    rebinds = [i for (i, _), s in zip(cells, srcs) if _ASSIGNS_CHECK.search(s)]
+    assert not rebinds, f"cells {rebinds} rebind the name check"
+
+
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=IDS)
 def test_no_adjacent_streams_of_the_same_name(path):
     bad = []
@@ -119,3 +134,19 @@ def test_widget_state_check_accepts_a_saved_view(tmp_path):
     p = tmp_path / "saved.ipynb"
     p.write_text(json.dumps(nb))
     test_widget_views_have_saved_state(p)
+
+
+def test_grader_check_catches_a_late_import_and_a_rebinding(tmp_path):
+    def nb(*sources):
+        return {"metadata": {}, "cells": [{"cell_type": "code", "source": s, "execution_count": 1, "outputs": []}
+                                          for s in sources]}
+    cases = {"late": nb("import torch", "from rgsiam.exercises import check\n_ = check('01.1', None)"),
+             "rebound": nb("from rgsiam.exercises import check", "check = 0.5", "_ = check('01.1', None)")}
+    for name, content in cases.items():
+        p = tmp_path / f"{name}.ipynb"
+        p.write_text(json.dumps(content))
+        with pytest.raises(AssertionError):
+            test_exercise_grader_imported_in_the_setup_cell(p)
+    p = tmp_path / "good.ipynb"
+    p.write_text(json.dumps(nb("from rgsiam.exercises import check", "sim_check = 0.5", "_ = check('01.1', None)")))
+    test_exercise_grader_imported_in_the_setup_cell(p)
