@@ -20,7 +20,8 @@ rooms and streets weigh alike; orientation as a unit quaternion, sign-invariant)
   ``--objective relative --out <file>`` and fine-tune from it with ``benchmarks/regime_sweep.py --init <file>``.
 
 Deterministic: the crops, batches and initial weights come from ``seed`` alone; on one thread the weights are
-bit-identical between runs (tests/test_pretrain.py).
+bit-identical between runs on one machine (tests/test_pretrain.py), not across CPU types. The shipped file's
+``provenance`` (in its JSON) says which code and machine made it.
 
 CLI: ``python -m rgsiam pretrain [--out PATH] [--force] [--threads N] [--steps N] ...`` (:func:`main`). It writes
 to ``runs/pretrain/`` by default and never overwrites a file, or the ``.json`` beside it, without ``--force``

@@ -2,7 +2,8 @@
 
 ``compact_pretrained.pt`` is the compact CNN's state dict after :func:`rgsiam.pretrain.pretrain` on the rendered
 pretraining family (:mod:`rgsiam.data.family`); ``compact_pretrained.json`` beside it holds the exact command that
-made it, the family members, and the file's sha256, which :func:`load_shipped` checks before loading.
+made it, the family members, the file's sha256, which :func:`load_shipped` checks before loading, and its
+``provenance``: the code and machine it came from (a rerun elsewhere gives other, equally valid weights).
 """
 
 from __future__ import annotations
