@@ -80,7 +80,8 @@ def _add_train(sub) -> None:
     t.add_argument("--batch-size", dest="batch_size", type=_positive, help="pairs per step (per process)")
     t.add_argument("--seed", type=int)
     t.add_argument("--num-workers", dest="num_workers", type=int)
-    t.add_argument("--weights", dest="weights_path", help="local ImageNet backbone weights (torchvision state dict)")
+    t.add_argument("--weights", dest="weights_path", help="a local backbone state dict to start from: ImageNet "
+                   "weights for a ResNet (torchvision), or a `pretrain` output for the compact CNN")
     t.add_argument("--pretrained", dest="pretrained", action=argparse.BooleanOptionalAction, default=None,
                    help="start from pretrained weights: ImageNet for a ResNet, the shipped family-pretrained "
                         "weights for the compact CNN (on in every preset)")
