@@ -57,3 +57,10 @@ def test_every_script_answers_help_without_running(name, capsys):
     with pytest.raises(SystemExit) as exit_:
         load(name).main(["--help"])
     assert exit_.value.code == 0 and "usage" in capsys.readouterr().out.lower()
+
+
+def test_weights_rerun_report_is_the_records():
+    """benchmarks/weights_rerun.md's tables are what weights_rerun.py writes from its committed records."""
+    text = load("weights_rerun").report()
+    assert text.count("| rerun |") == 3 and text.count("| shipped |") == 3
+    assert text in (ROOT / "benchmarks" / "weights_rerun.md").read_text()
