@@ -3,8 +3,11 @@
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
 from .config import METRICS, PRESETS, SCHEDULES
+
+_REPO = Path(__file__).resolve().parents[1]
 
 __all__ = ["build_parser"]
 
@@ -133,7 +136,8 @@ def _add_bench(sub) -> None:
     b = _add(sub, "bench", "Siamese training step vs plain backbone step, loader throughput, inference latency "
                            "-> results/bench.md")
     b.add_argument("--preset", choices=list(PRESETS), default="cpu")
-    b.add_argument("--out", default="results/bench.md")
+    b.add_argument("--out", default=str(_REPO / "results" / "bench.md"), help="report file (default: the "
+                   "repository's results/bench.md, wherever the command runs)")
     b.add_argument("--repeats", type=_positive, default=10)
     b.add_argument("--device", help="auto, cpu, cuda, mps")
     b.add_argument("--quick", action="store_true", help="a few repeats, for a smoke test")

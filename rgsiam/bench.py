@@ -28,7 +28,7 @@ import torch
 
 from .arguments import _positive
 from .build import build_loss, build_model, build_optimizer
-from .config import PRESETS, Config
+from .config import PRESETS, Config, check_output_file
 from .runtime import cpu_info, resolve_amp, resolve_channels_last, resolve_device, to_device
 from .train import TrainStep
 
@@ -374,7 +374,8 @@ def bench_command(a) -> str:
     return " ".join(parts)
 
 
-def _load() -> float | None:
+def _load_average() -> float | None:
+    """The 1-minute load average, rounded (None where the OS has none)."""
     return round(os.getloadavg()[0], 2) if hasattr(os, "getloadavg") else None
 
 
@@ -387,30 +388,18 @@ def _machine(a, cfg: Config, device, step: dict, load_start) -> dict:
         "torch": str(torch.__version__), "python": platform.python_version(), "platform": platform.platform(),
         "device": str(device), "amp": step["amp"], "channels_last": step["channels_last"],
         "backbone": step["backbone"], "image_size": step["image_size"], "batch_size": step["batch_size"],
-        "num_workers": cfg.num_workers, "cache": cfg.cache, "load_start": load_start, "load_end": _load(),
+        "num_workers": cfg.num_workers, "cache": cfg.cache, "load_start": load_start, "load_end": _load_average(),
     }
 
 
-def _output_path(out: str) -> Path:
-    """``--out`` checked before minutes of timing: its folder is created, a folder or an unwritable place is
-    refused in one line."""
-    path = Path(out)
-    if path.is_dir():
-        raise ValueError(f"--out {out} is a folder; give a file name, e.g. {path / 'bench.md'}")
-    if any(d.exists() and not d.is_dir() for d in path.parents):
-        raise NotADirectoryError(f"--out {out}: {next(d for d in path.parents if d.exists())} is a file, not a folder")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    if not os.access(path.parent, os.W_OK) or (path.exists() and not os.access(path, os.W_OK)):
-        raise PermissionError(f"--out {out}: cannot write there")
-    return path
 
 
 def main(argv=None) -> int:
     """Time, write ``--out`` and print it; exit status 1 when the paper's model was timed above the bound."""
     a = _parser().parse_args(argv)
-    out = _output_path(a.out)
+    out = check_output_file(a.out, "--out")  # before minutes of timing
     reps = 2 if a.quick else a.repeats
-    load_start = _load()
+    load_start = _load_average()
     cfg = Config.preset(a.preset, **({"device": a.device} if a.device else {}))
     device = resolve_device(cfg.device)
     results = {"steps": _time_presets(a, cfg, device, reps)}

@@ -10,6 +10,7 @@ architecture), ``model``, ``optimizer``, ``loss_fn`` (s_x, s_q), ``rng``
 from __future__ import annotations
 
 import os
+import tempfile
 from pathlib import Path
 from typing import Any
 
@@ -49,17 +50,16 @@ def save_checkpoint(path, model: nn.Module, optimizer, loss_fn: nn.Module, cfg: 
 
 
 def atomic_torch_save(obj: Any, path) -> Path:
-    """``torch.save(obj)`` to ``path`` through a temporary file of this process in the same folder, fsync, then
+    """``torch.save(obj)`` to ``path`` through a temporary file of this call in the same folder, fsync, then
     ``os.replace``: a crash or an error never leaves a half-written ``path`` nor the temporary file.
 
     The temporary file has ``path``'s own name, inside a private temporary folder: torch names the zip archive
     inside the file after it, so the bytes (and a recorded sha256) are those a plain ``torch.save(obj, path)``
     writes."""
     path = Path(path)
-    tmp_dir = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    tmp_dir = Path(tempfile.mkdtemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp"))  # one per call
     tmp = tmp_dir / path.name
     try:
-        tmp_dir.mkdir(exist_ok=True)
         torch.save(obj, str(tmp))
         fd = os.open(tmp, os.O_RDONLY)
         try:
@@ -84,12 +84,12 @@ def read_checkpoint(path, map_location="cpu") -> dict:
         ckpt = torch.load(path, map_location=map_location, weights_only=True)
     except Exception as e:
         lines = [ln.strip() for ln in str(e).splitlines() if ln.strip()] or [type(e).__name__]
-        if any(ln.startswith("Unsupported operand") for ln in lines):  # not a pickle, let alone a checkpoint
-            raise CheckpointError(f"{path} is not a torch checkpoint file (neither a zip archive nor a "
-                                  "pickle)") from None
-        first = next((ln for ln in lines if "Unsupported global" in ln), lines[0])
+        refused = next((ln for ln in lines if "global" in ln.lower()), None)  # a class or function it won't load
+        if refused is None:  # not a pickle that names a class: empty, truncated or another kind of file
+            raise CheckpointError(f"{path} is not a readable torch checkpoint (empty, truncated or another kind "
+                                  f"of file; torch.load raised {type(e).__name__})") from None
         raise CheckpointError(f"cannot load {path} as a plain-weights checkpoint (weights_only=True refuses "
-                              f"anything that could run code): {first}") from None
+                              f"anything that could run code): {refused}") from None
     if not isinstance(ckpt, dict) or ckpt.get("format") != CHECKPOINT_FORMAT:
         raise CheckpointError(f"{path} is not an rgsiam checkpoint (expected format {CHECKPOINT_FORMAT!r})")
     return ckpt

@@ -14,8 +14,7 @@ import time
 from pathlib import Path
 
 from .arguments import build_parser
-from .checkpoint import read_checkpoint
-from .config import PRESETS, Config
+from .config import PRESETS, Config, check_output_file
 from .demo import DEMO_BASE, DEMO_CHOSEN, DEMO_LEVERS, DEMO_SCENE, demo_config  # noqa: F401 (re-exported)
 from .train import NonFiniteLossError
 from .weights import WeightsChecksumError, WeightsUnavailableError
@@ -203,14 +202,22 @@ def _describe(path: Path, cfg: Config, state: dict) -> str:
     that step), final, or an unfinished run's latest."""
     where = f"step {state.get('step')}, epoch {state.get('epoch')}"
     if state.get("selected_on") == "val" or path.name == "best.pt":
-        last = path.with_name("last.pt")
-        final_step = read_checkpoint(last).get("step") if last.is_file() and last != path else None
-        done = final_step == state.get("step") and _finished(cfg, state)
+        final = _final_step(path.parent)
+        also = ("" if final is None else ", which is also the final one" if final == state.get("step")
+                else ", not the final one")
         return (f"{path}: the validation-selected model (lowest validation median position error, "
-                f"{state.get('best', float('nan')):.3f} m, at {where}), "
-                + ("which is also the final one" if done else "not the final one"))
+                f"{state.get('best', float('nan')):.3f} m, at {where}){also}")
     return (f"{path}: the final model ({where})" if _finished(cfg, state)
             else f"{path}: an unfinished run's latest state ({where})")
+
+
+def _final_step(run_dir: Path) -> int | None:
+    """The last step of the finished run in ``run_dir``, from the ``metrics.json`` that ``fit`` writes at its end
+    (None when the run has not finished or the file is unreadable: then nothing is claimed)."""
+    try:
+        return int(json.loads((run_dir / "metrics.json").read_text())["steps"])
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
 
 
 def _finished(cfg: Config, state: dict) -> bool:
@@ -245,8 +252,8 @@ def cmd_evaluate(a) -> int:
 
     device = resolve_device(a.device or "auto")
     path = _checkpoint_path(a)
-    if a.json and not Path(a.json).parent.is_dir():  # before the evaluation, not after it
-        raise NotADirectoryError(f"--json {a.json}: the folder {Path(a.json).parent} does not exist")
+    if a.json:
+        check_output_file(a.json, "--json")  # before the evaluation, not after it
     model, cfg, state = load_checkpoint(path, map_location=device)
     if a.root:
         cfg = cfg.replace(root=a.root)
@@ -264,7 +271,7 @@ def cmd_evaluate(a) -> int:
     data = {"test": splits.test, "val": splits.val, "train": splits.train_eval}[a.split]
     if data is None:
         raise ValueError(f"{path} comes from a run without validation: there is no validation split to evaluate")
-    print(f"evaluating {_describe(path, cfg, state)} on the {a.split} split")
+    print(f"evaluating on the {a.split} split {_describe(path, cfg, state)}")
     ev = E.evaluate(model, data, device=device, progress=not a.no_progress, nan="inf")
     rows = {f"{cfg.data} {cfg.scene} ({a.split})": {cfg.terms: ev}}
     print(E.to_markdown(E.results_table(rows, average=False)))

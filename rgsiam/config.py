@@ -41,7 +41,6 @@ import json
 import math
 import numbers
 import os
-import tempfile
 import typing
 import warnings
 from dataclasses import asdict, dataclass, fields
@@ -49,7 +48,7 @@ from pathlib import Path
 from typing import Any, Optional  # Optional, not X | None: get_type_hints must read it on Python 3.9
 
 __all__ = ["Config", "preset", "PRESETS", "RUNTIME_FIELDS", "IO_FIELDS", "BACKBONES", "METRICS", "TERMS", "parse_terms",
-           "atomic_write_text"]
+           "atomic_write_text", "check_output_file"]
 
 DATA = ("synthetic", "7scenes", "cambridge")
 SYNTHETIC_SCENES = ("indoor", "outdoor")
@@ -334,20 +333,38 @@ def _check_keys(d: dict, where: str) -> None:
 
 
 def atomic_write_text(path, text: str) -> None:
-    """Write ``text`` to ``path`` through a temporary file in the same folder and ``os.replace``; the file gets
-    the permissions a plain ``open(path, "w")`` would give it (``mkstemp`` makes it private to its owner)."""
+    """Write ``text`` to ``path`` through a temporary file in the same folder and ``os.replace``. The file gets
+    the mode a plain ``open(path, "w")`` gives it: an existing file's own, else 0o666 less the umask (the
+    kernel applies it at creation; ``mkstemp`` would make the file private to its owner)."""
     path = Path(path)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    mode = path.stat().st_mode & 0o777 if path.is_file() else None
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.{os.urandom(4).hex()}.tmp")
+    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
     try:
         with os.fdopen(fd, "w") as f:
             f.write(text)
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)
+        if mode is not None:
+            os.chmod(tmp, mode)
         os.replace(tmp, path)
     except BaseException:
-        Path(tmp).unlink(missing_ok=True)
+        tmp.unlink(missing_ok=True)
         raise
+
+
+def check_output_file(path, option: str) -> Path:
+    """``path`` as a file a command may write later, checked before its long work: its folder is created; a
+    folder, a file in the way of its folder, or a place this user cannot write is refused in one line naming
+    ``option`` (e.g. ``"--out"``)."""
+    path = Path(path)
+    if path.is_dir():
+        raise IsADirectoryError(f"{option} {path} is a folder; give a file name in it")
+    blocking = next((d for d in path.parents if d.exists() and not d.is_dir()), None)
+    if blocking is not None:
+        raise NotADirectoryError(f"{option} {path}: {blocking} is a file, not a folder")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    if not os.access(path.parent, os.W_OK) or (path.exists() and not os.access(path, os.W_OK)):
+        raise PermissionError(f"{option} {path}: cannot write there")
+    return path
 
 
 # Every preset spells out the settings the paper's Setup fixes, so each can be read on its own.

@@ -27,8 +27,9 @@ from rgsiam.geometry import position_error, qnormalize, rotation_error_deg
 
 __all__ = [
     "PAPER_RESULTS", "PAPER_INCONSISTENCIES", "DEFAULT_THRESHOLDS", "predict", "pose_errors", "summarize",
-    "evaluate", "format_pair", "training_modes", "restore_modes", "mean_std", "format_mean_std", "results_table", "to_markdown", "paper_table", "paper_result",
-    "mean_pose_baseline", "LOOKALIKE_GIST_SIZE", "LOOKALIKE_THRESHOLDS", "lookalike_frames", "lookalike_summary", "lookalike_evaluation",
+    "evaluate", "format_pair", "training_modes", "restore_modes", "mean_std", "format_mean_std", "results_table",
+    "to_markdown", "paper_table", "paper_result", "mean_pose_baseline", "LOOKALIKE_GIST_SIZE", "LOOKALIKE_THRESHOLDS",
+    "lookalike_frames", "lookalike_summary", "lookalike_evaluation",
 ]
 
 DEFAULT_THRESHOLDS = ((0.25, 2.0), (0.5, 5.0), (5.0, 10.0))  # (metres, degrees), both must hold

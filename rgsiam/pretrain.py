@@ -21,7 +21,7 @@ rooms and streets weigh alike; orientation as a unit quaternion, sign-invariant)
 
 Deterministic: the crops, batches and initial weights come from ``seed`` alone; on one thread the weights are
 bit-identical between runs on one machine (tests/test_pretrain.py), not across CPU types. The shipped file's
-``provenance`` (in its JSON) says which code and machine made it.
+``provenance`` (in its JSON) says which code made it and what a rerun elsewhere gives.
 
 CLI: ``python -m rgsiam pretrain [--out PATH] [--force] [--threads N] [--steps N] ...`` (:func:`main`). It writes
 to ``runs/pretrain/`` by default and never overwrites a file, or the ``.json`` beside it, without ``--force``
@@ -45,7 +45,7 @@ from torch import Tensor, nn
 
 from .arguments import _positive
 from .checkpoint import atomic_torch_save
-from .config import atomic_write_text
+from .config import atomic_write_text, check_output_file
 from .features import crop_images, resized_bank
 from .geometry import qconj, qhemisphere, qmul, qnormalize, qrotate, quat_distance
 from .model import CompactCNN
@@ -272,15 +272,12 @@ def main(argv=None) -> Path:
 
 def _check_out(out: Path, force: bool) -> Path:
     """``--out`` checked before the pretraining: a weights file (not ``.json``, which is the checksum record's
-    name, and not a folder) whose folder can exist; neither it nor its ``.json`` is overwritten without
-    ``force``."""
+    name) that can be written (:func:`rgsiam.config.check_output_file`); neither it nor its ``.json`` is
+    overwritten without ``force``."""
     if out.suffix == ".json":
         raise ValueError(f"--out {out}: the weights file cannot end in .json (its checksum record "
                          f"{out.name} would replace it); use a .pt name")
-    if out.is_dir():
-        raise IsADirectoryError(f"--out {out} is a folder; give a file name, e.g. {out / 'compact_pretrained.pt'}")
-    if any(d.exists() and not d.is_dir() for d in out.parents):
-        raise NotADirectoryError(f"--out {out}: {next(d for d in out.parents if d.exists())} is a file")
+    check_output_file(out, "--out")  # a folder, a file in the way, an unwritable place
     taken = [p for p in (out, out.with_suffix(".json")) if p.exists()]
     if taken and not force:
         shipped = " (the shipped weights every cpu/tiny run starts from)" if out.resolve() == SHIPPED_OUT else ""

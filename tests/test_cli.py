@@ -3,6 +3,7 @@
 import json
 import re
 import subprocess
+from pathlib import Path
 import sys
 
 import pytest
@@ -88,7 +89,7 @@ def test_train_then_evaluate_tiny(tmp_path, capsys):
                  "--json", str(tmp_path / "m.json")]) == 0
     text = capsys.readouterr().out
     assert "median_pos" in text and "| synthetic indoor (test) |" in text
-    assert f"evaluating {out / 'last.pt'}: the final model (step 5, epoch" in text
+    assert f"evaluating on the test split {out / 'last.pt'}: the final model (step 5, epoch" in text
     evaluated, trained = json.loads((tmp_path / "m.json").read_text()), json.loads((out / "metrics.json").read_text())
     assert evaluated["median_pos"] == pytest.approx(trained["median_pos"], rel=1e-6)  # the same model, same split
     from rgsiam.train import load_checkpoint
@@ -442,7 +443,8 @@ def test_train_reports_splits_and_evaluate_says_which_checkpoint(tmp_path, capsy
     trained = json.loads((out / "metrics.json").read_text())
     assert main(["evaluate", "--checkpoint", str(out), "--no-progress", "--json", str(tmp_path / "last.json")]) == 0
     text = capsys.readouterr().out
-    assert f"evaluating {out / 'last.pt'}: the final model (step" in text and "validation-selected" not in text
+    assert f"evaluating on the test split {out / 'last.pt'}: the final model (step" in text
+    assert "validation-selected" not in text
     last = json.loads((tmp_path / "last.json").read_text())
     assert last["median_pos"] == pytest.approx(trained["median_pos"], rel=1e-6) and not last["selected_on_validation"]
     # the look-alike frames: nearest training-part image by GIST far away, against the training part only
@@ -462,12 +464,17 @@ def test_train_reports_splits_and_evaluate_says_which_checkpoint(tmp_path, capsy
                  str(tmp_path / "plain.json")]) == 0
     assert "look-alike" not in capsys.readouterr().out
     assert "lookalike" not in json.loads((tmp_path / "plain.json").read_text())
-    assert main(["evaluate", "--checkpoint", str(out), "--no-progress", "--json", str(tmp_path / "no" / "m.json")]) == 2
-    assert "does not exist" in capsys.readouterr().err  # before evaluating, not after
+    assert main(["evaluate", "--checkpoint", str(out), "--no-progress", "--no-lookalike", "--json",
+                 str(tmp_path / "new" / "m.json")]) == 0  # a new folder is made
+    assert json.loads((tmp_path / "new" / "m.json").read_text())["split"] == "test"
+    capsys.readouterr()
+    assert main(["evaluate", "--checkpoint", str(out), "--no-progress", "--json", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert "--json" in err and "is a folder" in err and len(err.strip().splitlines()) == 1
     assert main(["evaluate", "--checkpoint", str(out), "--best", "--no-progress", "--split", "val",
                  "--json", str(tmp_path / "best.json")]) == 0
     text = capsys.readouterr().out
-    assert f"evaluating {out / 'best.pt'}: the validation-selected model (lowest validation median" in text
+    assert f"evaluating on the val split {out / 'best.pt'}: the validation-selected model (lowest validation" in text
     best_step = torch.load(out / "best.pt", weights_only=True)["step"]
     last_step = torch.load(out / "last.pt", weights_only=True)["step"]
     assert ("which is also the final one" in text) == (best_step == last_step)
@@ -648,6 +655,20 @@ def test_bench_header_describes_the_timed_row_and_the_command_reruns_it(tmp_path
     assert re.search(r"load average \d+(\.\d{1,2})? at the start", load), load  # rounded, not 1.7734375
 
 
+def test_bench_refuses_an_unwritable_out_and_defaults_to_the_repository(tmp_path, monkeypatch, capsys):
+    import os
+
+    from rgsiam.arguments import build_parser
+
+    mod = _bench_module()
+    monkeypatch.setattr(mod, "bench_steps", lambda *a, **k: pytest.fail("timed before checking --out"))
+    monkeypatch.setattr(os, "access", lambda path, mode: False)
+    assert main(["bench", "--preset", "tiny", "--quick", "--out", str(tmp_path / "b.md")]) == 2
+    assert "cannot write there" in capsys.readouterr().err
+    default = Path(build_parser().parse_args(["bench"]).out)
+    assert default.is_absolute() and default == Path(mod.ROOT) / "results" / "bench.md"
+
+
 def test_bench_script_checks_its_arguments(capsys):
     from benchmark_script import load
 
@@ -661,24 +682,51 @@ def test_bench_script_checks_its_arguments(capsys):
 
 def test_evaluate_says_when_the_selected_model_is_also_the_final_one(tmp_path):
     from rgsiam import cli
-    from rgsiam.checkpoint import CHECKPOINT_FORMAT
 
     cfg = Config.preset("tiny", epochs=4)
-    for name, step in (("best.pt", 12), ("last.pt", 12)):
-        torch.save({"format": CHECKPOINT_FORMAT, "step": step, "epoch": 4}, tmp_path / name)
     state = dict(step=12, epoch=4, best=0.5, selected_on="val")
-    assert cli._describe(tmp_path / "best.pt", cfg, state).endswith("at step 12, epoch 4), which is also the final one")
-    torch.save({"format": CHECKPOINT_FORMAT, "step": 16, "epoch": 4}, tmp_path / "last.pt")
-    assert cli._describe(tmp_path / "best.pt", cfg, state).endswith("not the final one")
-    assert cli._describe(tmp_path / "last.pt", cfg, dict(step=16, epoch=4)).endswith("the final model (step 16, epoch 4)")
-    assert "unfinished" in cli._describe(tmp_path / "last.pt", cfg, dict(step=8, epoch=2))
+    best = tmp_path / "best.pt"
+    assert cli._describe(best, cfg, state).endswith("at step 12, epoch 4)")  # unfinished run: nothing claimed
+    (tmp_path / "metrics.json").write_text(json.dumps({"steps": 12}))
+    assert cli._describe(best, cfg, state).endswith("at step 12, epoch 4), which is also the final one")
+    (tmp_path / "metrics.json").write_text(json.dumps({"steps": 16}))
+    assert cli._describe(best, cfg, state).endswith("at step 12, epoch 4), not the final one")
+    (tmp_path / "metrics.json").write_text("garbage")
+    assert cli._describe(best, cfg, state).endswith("epoch 4)")  # unreadable: no claim, no error
+    last = tmp_path / "last.pt"
+    assert cli._describe(last, cfg, dict(step=16, epoch=4)).endswith("the final model (step 16, epoch 4)")
+    assert "unfinished" in cli._describe(last, cfg, dict(step=8, epoch=2))
+
+
+def test_evaluate_says_it_renders_a_scene_missing_from_root(tmp_path, monkeypatch, capsys):
+    from rgsiam import build, train
+
+    train.fit(Config.preset("tiny", max_steps=1, eval_every=0), out_dir=tmp_path / "run", progress=False)
+    capsys.readouterr()
+
+    def stop(cfg):
+        raise ValueError(f"stopped before rendering into {cfg.root}")
+
+    monkeypatch.setattr(build, "build_splits", stop)
+    assert main(["evaluate", "--checkpoint", str(tmp_path / "run"), "--root", str(tmp_path / "typo")]) == 2
+    out = capsys.readouterr().out
+    assert f"is not in --root {tmp_path / 'typo'}: rendering it there" in out
 
 
 def test_evaluate_names_a_file_that_is_no_checkpoint(tmp_path, capsys):
-    (tmp_path / "garbage.pt").write_text("garbage")
-    assert main(["evaluate", "--checkpoint", str(tmp_path / "garbage.pt")]) == 2
+    torch.save({"w": torch.zeros(1000)}, tmp_path / "whole.pt")
+    contents = {"garbage.pt": b"garbage", "hello.pt": b"hello world", "notes.pt": b"some notes", "empty.pt": b"",
+                "truncated.pt": (tmp_path / "whole.pt").read_bytes()[:300]}
+    for name, data in contents.items():
+        (tmp_path / name).write_bytes(data)
+        assert main(["evaluate", "--checkpoint", str(tmp_path / name)]) == 2
+        err = capsys.readouterr().err
+        assert "is not a readable torch checkpoint" in err and "could run code" not in err, (name, err)
+        assert len(err.strip().splitlines()) == 1
+    torch.save(torch.nn.Linear(2, 2), tmp_path / "pickled.pt")  # a whole pickled module: code, not weights
+    assert main(["evaluate", "--checkpoint", str(tmp_path / "pickled.pt")]) == 2
     err = capsys.readouterr().err
-    assert "is not a torch checkpoint file" in err and "weights_only` set to `False`" not in err
+    assert "could run code" in err and "Unsupported global" in err and len(err.strip().splitlines()) == 1
     from rgsiam.checkpoint import CHECKPOINT_FORMAT
 
     torch.save({"format": CHECKPOINT_FORMAT, "model": {}}, tmp_path / "noconfig.pt")

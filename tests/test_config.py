@@ -130,3 +130,39 @@ def test_scene_params_are_refused_with_real_data_but_an_old_stored_config_still_
     with pytest.warns(UserWarning, match="ignoring scene_params"):
         cfg = Config.from_dict(stored)
     assert cfg.scene_params == {} and cfg.scene == "chess"
+
+
+def test_atomic_write_text_gives_the_mode_a_plain_write_gives(tmp_path):
+    import os
+    import stat
+
+    from rgsiam.config import atomic_write_text
+
+    umask = os.umask(0)
+    os.umask(umask)
+    new = tmp_path / "new.json"
+    atomic_write_text(new, "{}")
+    assert stat.S_IMODE(new.stat().st_mode) == 0o666 & ~umask  # not mkstemp's 0o600
+    private = tmp_path / "private.json"
+    private.write_text("old")
+    private.chmod(0o600)
+    atomic_write_text(private, "new")
+    assert stat.S_IMODE(private.stat().st_mode) == 0o600 and private.read_text() == "new"  # its own mode kept
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["new.json", "private.json"]  # no temporary left
+
+
+def test_check_output_file_refuses_before_long_work(tmp_path, monkeypatch):
+    import os
+
+    from rgsiam.config import check_output_file
+
+    assert check_output_file(tmp_path / "a" / "b" / "r.md", "--out") == tmp_path / "a" / "b" / "r.md"
+    assert (tmp_path / "a" / "b").is_dir()
+    with pytest.raises(IsADirectoryError, match="--out .* is a folder"):
+        check_output_file(tmp_path / "a", "--out")
+    (tmp_path / "f").write_text("")
+    with pytest.raises(NotADirectoryError, match="f is a file, not a folder"):
+        check_output_file(tmp_path / "f" / "r.md", "--json")
+    monkeypatch.setattr(os, "access", lambda path, mode: False)
+    with pytest.raises(PermissionError, match="--out .*: cannot write there"):
+        check_output_file(tmp_path / "r.md", "--out")

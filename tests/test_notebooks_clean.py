@@ -6,6 +6,7 @@ would duplicate them), every code cell executed, no errors, result tables as Mar
 Fix a failure with ``jupyter nbconvert --to notebook --execute --inplace NB`` then ``python notebooks/tidy.py NB``.
 """
 
+import ast
 import json
 import re
 from pathlib import Path
@@ -65,7 +66,20 @@ def test_widget_views_have_saved_state(path):
     assert not bad, f"widget views without saved state (cell, model_id): {bad}; re-execute with nbconvert and tidy"
 
 
-_ASSIGNS_CHECK = re.compile(r"^\s*(?:for\s+)?check\s*(?:=(?!=)|,|\s+in\b)|^\s*def\s+check\b", re.M)
+def _binds_check(source: str) -> bool:
+    """Whether a cell's code binds the name ``check`` (assignment of any form, for/with/except targets, a def or
+    class, an import); IPython magics and shell lines are left out before parsing."""
+    code = "\n".join(ln for ln in source.splitlines() if not ln.lstrip().startswith(("%", "!")))
+    for node in ast.walk(ast.parse(code)):
+        if isinstance(node, ast.Name) and isinstance(node.ctx, ast.Store) and node.id == "check":
+            return True
+        if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef)) and node.name == "check":
+            return True
+        if isinstance(node, ast.alias) and (node.asname or node.name.split(".")[0]) == "check":
+            return True
+        if isinstance(node, ast.ExceptHandler) and node.name == "check":
+            return True
+    return False
 
 
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=IDS)
@@ -76,7 +90,8 @@ def test_exercise_grader_imported_in_the_setup_cell(path):
     if not any("check(" in s for s in srcs):
         return
     assert "from rgsiam.exercises import check" in srcs[0], "import check in the first code cell"
-    rebinds = [i for (i, _), s in zip(cells, srcs) if _ASSIGNS_CHECK.search(s)]
+    rebinds = [i for k, ((i, _), s) in enumerate(zip(cells, srcs)) if _binds_check(s)
+               and not (k == 0 and "from rgsiam.exercises import check" in s)]
     assert not rebinds, f"cells {rebinds} rebind the name check"
 
 
@@ -142,11 +157,16 @@ def test_grader_check_catches_a_late_import_and_a_rebinding(tmp_path):
                                           for s in sources]}
     cases = {"late": nb("import torch", "from rgsiam.exercises import check\n_ = check('01.1', None)"),
              "rebound": nb("from rgsiam.exercises import check", "check = 0.5", "_ = check('01.1', None)")}
+    setup = "%matplotlib inline\nfrom rgsiam.exercises import check"
+    for k, rebind in enumerate(("check: float = 0.5", "check += 1", "a, check = 1, 2", "import numpy as check",
+                                "with open('f') as check:\n    pass", "(check := 3)", "for check in []:\n    pass",
+                                "def check():\n    pass", "from rgsiam.exercises import check")):
+        cases[f"rebind{k}"] = nb(setup, rebind, "_ = check('01.1', None)")
     for name, content in cases.items():
         p = tmp_path / f"{name}.ipynb"
         p.write_text(json.dumps(content))
         with pytest.raises(AssertionError):
             test_exercise_grader_imported_in_the_setup_cell(p)
     p = tmp_path / "good.ipynb"
-    p.write_text(json.dumps(nb("from rgsiam.exercises import check", "sim_check = 0.5", "_ = check('01.1', None)")))
+    p.write_text(json.dumps(nb(setup, "sim_check = 0.5\nif check == 1:\n    pass", "_ = check('01.1', None)")))
     test_exercise_grader_imported_in_the_setup_cell(p)

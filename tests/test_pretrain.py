@@ -68,6 +68,8 @@ def test_pretrain_two_steps_bit_identical(small_family):
     assert not torch.equal(moved["state_dict"]["features.0.weight"], a["features.0.weight"])
     rel = pretrain(data=data, steps=2, batch_size=8, image_size=32, resize=36, progress=False, objective="relative")
     assert np.isfinite(rel["losses"]).all()
+    with pytest.raises(FloatingPointError, match=r"pretraining loss became .* at step \d+; a smaller --lr"):
+        pretrain(data=data, steps=20, batch_size=8, image_size=32, resize=36, progress=False, lr=1e12)
 
 
 # The sha256 of the weights every committed cpu/tiny number was trained from: a replaced file (even a
@@ -75,7 +77,7 @@ def test_pretrain_two_steps_bit_identical(small_family):
 SHIPPED_SHA256 = "31225845dcfd2c976f08ad61d06554d3b7548892085bff183dba154cc7d060d0"
 
 
-def test_shipped_weights_checksum_and_recipe():
+def test_shipped_weights_checksum_and_recipe(tmp_path):
     path = W.shipped_path("compact")
     meta = json.loads(path.with_suffix(".json").read_text())
     assert W.sha256_of(path) == meta["sha256"] == SHIPPED_SHA256
@@ -89,6 +91,11 @@ def test_shipped_weights_checksum_and_recipe():
         meta["steps"], meta["batch_size"], meta["lr"], meta["seed"], meta["objective"], meta["threads"])
     assert [m.name for m in family(a.indoor, a.outdoor)] == meta["members"]
     assert W.load_shipped("compact")["features.1.num_batches_tracked"] == meta["steps"]
+    written = json.loads(save_weights(dict(state_dict={}, losses=[1.0], objective="pose", steps=1, batch_size=2,
+                                           lr=1e-3, seed=0, members=[], seconds=0.0, weight_decay=1e-5,
+                                           image_size=64, resize=72, beta=1.0, max_gap=10),
+                                      tmp_path / "w.pt", "r").with_suffix(".json").read_text())
+    assert set(written) <= set(meta), set(written) - set(meta)  # the shipped record has every field pretrain writes
 
 
 def test_atomic_torch_save_writes_the_bytes_of_a_plain_save(tmp_path):

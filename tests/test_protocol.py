@@ -114,6 +114,12 @@ def test_feature_margins_by_hand():
     # d = |3-0|*sqrt2, |3.5-3|*sqrt2, 0.5*sqrt2; margins 1, 2, 2 -> below: 0.71 < 2 twice
     assert fm["below_margin"] == pytest.approx(2 / 3)
     assert fm["median_d"] == pytest.approx(0.5 * math.sqrt(2)) and fm["median_margin"] == pytest.approx(2.0)
+    model = _FeatModel()
+    model.frozen = torch.nn.BatchNorm1d(2)  # a frozen stem's BatchNorm inside a training model
+    model.train()
+    model.frozen.eval()
+    evidence.feature_margins(model, test, alpha=10.0)
+    assert model.training and not model.frozen.training  # each module's own mode back
 
 
 def test_compact_history_means_per_epoch():

@@ -4,6 +4,7 @@ Every run uses the tiny preset cut to a few optimiser steps, so the whole file t
 """
 
 import json
+from pathlib import Path
 import math
 import os
 import random
@@ -102,8 +103,8 @@ def test_a_checkpoint_write_that_fails_keeps_the_previous_file_and_leaves_no_tem
     path = train.save_checkpoint(tmp_path / "last.pt", model, None, loss_fn, cfg, step=1)
     before = path.read_bytes()
 
-    def failing_save(obj, f):
-        f.write(b"half a checkpoint")
+    def failing_save(obj, f):  # atomic_torch_save hands torch.save a path (the archive is named after it)
+        Path(f).write_bytes(b"half a checkpoint")
         raise OSError("disk full")
 
     monkeypatch.setattr(checkpoint.torch, "save", failing_save)

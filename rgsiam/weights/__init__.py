@@ -3,7 +3,8 @@
 ``compact_pretrained.pt`` is the compact CNN's state dict after :func:`rgsiam.pretrain.pretrain` on the rendered
 pretraining family (:mod:`rgsiam.data.family`); ``compact_pretrained.json`` beside it holds the exact command that
 made it, the family members, the file's sha256, which :func:`load_shipped` checks before loading, and its
-``provenance``: the code and machine it came from (a rerun elsewhere gives other, equally valid weights).
+``provenance``: the code it came from and what a rerun of the recipe elsewhere gives (other weights, from which
+G fine-tunes within its seed-to-seed spread: ``benchmarks/weights_rerun.md``).
 """
 
 from __future__ import annotations
