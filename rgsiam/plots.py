@@ -256,6 +256,18 @@ def _eval_epochs(evals: Sequence[Mapping]) -> list[Mapping]:
     return [dict(e, epoch=e["step"] / per_epoch) if e.get("step") else e for e in evals]
 
 
+def _mark_failures(ax, xs: Sequence[float], ys: Sequence[float], color: str, what: str) -> None:
+    """A triangle at the top edge for each infinite or NaN median (more than half the frames failed), which a
+    line plot would silently leave out."""
+    bad = [x for x, y in zip(xs, ys) if not np.isfinite(y)]
+    if bad:
+        from matplotlib.transforms import blended_transform_factory
+
+        ax.plot(bad, [1.0] * len(bad), "^", color=color, clip_on=False, ms=8,
+                transform=blended_transform_factory(ax.transData, ax.transAxes),
+                label=f"{what} median infinite (most frames failed)")
+
+
 def _eval_panel(ax_e, evals: Sequence[Mapping]) -> bool:
     """Median position (left axis) and orientation (twin right axis) errors of the evaluations over epochs;
     False if there is nothing to draw."""
@@ -263,12 +275,14 @@ def _eval_panel(ax_e, evals: Sequence[Mapping]) -> bool:
     xs, ys = _series(evals, "epoch", "median_pos")
     if ys:
         ax_e.plot(xs, ys, "o-", color="tab:blue", label="median position (m)")
+        _mark_failures(ax_e, xs, ys, "tab:blue", "position")
         ax_e.set_ylabel("median position error (m)", color="tab:blue")
     xs2, ys2 = _series(evals, "epoch", "median_rot")
     ax_r = None
     if ys2:
         ax_r = ax_e.twinx()
         ax_r.plot(xs2, ys2, "s--", color="tab:orange", label="median orientation (°)")
+        _mark_failures(ax_r, xs2, ys2, "tab:orange", "orientation")
         ax_r.set_ylabel("median orientation error (°)", color="tab:orange")
     if ys or ys2:
         handles = ax_e.get_lines() + (ax_r.get_lines() if ax_r is not None else [])

@@ -115,3 +115,17 @@ def test_training_curves_without_evaluations_or_with_one_step():
     assert lines and all(ln.get_marker() == "." for ln in lines)  # one point is drawn, not an empty line
     many = plots.training_curves(_full_history())
     assert all(ln.get_marker() in ("None", None, "") for ln in many.axes[0].get_lines())
+
+
+def test_an_infinite_validation_median_is_marked_not_dropped():
+    evals = [dict(step=3 * e, epoch=e, split="val", median_pos=p, median_rot=r)
+             for e, p, r in ((1, 1.0, 10.0), (2, float("inf"), 12.0), (3, 0.8, float("nan")))]
+    fig = plots.training_curves({"steps": [], "evals": evals})
+    ax_e, ax_r = fig.axes[4], fig.axes[5]
+    marks = [ln for ax in (ax_e, ax_r) for ln in ax.get_lines() if ln.get_marker() == "^"]
+    assert [list(ln.get_xdata()) for ln in marks] == [[2.0], [3.0]]  # epoch 2's position, epoch 3's orientation
+    labels = [t.get_text() for t in ax_e.get_legend().get_texts()]
+    assert "position median infinite (most frames failed)" in labels
+    assert "orientation median infinite (most frames failed)" in labels
+    clean = plots.training_curves(_full_history())
+    assert not [ln for ax in clean.axes for ln in ax.get_lines() if ln.get_marker() == "^"]
