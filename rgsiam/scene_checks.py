@@ -51,6 +51,8 @@ def aliased_pair(kind: str, size: str = "cpu", root=None, stride: int | None = N
     from .gist import dataset_gist
 
     min_distance = ALIAS_MIN_DISTANCE[kind] if min_distance is None else float(min_distance)
+    if not min_distance > 0:  # at 0 a frame would be its own look-alike
+        raise ValueError(f"min_distance must be > 0 metres, got {min_distance}")
     scene = SyntheticScene(kind=kind, size=size)
     scene.ensure(root)
     train = scene.dataset("train", root=root)

@@ -4,6 +4,7 @@ import hashlib
 import json
 import threading
 
+import numpy as np
 import pytest
 import torch
 
@@ -160,7 +161,31 @@ def test_rendering_in_worker_processes_writes_the_same_bytes(tmp_path, kind, mon
         scene.write(tmp_path / "bad", processes=0)
 
 
-def test_broken_scene_is_regenerated_and_races_end_valid(tmp_path):
+def test_a_tuple_override_is_rendered_once_and_reused(tmp_path):
+    sc = SyntheticScene("indoor", "tiny", **SMALL, room=(4.0, 3.0, 2.5), test_sequences=(3,))
+    assert sc.name == SyntheticScene("indoor", "tiny", **SMALL, room=[4.0, 3.0, 2.5], test_sequences=[3]).name
+    path = sc.ensure(tmp_path)
+    stamp = (path / "scene.json").stat().st_mtime_ns
+    assert sc.is_valid(path) and sc.ensure(tmp_path) == path  # JSON's lists equal the tuples asked for
+    assert (path / "scene.json").stat().st_mtime_ns == stamp
+
+
+def test_ensure_expands_home_and_clears_what_a_killed_render_left(tmp_path, monkeypatch):
+    monkeypatch.setenv("HOME", str(tmp_path / "home"))
+    sc = SyntheticScene("indoor", "tiny", **SMALL)
+    root = tmp_path / "home" / "scenes"
+    root.mkdir(parents=True)
+    for orphan in (f".{sc.name}.tmp-999-abc", f".{sc.name}.old-def"):  # a SIGKILLed render's folders
+        (root / orphan).mkdir()
+        (root / orphan / "rgb.png").write_bytes(b"x")
+    other = root / f".{SyntheticScene('indoor', 'tiny', seed=5, **SMALL).name}.tmp-1-aaa"
+    other.mkdir()
+    assert sc.ensure("~/scenes") == root / sc.name  # not a literal "~" folder in the working directory
+    assert sorted(p.name for p in root.iterdir() if not p.name.endswith(".lock")) == sorted([sc.name, other.name])
+    assert sc.dataset("train", root="~/scenes").x.shape[0] > 0
+
+
+def test_broken_scene_is_regenerated_and_races_end_valid(tmp_path, monkeypatch):
     sc = SyntheticScene("indoor", "tiny", **SMALL)
     path = sc.ensure(tmp_path)
     meta = json.loads((path / "scene.json").read_text())
@@ -169,6 +194,13 @@ def test_broken_scene_is_regenerated_and_races_end_valid(tmp_path):
     assert not sc.is_valid(path)
     assert sc.ensure(tmp_path) == path and sc.is_valid(path)
     other = SyntheticScene("indoor", "tiny", seed=3, **SMALL)
+    writes, real_write = [], SyntheticScene.write
+
+    def counted_write(self, *a, **k):
+        writes.append(self.name)
+        return real_write(self, *a, **k)
+
+    monkeypatch.setattr(SyntheticScene, "write", counted_write)
     out = []
     threads = [threading.Thread(target=lambda: out.append(other.ensure(tmp_path))) for _ in range(2)]
     for t in threads:
@@ -176,7 +208,8 @@ def test_broken_scene_is_regenerated_and_races_end_valid(tmp_path):
     for t in threads:
         t.join()
     assert len(out) == 2 and out[0] == out[1] and other.is_valid(out[0])
-    assert not [p for p in tmp_path.iterdir() if ".tmp-" in p.name]
+    assert writes == [other.name]  # the lock: the second thread waited and found the scene done
+    assert not [p for p in tmp_path.iterdir() if ".tmp-" in p.name or ".old-" in p.name]
 
 
 def test_bad_settings():
@@ -188,6 +221,13 @@ def test_bad_settings():
         SyntheticScene("kitchen", "tiny")
     with pytest.raises(ValueError, match="test_sequences"):
         SyntheticScene("indoor", "tiny", test_sequences=[1, 2, 3])
+    for tests in ([1.5], [3, 3], "3", 3, [True]):  # had rendered a broken split, or failed with a TypeError
+        with pytest.raises(ValueError, match="test_sequences .* must be distinct sequence numbers"):
+            SyntheticScene("indoor", "tiny", test_sequences=tests)
+    for seed in (-1, 2**32, 1.5, True, 2**32 - 17):  # 1.5 had become seed 1; outdoor adds 17
+        with pytest.raises(ValueError, match="seed must be an integer"):
+            SyntheticScene("outdoor", "tiny", seed=seed)
+    assert SyntheticScene("indoor", "tiny", seed=np.int64(2)).seed == 2
 
 
 @pytest.mark.parametrize("kind, value, message", [
@@ -200,6 +240,13 @@ def test_bad_settings():
     ("indoor", dict(noise=-0.1), "noise=-0.1 must be at least 0"),
     ("outdoor", dict(speed=-1.0), "speed=-1.0 must be at least 0"),
     ("outdoor", dict(fog=float("nan")), "fog=nan must be a finite number"),
+    ("indoor", dict(room=[4, 3]), r"room=\[4, 3\] must be \[width, depth, height\]"),
+    ("indoor", dict(room=[4, -3, 2.5]), "room=.* all positive"),
+    ("indoor", dict(eye_height=[3.0, 3.5]), r"eye_height=\[3.0, 3.5\] must be inside \(0, 2.5\)"),
+    ("indoor", dict(look_height=[2, 1]), "look_height=.* low <= high"),
+    ("indoor", dict(wall_margin=3.0), "wall_margin=3.0 must be less than half the room's smaller side"),
+    ("outdoor", dict(street_length=2), "street_length=2 must be more than 6 m"),
+    ("outdoor", dict(half_width=0.5), "half_width=0.5 must be more than 1.5 m"),
 ])
 def test_scene_parameters_out_of_range_are_refused_naming_them(kind, value, message):
     with pytest.raises(ValueError, match=f"scene parameter {message}"):
@@ -241,6 +288,21 @@ def test_camera_matrix_convention():
     R = torch.from_numpy(camera_matrix(torch.tensor([[0.0, 0.0, 0.0], [1.0, 0.3, 0.1]]).numpy()))
     assert torch.allclose(R[0], torch.tensor([[0.0, 0, 1], [-1, 0, 0], [0, -1, 0]], dtype=R.dtype))  # looks along +x
     assert torch.allclose(R[1].T @ R[1], torch.eye(3, dtype=R.dtype), atol=1e-6) and torch.det(R[1]) > 0
+
+
+def test_an_empty_room_renders_its_shell():
+    from rgsiam.data.render import BoxBuilder, Lighting, pixel_rays, render
+    from rgsiam.data.textures import TextureAtlas
+
+    at = TextureAtlas(8)
+    grey = at.add("grey", torch.full((3, 8, 8), 0.5))
+    b = BoxBuilder()
+    b.add("room", (-5, -5, -5), (5, 5, 5), grey, shell=True)  # no furniture: the slab test has no solid box
+    flat, off, n = at.build()
+    R = torch.from_numpy(camera_matrix(torch.zeros(1, 3).numpy())).float()
+    img = render(b.build(), (flat, off, n, 8), Lighting(ambient=1.0), R, torch.zeros(1, 3),
+                 pixel_rays(8, 6, 6.0, 6.0, 4.0, 3.0), 6.0)
+    assert torch.allclose(img, torch.full_like(img, 0.5), atol=0.02)  # every ray meets the grey walls
 
 
 def test_rendered_image_matches_pose_convention():
@@ -431,6 +493,9 @@ def test_aliased_pair_refuses_a_stride_longer_than_a_sequence():
     assert aliased_pair("indoor", "tiny", stride=30, min_distance=0.3)["next_median_gist"] > 0
     with pytest.raises(ValueError, match="stride 60 leaves no two frames of one sequence"):
         aliased_pair("indoor", "tiny", stride=60, min_distance=0.3)
+    for bad in (0, -1.0):  # at 0 the "pair" was a frame and itself, GIST distance 0
+        with pytest.raises(ValueError, match="min_distance must be > 0"):
+            aliased_pair("indoor", "tiny", stride=30, min_distance=bad)
 
 
 def test_progress_shows_a_bar_over_the_sequences_and_writes_the_same_bytes(tmp_path, capsys):

@@ -161,17 +161,21 @@ def cast(boxes: Boxes, atlas, light: Lighting, origins: Tensor, dirs: Tensor, fo
     if boxes.shell >= 0:
         solid[boxes.shell] = False
     sid = solid.nonzero().squeeze(1)
-    # slab test, all rays x all solid boxes at once: (N, B, 3)
-    oi = -(origins * inv)[:, None]  # t = (plane - o) / d = plane * inv - o * inv, one fused pass per bound
-    t0 = torch.addcmul(oi, boxes.lo[sid][None], inv[:, None])
-    t1 = torch.addcmul(oi, boxes.hi[sid][None], inv[:, None])
-    tnear, axis = torch.minimum(t0, t1).max(-1)
-    tfar = torch.maximum(t0, t1).amin(-1)
-    del t0, t1
-    tnear = torch.where((tnear <= tfar) & (tnear > 1e-4), tnear, torch.full_like(tnear, float("inf")))
-    t, k = tnear.min(-1)
-    box = sid[k]
-    axis = axis.gather(1, k[:, None]).squeeze(1)
+    if len(sid):  # slab test, all rays x all solid boxes at once: (N, B, 3)
+        oi = -(origins * inv)[:, None]  # t = (plane - o) / d = plane * inv - o * inv, one fused pass per bound
+        t0 = torch.addcmul(oi, boxes.lo[sid][None], inv[:, None])
+        t1 = torch.addcmul(oi, boxes.hi[sid][None], inv[:, None])
+        tnear, axis = torch.minimum(t0, t1).max(-1)
+        tfar = torch.maximum(t0, t1).amin(-1)
+        del t0, t1
+        tnear = torch.where((tnear <= tfar) & (tnear > 1e-4), tnear, torch.full_like(tnear, float("inf")))
+        t, k = tnear.min(-1)
+        box = sid[k]
+        axis = axis.gather(1, k[:, None]).squeeze(1)
+    else:  # an empty room: only its shell can be hit
+        t = torch.full((n,), float("inf"))
+        box = torch.zeros(n, dtype=torch.long)
+        axis = torch.zeros(n, dtype=torch.long)
     if boxes.shell >= 0:  # the room seen from inside: rays leave through the nearest inner face
         s0 = (boxes.lo[boxes.shell] - origins) * inv
         s1 = (boxes.hi[boxes.shell] - origins) * inv
@@ -200,7 +204,9 @@ def cast(boxes: Boxes, atlas, light: Lighting, origins: Tensor, dirs: Tensor, fo
     v = local.gather(1, va[:, None]).squeeze(1)
     eu = ext.gather(1, ua[:, None]).squeeze(1)
     ev = ext.gather(1, va[:, None]).squeeze(1)
-    flip = ((axis == 0) & (sign < 0)) | ((axis == 1) & (sign > 0))  # seen from outside, textures read left-right
+    # seen from outside, wall textures read left-right; on faces seen from above (box tops, the floor) u runs
+    # along +x and v along +y, a mirror image of the texture (kept: the committed scenes' pixels depend on it)
+    flip = ((axis == 0) & (sign < 0)) | ((axis == 1) & (sign > 0))
     u = torch.where(flip, eu - u, u)
     v = torch.where(axis < 2, ev - v, v)  # image rows run downwards on walls
     su = torch.where(scale[:, 0] > 0, scale[:, 0], eu)

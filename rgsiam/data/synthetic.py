@@ -24,6 +24,7 @@ import copy
 import hashlib
 import json
 import math
+import numbers
 import os
 import shutil
 import time
@@ -98,6 +99,29 @@ def _check_params(params: dict) -> None:
             bad(name, "in [0, 1]")
         if name in _NON_NEGATIVE and v < 0:
             bad(name, "at least 0")
+    _check_geometry(params, bad)
+
+
+def _check_geometry(params: dict, bad) -> None:
+    """The room's or street's sizes leave the camera room to move; ``[lo, hi]`` ranges are ordered."""
+    for name in ("eye_height", "look_height"):
+        v = params.get(name)
+        if v is not None and (not isinstance(v, (list, tuple)) or len(v) != 2 or not all(
+                isinstance(e, (int, float)) and not isinstance(e, bool) and math.isfinite(e) for e in v) or v[0] > v[1]):
+            bad(name, "[low, high] with low <= high")
+    if "room" in params:
+        room = params["room"]
+        if not isinstance(room, (list, tuple)) or len(room) != 3 or not all(
+                isinstance(e, (int, float)) and not isinstance(e, bool) and e > 0 for e in room):
+            bad("room", "[width, depth, height] in metres, all positive")
+        if 2 * params["wall_margin"] >= min(room[:2]):
+            bad("wall_margin", f"less than half the room's smaller side ({min(room[:2]) / 2:g} m)")
+        if not (0 < params["eye_height"][0] and params["eye_height"][1] < room[2]):
+            bad("eye_height", f"inside (0, {room[2]:g}), the room's height")
+    if "street_length" in params and params["street_length"] <= 6.0:  # the walk keeps 3 m from each end
+        bad("street_length", "more than 6 m")
+    if "half_width" in params and params["half_width"] <= 1.5:  # and 1.5 m from each facade
+        bad("half_width", "more than 1.5 m")
 
 
 def _fmt7(v: float) -> str:
@@ -123,10 +147,16 @@ class SyntheticScene:
         if bad:
             raise ValueError(f"unknown scene parameter(s) {sorted(bad)}; valid: {sorted(params)}")
         params.update(overrides)
+        params = json.loads(json.dumps(params))  # as scene.json stores it: tuples become lists, so is_valid matches
         _check_params(params)
         tests = params["test_sequences"]
-        if not tests or any(not 1 <= s <= params["sequences"] for s in tests) or len(set(tests)) >= params["sequences"]:
-            raise ValueError(f"test_sequences {tests} must be a non-empty proper subset of 1..{params['sequences']}")
+        if (not isinstance(tests, list) or not tests or any(isinstance(s, bool) or not isinstance(s, int) for s in tests)
+                or any(not 1 <= s <= params["sequences"] for s in tests) or len(set(tests)) != len(tests)
+                or len(tests) >= params["sequences"]):
+            raise ValueError(f"test_sequences {tests!r} must be distinct sequence numbers, a non-empty proper subset "
+                             f"of 1..{params['sequences']}")
+        if isinstance(seed, bool) or not isinstance(seed, numbers.Integral) or not 0 <= seed <= 2**32 - 18:
+            raise ValueError(f"seed must be an integer in [0, 2**32 - 18] (numpy's seed range), got {seed!r}")
         self.kind, self.size, self.seed, self.aliasing, self.params = kind, size, int(seed), aliasing, params
         # The name does not depend on the texture sources (photographs or stand-ins, texture_sources): is_valid
         # checks them against scene.json instead, so a cached scene from another environment is re-rendered.
@@ -151,7 +181,10 @@ class SyntheticScene:
                     size=self.size, seed=self.seed, aliasing=self.aliasing, params=p, intrinsics=self.intrinsics,
                     layout="7scenes" if self.kind == "indoor" else "cambridge", train_sequences=train,
                     test_sequences=list(p["test_sequences"]), world="metres, z up, floor at z = 0",
-                    camera="OpenCV: x right, y down, z forward")
+                    camera="OpenCV: x right, y down, z forward",
+                    pixels="pixel (i, j) covers [i, i + 1) x [j, j + 1): rays pass through (i + 0.5, j + 0.5), "
+                           "so a projection through these intrinsics is floored (OpenCV's cx, cy are 0.5 less)",
+                    blur="a blurred frame averages poses from its own (the label) towards the next one")
 
     def is_valid(self, path: Path) -> bool:
         """True when ``path`` holds a complete scene made with exactly these parameters and the same kind of
@@ -169,7 +202,7 @@ class SyntheticScene:
     def ensure(self, root=None, progress: bool = False) -> Path:
         """Path of the scene folder under ``root`` (default :func:`default_root`), rendering it first when it is
         missing or was made with other parameters. Atomic: renders into a temporary folder, then renames."""
-        root = Path(root) if root is not None else default_root()
+        root = Path(root).expanduser() if root is not None else default_root()
         path = root / self.name
         if self.is_valid(path):
             return path
@@ -185,9 +218,14 @@ class SyntheticScene:
         try:
             if self.is_valid(path):
                 return path
+            if lock is not None:  # under the lock no other render is running: what a killed one left is an orphan
+                for orphan in [*root.glob(f".{self.name}.tmp-*"), *root.glob(f".{self.name}.old-*")]:
+                    shutil.rmtree(orphan, ignore_errors=True)
             tmp = root / f".{self.name}.tmp-{os.getpid()}-{uuid.uuid4().hex[:6]}"
             try:
                 self.write(tmp, progress=progress)
+                if self.is_valid(path):  # finished by another process meanwhile (no lock on this file system)
+                    return path
                 if path.exists():  # stale or broken: move aside, then replace
                     old = root / f".{self.name}.old-{uuid.uuid4().hex[:6]}"
                     try:
