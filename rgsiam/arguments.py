@@ -38,7 +38,8 @@ def _add_demo(sub) -> None:
                           "from the pretrained backbone, minutes), evaluate, print the error table and write figures")
     d.add_argument("--preset", choices=["cpu", "tiny"], default="cpu", help="cpu (default, minutes) or tiny (seconds)")
     d.add_argument("--epochs", type=_positive, help="override the demo's number of epochs")
-    d.add_argument("--out", default="runs/demo", help="folder for the run, table.md and figures (default runs/demo)")
+    d.add_argument("--out", help="folder for the run (in its run/), table.md and figures (default runs/demo; "
+                   "runs/demo-tiny for --preset tiny, so the quick variant never replaces the full demo)")
     d.add_argument("--root", help="where synthetic scenes live (default: rgsiam.data.default_root())")
     d.add_argument("--device", default="auto", help="auto (CUDA, MPS, CPU), cpu, cuda, cuda:1, mps")
     d.add_argument("--resume", action="store_true", help="continue an interrupted demo run")

@@ -23,12 +23,20 @@ __all__ = ["main", "build_parser", "config_from_args", "demo_config"]
 
 # Failures that are the user's to fix (bad arguments or config values, a missing dataset or checkpoint, a
 # checkpoint from another run, a diverged run): one line. Anything else is a bug and keeps its traceback.
-_EXPECTED = (FileNotFoundError, NotADirectoryError, IsADirectoryError, PermissionError, ValueError, FloatingPointError,
+_EXPECTED = (FileNotFoundError, FileExistsError, NotADirectoryError, IsADirectoryError, PermissionError, ValueError,
+             FloatingPointError,
              NonFiniteLossError, TimeoutError, WeightsChecksumError, WeightsUnavailableError)
 
 
 def _fail(cmd: str, err: BaseException) -> int:
-    msg = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
+    """Print the one-line error of an expected failure and return the exit status 2. An error re-raised from a
+    DataLoader worker ("Caught ... in DataLoader worker process 0", then the worker's traceback) is reported by
+    its last line, the worker's own error."""
+    lines = [ln.strip() for ln in str(err).strip().splitlines() if ln.strip()]
+    if len(lines) > 1 and lines[0].startswith("Caught ") and "Original Traceback" in str(err):
+        msg = lines[-1]
+    else:
+        msg = lines[0] if lines else type(err).__name__
     print(f"rgsiam {cmd}: error: {msg}", file=sys.stderr)
     return 2
 
@@ -51,6 +59,20 @@ def _render_first(cfg: Config, progress: bool) -> None:
         synthetic_scene(cfg).ensure(cfg.root, progress=progress and int(os.environ.get("RANK", "0")) == 0)
 
 
+def _check_run_folder(out: Path, cfg: Config, resume: bool) -> None:
+    """Before rendering: ``out`` must be a folder or not exist yet, and a run that ``--resume`` would continue
+    must come from a compatible configuration (``fit`` checks it too, but only after the scene is rendered)."""
+    blocking = next((d for d in (out, *out.parents) if d.exists() and not d.is_dir()), None)
+    if blocking is not None:
+        raise NotADirectoryError(f"--out {out}: {blocking} is a file, not a folder")
+    if resume and (out / "last.pt").is_file():
+        from .checkpoint import check_compatible, read_checkpoint
+
+        stored = read_checkpoint(out / "last.pt").get("config")
+        if isinstance(stored, dict):
+            check_compatible(Config.from_dict(stored), cfg, out / "last.pt")
+
+
 def cmd_demo(a) -> int:
     """``demo``: train the demo's full model (:func:`demo_config`), print its table beside the mean pose and its
     train / val / test medians, write the figures and ``table.md`` into ``--out``."""
@@ -62,7 +84,8 @@ def cmd_demo(a) -> int:
     cfg = demo_config(a.preset, device=a.device, **({"epochs": a.epochs} if a.epochs else {}),
                       **({"root": a.root} if a.root else {}))
     resolve_device(cfg.device)  # a missing GPU is refused before the scene is rendered
-    out = Path(a.out)
+    out = Path(a.out) if a.out else Path("runs") / ("demo" if a.preset == "cpu" else f"demo-{a.preset}")
+    _check_run_folder(out / "run", cfg, a.resume)
     print(f"rgsiam demo: training {cfg.backbone} at {cfg.image_size}px on the synthetic {cfg.scene} scene "
           f"({cfg.scene_size}), terms {cfg.terms}, {cfg.epochs} epochs -> {out}")
     _render_first(cfg, progress=not a.no_progress)
@@ -165,6 +188,7 @@ def cmd_train(a) -> int:
     check_root(cfg)
     resolve_device(cfg.device)  # a missing GPU is refused before minutes of rendering, not after
     out = Path(a.out) if a.out else _default_out(cfg)
+    _check_run_folder(out, cfg, a.resume)
     if (out / "last.pt").exists() and not a.resume:
         raise ValueError(f"{out} already holds a run: pass --resume to continue it or --out for a new folder")
     if a.resume and not (out / "last.pt").exists():  # a requeued job's first start: say so, then start

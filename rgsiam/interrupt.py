@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import signal
+import sys
 import threading
 
 __all__ = ["DeferInterrupt"]
@@ -28,6 +29,8 @@ class DeferInterrupt:
         if self.pending:
             raise KeyboardInterrupt
         self.pending = True
+        print("\nstopping after this step (a second Ctrl-C stops at once, without saving it)", file=sys.stderr,
+              flush=True)
 
     def __exit__(self, exc_type, exc, tb):
         if self.old is not None:

@@ -55,6 +55,7 @@ class Run:
     final: dict | None = None  # the final model's metrics, once computed (a resumed finished run reuses them)
     evaluation: dict | None = None  # the final full test-split rgsiam.evaluate.evaluate result (rank 0)
     rng_after_step: tuple | None = None  # RNG state right after the last completed step (for Ctrl-C)
+    in_step: int = 0  # the step being run (0 between steps): a second Ctrl-C inside it leaves no state to save
 
     @property
     def main(self) -> bool:

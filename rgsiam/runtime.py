@@ -18,7 +18,8 @@ def _mps_available() -> bool:
 
 
 def resolve_device(name: str = "auto") -> torch.device:
-    """``"auto"``: CUDA, then Apple MPS, then CPU. Anything else is passed to ``torch.device`` (and checked).
+    """``"auto"``: CUDA, then Apple MPS, then CPU. Anything else is passed to ``torch.device`` and checked: only
+    ``cpu``, ``cuda[:N]`` and ``mps`` are taken (autocast and the trainer know no others).
 
     Raises ``ValueError`` for an unknown name or a device this machine does not have.
     """
@@ -30,6 +31,8 @@ def resolve_device(name: str = "auto") -> torch.device:
         dev = torch.device(name)
     except RuntimeError as e:
         raise ValueError(f"unknown device {name!r} ({e})") from None
+    if dev.type not in ("cpu", "cuda", "mps") or (dev.type == "cpu" and dev.index not in (None, 0)):
+        raise ValueError(f"device {name!r}: rgsiam runs on cpu, cuda[:N] or mps")
     if dev.type == "cuda" and not torch.cuda.is_available():
         raise ValueError(f"device {name!r} requested but CUDA is not available here")
     if dev.type == "cuda" and dev.index is not None and dev.index >= torch.cuda.device_count():

@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import json
 import math
+import sys
 import time
 from pathlib import Path
 
@@ -187,15 +188,22 @@ def _train(run: Run, progress: bool) -> None:
         while run.epoch < run.cfg.epochs and not run.stop_reached():
             for batch in _epoch_loader(run):
                 with DeferInterrupt():  # a Ctrl-C during the step takes effect when the step is complete
+                    run.in_step = run.step + 1
                     parts = _train_step(run, batch)
                     run.train_seconds = time.perf_counter() - t_start
                     entry = _log(run, parts)
+                    run.in_step = 0
                 _show(bar, entry)
                 if run.stop_reached():
                     break
             if run.epoch_step >= run.steps_per_epoch:
                 _end_epoch(run)
     except KeyboardInterrupt:
+        if run.in_step:  # a second Ctrl-C cut the step: its weights may be updated, its counters are not
+            if run.main and run.out is not None:
+                print(f"interrupted inside step {run.in_step}: {run.last_path} keeps its last save, which "
+                      "--resume continues from", file=sys.stderr, flush=True)
+            raise
         # The last completed optimiser step is a consistent state: keep it, so --resume continues from here.
         # The interrupted step had already drawn random numbers (its batch's crops, dropout): save the RNG
         # state as it was right after the last completed step, so the resumed run draws them again.
@@ -265,7 +273,7 @@ def _non_finite(run: Run, total: torch.Tensor, parts: dict) -> NonFiniteLossErro
     return NonFiniteLossError(
         f"loss is {float(total.detach())} at epoch {run.epoch}, step {run.step + 1} (non-finite parts: "
         f"{', '.join(bad) or 'total'}); training stopped before this step changed any weight{where}. "
-        f"Try a lower lr (now {run.cfg.lr:g}){amp}.")
+        f"Try a lower lr (now {run.cfg.lr:g}){amp}, in a new --out: --resume continues only the same settings.")
 
 
 def _log(run: Run, parts: dict) -> dict | None:

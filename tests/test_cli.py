@@ -732,3 +732,58 @@ def test_evaluate_names_a_file_that_is_no_checkpoint(tmp_path, capsys):
     torch.save({"format": CHECKPOINT_FORMAT, "model": {}}, tmp_path / "noconfig.pt")
     assert main(["evaluate", "--checkpoint", str(tmp_path / "noconfig.pt")]) == 2
     assert "has no stored configuration" in capsys.readouterr().err
+
+
+def test_devices_other_than_cpu_cuda_mps_are_refused_in_one_line():
+    from rgsiam.runtime import resolve_device
+
+    for name in ("meta", "xpu", "cpu:3"):  # had failed deep inside autocast, or been taken without a word
+        with pytest.raises(ValueError, match="rgsiam runs on cpu, cuda"):
+            resolve_device(name)
+    assert resolve_device("cpu").type == "cpu"
+
+
+def test_a_dataloader_workers_error_is_reported_by_its_own_message(capsys):
+    from rgsiam import cli
+
+    err = FileNotFoundError("Caught FileNotFoundError in DataLoader worker process 0.\nOriginal Traceback (most "
+                            "recent call last):\n  File \"x.py\", line 1\nFileNotFoundError: image a.png not found\n")
+    assert cli._fail("train", err) == 2
+    assert capsys.readouterr().err.strip() == "rgsiam train: error: FileNotFoundError: image a.png not found"
+    cli._fail("train", ValueError("first line\nsecond"))
+    assert capsys.readouterr().err.strip() == "rgsiam train: error: first line"
+
+
+def test_train_and_demo_check_their_folder_before_rendering(tmp_path, monkeypatch, capsys):
+    from rgsiam import cli, train
+
+    monkeypatch.setattr(cli, "_render_first", lambda *a, **k: pytest.fail("rendered before the checks"))
+    (tmp_path / "afile").write_text("")
+    assert main(["train", "--preset", "tiny", "--out", str(tmp_path / "afile"), "--no-progress"]) == 2
+    assert "afile is a file, not a folder" in capsys.readouterr().err
+    assert main(["demo", "--preset", "tiny", "--out", str(tmp_path / "afile"), "--no-progress"]) == 2
+    assert "afile is a file, not a folder" in capsys.readouterr().err
+    assert main(["generate", "--size", "tiny", "--root", str(tmp_path / "afile")]) == 2  # had been a traceback
+    assert "rgsiam generate: error:" in capsys.readouterr().err
+    monkeypatch.undo()
+    train.fit(Config.preset("tiny", max_steps=1, eval_every=0), out_dir=tmp_path / "run", progress=False)
+    monkeypatch.setattr(cli, "_render_first", lambda *a, **k: pytest.fail("rendered before the checks"))
+    assert main(["train", "--preset", "cpu", "--out", str(tmp_path / "run"), "--resume", "--no-progress"]) == 2
+    assert "preset: checkpoint 'tiny', this run 'cpu'" in capsys.readouterr().err
+
+
+def test_the_tiny_demo_has_its_own_default_folder(monkeypatch, tmp_path):
+    from rgsiam import cli
+
+    seen = []
+
+    def stop(cfg, out_dir, **k):
+        seen.append(out_dir)
+        raise ValueError("stop")
+
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr(cli, "_render_first", lambda *a, **k: None)
+    monkeypatch.setattr("rgsiam.train.fit", stop)
+    for preset, folder in (("tiny", "runs/demo-tiny"), ("cpu", "runs/demo")):
+        assert main(["demo", "--preset", preset, "--no-progress"]) == 2
+        assert seen[-1] == Path(folder) / "run"  # the quick variant never replaces the full demo

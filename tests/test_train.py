@@ -217,6 +217,33 @@ def test_ctrl_c_then_resume_reproduces_uninterrupted_run(tmp_path, monkeypatch, 
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # fit put the usual handler back
 
 
+def test_a_second_ctrl_c_inside_a_step_saves_nothing_and_resume_reproduces_the_run(tmp_path, monkeypatch,
+                                                                                    capsys):
+    """A second Ctrl-C raises inside the step, after its optimiser update but before its counters: that state is
+    inconsistent, so last.pt keeps its last save (it had been overwritten with the updated weights and the old
+    step number, and --resume then trained another model)."""
+    cfg = tiny(epochs=2, pairs="random", eval_every=1)
+    full = train.fit(cfg, out_dir=tmp_path / "full", progress=False)
+    real, calls = train._train_step, {"n": 0}
+
+    def cut_after_the_update(run, batch):
+        out = real(run, batch)
+        calls["n"] += 1
+        if calls["n"] == 4:
+            raise KeyboardInterrupt  # as DeferInterrupt's handler does on a second Ctrl-C
+        return out
+
+    monkeypatch.setattr(train, "_train_step", cut_after_the_update)
+    with pytest.raises(KeyboardInterrupt):
+        train.fit(cfg, out_dir=tmp_path / "cut", progress=False)
+    monkeypatch.setattr(train, "_train_step", real)
+    assert "interrupted inside step 4" in capsys.readouterr().err
+    last = tmp_path / "cut" / "last.pt"
+    assert not last.exists() or train.load_checkpoint(last)[2]["step"] < 4
+    resumed = train.fit(cfg, out_dir=tmp_path / "cut", resume=last.exists(), progress=False)
+    _assert_same_run(resumed, full)
+
+
 def test_ctrl_c_in_an_epochs_last_cached_step_then_resume_ends_that_epoch(tmp_path, monkeypatch, python_sigint):
     """A SIGINT during the last step of epoch 0 of a cached run (``stem_crops``): the step completes, last.pt holds
     the whole epoch (epoch_step == steps per epoch) without its end, and --resume must train no empty batch (a
