@@ -90,6 +90,8 @@ def cmd_demo(a) -> int:
           f"({cfg.scene_size}), terms {cfg.terms}, {cfg.epochs} epochs -> {out}")
     _render_first(cfg, progress=not a.no_progress)
     run = fit(cfg, out_dir=out / "run", resume=a.resume, progress=not a.no_progress)
+    if int(os.environ.get("RANK", "0")) != 0:  # under torchrun, rank 0 evaluates and writes for all
+        return 0
     m = run["metrics"]
     splits = run["splits"]
     test = splits.test

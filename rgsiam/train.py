@@ -135,6 +135,7 @@ def _build(run: Run, resume: bool, progress: bool = False) -> None:
         for k in ("epoch", "step", "epoch_step", "best", "train_seconds", "history"):
             setattr(run, k, ckpt[k])
         run.final = ckpt.get("final")
+        _say_if_past_the_end(run)
     _place(run)
     run.stem = freeze(cfg, run.model)  # before the optimiser: it takes the trainable parameters only
     run.crop_cache = build_crop_cache(cfg, run.stem, run.splits.train, amp=run.amp,
@@ -153,6 +154,20 @@ def _build(run: Run, resume: bool, progress: bool = False) -> None:
     if run.main and run.out is not None:
         run.out.mkdir(parents=True, exist_ok=True)
         cfg.to_json(run.out / "config.json")
+
+
+def _say_if_past_the_end(run: Run) -> None:
+    """One stderr line when a resumed run has already trained beyond the (new) ``epochs`` or ``max_steps``."""
+    cfg = run.cfg
+    if cfg.max_steps is not None and run.step > cfg.max_steps:
+        limit = f"{cfg.max_steps} steps"
+    elif run.epoch > cfg.epochs:
+        limit = f"{cfg.epochs} epochs"
+    else:
+        return
+    if run.main:
+        print(f"--resume: the run has already trained {run.step} steps ({run.epoch} epochs), past the {limit} asked "
+              "for: nothing more is trained", file=sys.stderr, flush=True)
 
 
 def _place(run: Run) -> None:

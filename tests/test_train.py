@@ -662,3 +662,12 @@ def test_all_finite_reads_the_host_value_and_asks_the_other_ranks(monkeypatch):
     assert seen == [([1.0], tdist.ReduceOp.MIN)]
     monkeypatch.setattr(tdist, "all_reduce", lambda flag, op: None)  # every rank finite
     assert distributed.all_finite(1.5, world=2)
+
+
+def test_resuming_with_a_smaller_limit_says_the_run_is_past_it(tmp_path, capsys):
+    train.fit(tiny(max_steps=6, eval_every=0), out_dir=tmp_path, progress=False)
+    capsys.readouterr()
+    r = train.fit(tiny(max_steps=4, eval_every=0), out_dir=tmp_path, resume=True, progress=False)
+    assert r["metrics"]["steps"] == 6  # nothing is undone
+    err = capsys.readouterr().err
+    assert "already trained 6 steps (" in err and "past the 4 steps asked for: nothing more is trained" in err
