@@ -198,4 +198,15 @@ def build_parser() -> argparse.ArgumentParser:
     for add in (_add_demo, _add_generate, _add_train, _add_evaluate, _add_pretrain, _add_similarity, _add_bench,
                 _add_ablate):
         add(sub)
+    p.commands = sub.choices  # name -> subparser, so that an unknown option is reported by its command
     return p
+
+
+def parse(argv=None) -> argparse.Namespace:
+    """:func:`build_parser`'s arguments; an unknown option is refused by its command's parser, in one line
+    ``rgsiam train: error: unrecognized arguments: --bogus``."""
+    p = build_parser()
+    a, extra = p.parse_known_args(argv)
+    if extra:
+        p.commands[a.command].error(f"unrecognized arguments: {' '.join(extra)}")
+    return a

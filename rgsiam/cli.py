@@ -13,7 +13,7 @@ import sys
 import time
 from pathlib import Path
 
-from .arguments import build_parser
+from .arguments import build_parser, parse
 from .config import PRESETS, Config, check_output_file
 from .demo import DEMO_BASE, DEMO_CHOSEN, DEMO_LEVERS, DEMO_SCENE, demo_config  # noqa: F401 (re-exported)
 from .train import NonFiniteLossError
@@ -442,7 +442,7 @@ COMMANDS = {"demo": cmd_demo, "generate": cmd_generate, "train": cmd_train, "eva
 
 def main(argv=None) -> int:
     """Run ``python -m rgsiam`` with ``argv``; returns the exit status (2: an expected error, one line)."""
-    a = build_parser().parse_args(argv)
+    a = parse(argv)
     a.argv = sys.argv[1:] if argv is None else list(argv)  # the command line, for pretrain's recipe
     from .data import synthetic
 

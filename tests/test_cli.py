@@ -787,3 +787,11 @@ def test_the_tiny_demo_has_its_own_default_folder(monkeypatch, tmp_path):
     for preset, folder in (("tiny", "runs/demo-tiny"), ("cpu", "runs/demo")):
         assert main(["demo", "--preset", preset, "--no-progress"]) == 2
         assert seen[-1] == Path(folder) / "run"  # the quick variant never replaces the full demo
+
+
+def test_an_unknown_option_is_refused_by_its_command(capsys):
+    with pytest.raises(SystemExit) as e:
+        main(["train", "--bogus"])
+    err = capsys.readouterr().err.strip()
+    assert e.value.code == 2 and err.startswith("rgsiam train: error: unrecognized arguments: --bogus")
+    assert len(err.splitlines()) == 1
