@@ -15,7 +15,7 @@ from pathlib import Path
 
 from .arguments import build_parser, parse
 from .config import PRESETS, Config, check_output_file
-from .demo import DEMO_BASE, DEMO_CHOSEN, DEMO_LEVERS, DEMO_SCENE, demo_config  # noqa: F401 (re-exported)
+from .demo import DEMO_BASE, DEMO_CHOSEN, DEMO_LEVERS, DEMO_QUICK, DEMO_SCENE, demo_config  # noqa: F401 (re-exported)
 from .train import NonFiniteLossError
 from .weights import WeightsChecksumError, WeightsUnavailableError
 
@@ -81,10 +81,11 @@ def cmd_demo(a) -> int:
     from .train import fit, resolve_device
 
     t0 = time.perf_counter()
-    cfg = demo_config(a.preset, device=a.device, **({"epochs": a.epochs} if a.epochs else {}),
+    cfg = demo_config(a.preset, quick=a.quick, device=a.device, **({"epochs": a.epochs} if a.epochs else {}),
                       **({"root": a.root} if a.root else {}))
     resolve_device(cfg.device)  # a missing GPU is refused before the scene is rendered
-    out = Path(a.out) if a.out else Path("runs") / ("demo" if a.preset == "cpu" else f"demo-{a.preset}")
+    variant = "-quick" if a.quick else "" if a.preset == "cpu" else f"-{a.preset}"
+    out = Path(a.out) if a.out else Path("runs") / f"demo{variant}"
     _check_run_folder(out / "run", cfg, a.resume)
     print(f"rgsiam demo: training {cfg.backbone} at {cfg.image_size}px on the synthetic {cfg.scene} scene "
           f"({cfg.scene_size}), terms {cfg.terms}, {cfg.epochs} epochs -> {out}")

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from .config import Config
 
-__all__ = ["DEMO_SCENE", "DEMO_CHOSEN", "DEMO_LEVERS", "DEMO_BASE", "demo_config"]
+__all__ = ["DEMO_SCENE", "DEMO_CHOSEN", "DEMO_LEVERS", "DEMO_QUICK", "DEMO_BASE", "demo_config"]
 
 
 # The demo renders the indoor "cpu" scene at 96x72 instead of 160x120: the network sees 64 px crops of a
@@ -32,19 +32,27 @@ DEMO_CHOSEN = {"lr": 2e-3, "alpha": 100.0, "pretrained": True}
 DEMO_LEVERS = {"freeze_blocks": 2, "stem_crops": 8, "scene_params": {**DEMO_SCENE, "sequences": 16},
                "val_sequences": [5], "epochs": 50}
 
+# ``demo --quick``: the levers with 8 sequences and 30 epochs, the fastest setting benchmarks/demo_levers.md ran
+# with the cache (its records c8-cache8*, seeds 0-2: validation 0.416-0.429 m, test 0.53-0.55 m, against the
+# demo's 0.263-0.277 m and 0.29 m). Not what the rule chose; a shorter demo at a known cost in accuracy.
+DEMO_QUICK = {**DEMO_LEVERS, "scene_params": {**DEMO_SCENE, "sequences": 8}, "epochs": 30}
+
 # The demo before the levers: the cpu preset with DEMO_CHOSEN on the DEMO_SCENE rendering (a lever's
 # ``scene_params`` replaces DEMO_SCENE whole).
 DEMO_BASE = dict(DEMO_CHOSEN, scene_params=DEMO_SCENE)
 
 
-def demo_config(preset: str = "cpu", **overrides) -> Config:
+def demo_config(preset: str = "cpu", quick: bool = False, **overrides) -> Config:
     """The demo's run: the full model (G+C+R+M, MDLoss, next pairs) on the synthetic indoor scene.
 
     ``cpu``: the preset's cosine run from the pretrained backbone, at the lr and alpha chosen on the
     validation split (:data:`DEMO_CHOSEN`), with the levers chosen on validation (:data:`DEMO_LEVERS`: the
-    scene, its validation sequence, the frozen and cached first two blocks, the number of epochs). The final
-    model is reported; it is the one the cosine schedule leaves at lr 0, chosen by no split. ``tiny``: 4
-    epochs."""
-    base = {"cpu": {**DEMO_BASE, **DEMO_LEVERS}, "tiny": dict(epochs=4, eval_every=2)}.get(preset, {})
+    scene, its validation sequence, the frozen and cached first two blocks, the number of epochs); with
+    ``quick``, :data:`DEMO_QUICK` instead (fewer sequences and epochs). The final model is reported; it is the
+    one the cosine schedule leaves at lr 0, chosen by no split. ``tiny``: 4 epochs."""
+    if quick and preset != "cpu":
+        raise ValueError("--quick shortens the cpu demo; the tiny one takes seconds already")
+    levers = DEMO_QUICK if quick else DEMO_LEVERS
+    base = {"cpu": {**DEMO_BASE, **levers}, "tiny": dict(epochs=4, eval_every=2)}.get(preset, {})
     base.update(overrides)
     return Config.preset(preset, **base)

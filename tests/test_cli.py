@@ -784,9 +784,9 @@ def test_the_tiny_demo_has_its_own_default_folder(monkeypatch, tmp_path):
     monkeypatch.chdir(tmp_path)
     monkeypatch.setattr(cli, "_render_first", lambda *a, **k: None)
     monkeypatch.setattr("rgsiam.train.fit", stop)
-    for preset, folder in (("tiny", "runs/demo-tiny"), ("cpu", "runs/demo")):
-        assert main(["demo", "--preset", preset, "--no-progress"]) == 2
-        assert seen[-1] == Path(folder) / "run"  # the quick variant never replaces the full demo
+    for argv, folder in ((["--preset", "tiny"], "runs/demo-tiny"), ([], "runs/demo"), (["--quick"], "runs/demo-quick")):
+        assert main(["demo", *argv, "--no-progress"]) == 2
+        assert seen[-1] == Path(folder) / "run"  # the shorter variants never replace the full demo
 
 
 def test_an_unknown_option_is_refused_by_its_command(capsys):

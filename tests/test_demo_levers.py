@@ -205,3 +205,19 @@ def test_round10_command_line_reports_its_folder_with_its_rule(capsys):
     assert "| base | (round 9's demo) |" in text and "base-amd" not in text and "(`choose_speed`)" in text
     assert m.main(["--round10", "--out", str(m.ROUND10_AMD), "--report"]) == 0
     assert "| base-amd | (round 9's demo) |" in capsys.readouterr().out
+
+
+def test_the_quick_demo_is_the_committed_c8_cache8_runs():
+    """demo --quick trains exactly the configuration of the committed records c8-cache8 (seeds 0-2), whose
+    validation and test medians the --quick help and the README quote."""
+    import json
+
+    from rgsiam.demo import demo_config
+
+    m = _module()
+    for seed, name in enumerate(("c8-cache8", "c8-cache8-s1", "c8-cache8-s2")):
+        rec = json.loads((m.OUT / f"{name}.json").read_text())
+        assert demo_config("cpu", quick=True, seed=seed).to_dict() == rec["config"]
+        assert 0.41 < rec["val"]["pos"] < 0.43 and 0.53 < rec["test"]["pos"] < 0.56
+    with pytest.raises(ValueError, match="--quick shortens the cpu demo"):
+        demo_config("tiny", quick=True)
