@@ -14,7 +14,7 @@ import time
 from pathlib import Path
 
 from .arguments import build_parser, parse
-from .config import PRESETS, Config, check_output_file
+from .config import PRESETS, Config, check_output_file, check_output_folder
 from .demo import DEMO_BASE, DEMO_CHOSEN, DEMO_LEVERS, DEMO_QUICK, DEMO_SCENE, demo_config  # noqa: F401 (re-exported)
 from .train import NonFiniteLossError
 from .weights import WeightsChecksumError, WeightsUnavailableError
@@ -62,9 +62,7 @@ def _render_first(cfg: Config, progress: bool) -> None:
 def _check_run_folder(out: Path, cfg: Config, resume: bool) -> None:
     """Before rendering: ``out`` must be a folder or not exist yet, and a run that ``--resume`` would continue
     must come from a compatible configuration (``fit`` checks it too, but only after the scene is rendered)."""
-    blocking = next((d for d in (out, *out.parents) if d.exists() and not d.is_dir()), None)
-    if blocking is not None:
-        raise NotADirectoryError(f"--out {out}: {blocking} is a file, not a folder")
+    check_output_folder(out, "--out")
     if resume and (out / "last.pt").is_file():
         from .checkpoint import check_compatible, read_checkpoint
 

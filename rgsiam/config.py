@@ -48,7 +48,7 @@ from pathlib import Path
 from typing import Any, Optional  # Optional, not X | None: get_type_hints must read it on Python 3.9
 
 __all__ = ["Config", "preset", "PRESETS", "RUNTIME_FIELDS", "IO_FIELDS", "BACKBONES", "METRICS", "TERMS", "parse_terms",
-           "atomic_write_text", "check_output_file"]
+           "atomic_write_text", "check_output_file", "check_output_folder"]
 
 DATA = ("synthetic", "7scenes", "cambridge")
 SYNTHETIC_SCENES = ("indoor", "outdoor")
@@ -351,6 +351,16 @@ def atomic_write_text(path, text: str) -> None:
         raise
 
 
+def check_output_folder(path, option: str, shown=None) -> Path:
+    """``path`` as a folder a command may create or write into: refused in one line naming ``option`` when it,
+    or a folder above it, is a file (``shown``: the path to name in the message, default ``path``)."""
+    path = Path(path)
+    blocking = next((d for d in (path, *path.parents) if d.exists() and not d.is_dir()), None)
+    if blocking is not None:
+        raise NotADirectoryError(f"{option} {shown or path}: {blocking} is a file, not a folder")
+    return path
+
+
 def check_output_file(path, option: str) -> Path:
     """``path`` as a file a command may write later, checked before its long work: its folder is created; a
     folder, a file in the way of its folder, or a place this user cannot write is refused in one line naming
@@ -358,9 +368,7 @@ def check_output_file(path, option: str) -> Path:
     path = Path(path)
     if path.is_dir():
         raise IsADirectoryError(f"{option} {path} is a folder; give a file name in it")
-    blocking = next((d for d in path.parents if d.exists() and not d.is_dir()), None)
-    if blocking is not None:
-        raise NotADirectoryError(f"{option} {path}: {blocking} is a file, not a folder")
+    check_output_folder(path.parent, option, shown=path)
     path.parent.mkdir(parents=True, exist_ok=True)
     if not os.access(path.parent, os.W_OK) or (path.exists() and not os.access(path, os.W_OK)):
         raise PermissionError(f"{option} {path}: cannot write there")

@@ -45,7 +45,7 @@ from torch import Tensor, nn
 
 from .arguments import _positive
 from .checkpoint import atomic_torch_save
-from .config import atomic_write_text, check_output_file
+from .config import atomic_write_text, check_output_file, check_output_folder
 from .features import crop_images, resized_bank
 from .geometry import qconj, qhemisphere, qmul, qnormalize, qrotate, quat_distance
 from .model import CompactCNN
@@ -291,8 +291,8 @@ def run(args: argparse.Namespace, argv=None) -> Path:
     from .data.family import family
 
     out = _check_out(Path(args.out), args.force)
-    if args.root is not None and Path(args.root).exists() and not Path(args.root).is_dir():
-        raise NotADirectoryError(f"--root {args.root} is a file, not a folder")
+    if args.root is not None:
+        check_output_folder(args.root, "--root")
     if args.threads is not None:
         torch.set_num_threads(args.threads)
     res = pretrain(family(args.indoor, args.outdoor), steps=args.steps, batch_size=args.batch_size, lr=args.lr,
