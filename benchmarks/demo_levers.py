@@ -167,16 +167,17 @@ ROUND10_SPEED = ("freeze_blocks", "stem_crops", "epochs")
 ROUND10_SLACK = 0.09  # relative: 0.07 m was 9 % of the validation error it was set at (amendment 1)
 
 
-def choose_speed(records: list[dict], base: dict = ROUND10_BASE) -> dict:
+def choose_speed(records: list[dict], base: dict = ROUND10_BASE, fields: tuple = ROUND10_SPEED) -> dict:
     """Round 10's rule on validation medians alone: the overrides the demo adopts, ``base`` when no lever passes.
 
-    A lever is a run whose overrides are ``base``'s except in :data:`ROUND10_SPEED` fields. It passes when, on
+    A lever is a run whose overrides are ``base``'s except in ``fields`` (round 10: :data:`ROUND10_SPEED`;
+    round 11: :data:`ROUND11_SPEED`). It passes when, on
     every seed it ran, ``base`` ran too, it trained in fewer seconds than that run and its validation error is at
     most ``1 + ROUND10_SLACK`` times that run's; of those that pass, the lowest mean per-seed ratio of training
     seconds wins. Runs that change anything else (diagnostics) choose nothing; two base runs of one seed are a
     ValueError."""
     ref, by_lever = _grouped(records, base)
-    rest = lambda over: {k: v for k, v in over.items() if k not in ROUND10_SPEED}  # noqa: E731
+    rest = lambda over: {k: v for k, v in over.items() if k not in fields}  # noqa: E731
     passing = []
     for runs in by_lever.values():
         over = runs[0]["overrides"]
@@ -186,6 +187,31 @@ def choose_speed(records: list[dict], base: dict = ROUND10_BASE) -> dict:
                and r["val"]["pos"] <= (1 + ROUND10_SLACK) * ref[r["seed"]]["val"]["pos"] for r in runs):
             passing.append((sum(r["train_seconds"] / ref[r["seed"]]["train_seconds"] for r in runs) / len(runs), over))
     return min(passing, key=lambda t: t[0])[1] if passing else base
+
+
+# Round 11 (demo_levers.md): sparser training sequences of more of the room, for the 3-minute target.
+ROUND11 = OUT / "round11"
+ROUND11_BASE = ROUND10_BASE
+ROUND11_QUICK = {**ROUND10_BASE, "scene_params": {"width": 96, "height": 72, "sequences": 8}, "epochs": 30}
+ROUND11_SPEED = ("scene_params", "epochs")  # a round-11 lever changes the scene (sequences, stride) or the length
+
+
+def choose_quick(records: list[dict], quick: dict = ROUND11_QUICK, base: dict = ROUND11_BASE) -> list[dict]:
+    """Round 11's rule for ``demo --quick``, on validation medians alone: the levers (runs whose overrides are
+    ``base``'s except in :data:`ROUND11_SPEED` fields, neither ``base`` nor ``quick``) whose validation error is
+    below the ``quick`` run of the same seed on every seed they ran, best first by the mean per-seed ratio to it.
+    The first whose fresh-clone ``demo --quick`` takes at most 3 minutes replaces it (measured after the
+    choice; ``demo_levers.md``); an empty list keeps ``quick``. Two ``quick`` runs of one seed are a ValueError."""
+    ref, by_lever = _grouped(records, quick)
+    rest = lambda over: {k: v for k, v in over.items() if k not in ROUND11_SPEED}  # noqa: E731
+    ranked = []
+    for runs in by_lever.values():
+        over = runs[0]["overrides"]
+        if over == base or rest(over) != rest(base):
+            continue
+        if all(r["seed"] in ref and r["val"]["pos"] < ref[r["seed"]]["val"]["pos"] for r in runs):
+            ranked.append((sum(r["val"]["pos"] / ref[r["seed"]]["val"]["pos"] for r in runs) / len(runs), over))
+    return [over for _, over in sorted(ranked, key=lambda t: t[0])]
 
 
 def label(overrides: dict) -> str:
@@ -205,9 +231,10 @@ def label(overrides: dict) -> str:
     return ", ".join(parts)
 
 
-def report(out: Path, base: dict | None = None) -> str:
+def report(out: Path, base: dict | None = None, fields: tuple = ROUND10_SPEED) -> str:
     """The table of the runs recorded in ``out``, their paired ratios and the rule's choice: ``choose``, or with
-    ``base`` (round 10) :func:`choose_speed` against the runs of ``base``, each run labelled by what it changes."""
+    ``base`` (round 10) :func:`choose_speed` against the runs of ``base``, each run labelled by what it changes;
+    with round 11's ``fields`` (:data:`ROUND11_SPEED`) also :func:`choose_quick`."""
     rows = load(out)
     fmt = lambda s: f"{s['pos']:.3f} m, {s['rot']:.1f}°"  # noqa: E731
     lines = ["| run | overrides | seed | train | val | test (once, chooses nothing) | val curve (epoch: m) | "
@@ -220,8 +247,12 @@ def report(out: Path, base: dict | None = None) -> str:
     lines += ["", *paired_markdown(rows, base)]
     if base is None:
         lines.append(f"\nThe selection rule on these records (`choose`): {choose(rows) or 'the demo as it stood'}.")
-    else:
+    elif fields == ROUND10_SPEED:
         lines.append(f"\nThe selection rule on these records (`choose_speed`): {choose_speed(rows, base)}.")
+    else:
+        lines.append(f"\nThe demo's rule on these records (`choose_speed` over {', '.join(fields)}): "
+                     f"{choose_speed(rows, base, fields)}.")
+        lines.append(f"\nThe quick demo's rule (`choose_quick`), best first: {choose_quick(rows) or 'none'}.")
     return "\n".join(lines)
 
 
@@ -265,12 +296,20 @@ def main(argv=None) -> int:
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--out", default=str(OUT))
     ap.add_argument("--report", action="store_true", help="print the table of the recorded runs")
-    ap.add_argument("--round10", action="store_true",
-                    help="round 10: records in demo_levers_runs/round10 (unless --out), the report's rule choose_speed")
+    rounds = ap.add_mutually_exclusive_group()
+    rounds.add_argument("--round10", action="store_true",
+                        help="round 10: records in demo_levers_runs/round10 (unless --out), the report's rule choose_speed")
+    rounds.add_argument("--round11", action="store_true",
+                        help="round 11: records in demo_levers_runs/round11 (unless --out), the report's rules "
+                             "choose_speed over the scene and the epochs, and choose_quick")
     a = ap.parse_args(argv)
-    out = Path(ROUND10 if a.round10 and a.out == str(OUT) else a.out)
+    folder = ROUND10 if a.round10 else ROUND11 if a.round11 else OUT
+    out = Path(folder if a.out == str(OUT) else a.out)
     if a.report:
-        print(report(out, ROUND10_BASE if a.round10 else None))
+        if a.round11:
+            print(report(out, ROUND11_BASE, ROUND11_SPEED))
+        else:
+            print(report(out, ROUND10_BASE if a.round10 else None))
         return 0
     if not a.name:
         ap.error("--name is required for a run")

@@ -120,6 +120,52 @@ def test_more_sequences_leave_the_first_ones_bit_identical(tmp_path, kind):
 
 
 @pytest.mark.parametrize("kind", ["indoor", "outdoor"])
+def test_a_strided_scene_holds_every_kth_training_frame_byte_identical(tmp_path, kind):
+    # train_stride keeps frames 0, k, 2k, ... of each training sequence not in dense_sequences, under their
+    # numbers in the whole sequence and byte-identical to them (poses included); test sequences stay whole.
+    # benchmarks/demo_levers.md, round 11, relies on it.
+    frames = 10
+    a = SyntheticScene(kind, "tiny", **dict(SMALL, frames=frames)).ensure(tmp_path / "a")
+    b = SyntheticScene(kind, "tiny", **dict(SMALL, frames=frames, train_stride=3, dense_sequences=[2]))
+    assert b.name != a.name and b.params["dense_sequences"] == [2]
+    b = b.ensure(tmp_path / "b")
+    files_a = sorted(p.relative_to(a).as_posix() for p in a.glob("*/*") if p.is_file())
+    files_b = sorted(p.relative_to(b).as_posix() for p in b.glob("*/*") if p.is_file())
+    per = len(files_a) // (3 * frames)  # files per frame: image and pose (indoor) or image (outdoor)
+    first = "seq-01" if kind == "indoor" else "seq1"
+    assert len([n for n in files_b if n.startswith(first + "/")]) == per * 4  # frames 0, 3, 6, 9
+    assert len(files_b) == per * (4 + 2 * frames)  # sequence 2 (dense) and 3 (test) whole
+    assert set(files_b) < set(files_a)
+    for n in files_b:
+        assert (b / n).read_bytes() == (a / n).read_bytes(), n
+    if kind == "indoor":
+        assert {n for n in files_b if n.startswith("seq-01/")} == {
+            f"seq-01/frame-{i:06d}.{e}" for i in (0, 3, 6, 9) for e in ("color.png", "pose.txt")}
+        train = SyntheticScene(kind, "tiny", **dict(SMALL, frames=frames, train_stride=3, dense_sequences=[2]))
+        ds = train.dataset("train", root=tmp_path / "b")
+        assert ds.frame[:4] == [0, 3, 6, 9] and len(ds) == 4 + frames
+    else:
+        rows = (b / "dataset_train.txt").read_text().splitlines()[3:]
+        assert [r.split()[0] for r in rows[:4]] == [f"seq1/frame{i + 1:05d}.png" for i in (0, 3, 6, 9)]
+        assert set(rows) < set((a / "dataset_train.txt").read_text().splitlines()[3:])
+
+
+def test_a_stride_of_one_is_the_scene_without_one_and_bad_strides_are_refused():
+    plain = SyntheticScene("indoor", "tiny", **SMALL)
+    assert SyntheticScene("indoor", "tiny", **dict(SMALL, train_stride=1, dense_sequences=[1])).name == plain.name
+    for k in (0, -2, 1.5, True, "2"):
+        with pytest.raises(ValueError, match="scene parameter train_stride=.* must be a positive integer"):
+            SyntheticScene("indoor", "tiny", train_stride=k)
+    for dense in ([3], [1, 1], [7], "1", [True], 1):  # sequence 3 is the tiny scene's test sequence
+        with pytest.raises(ValueError, match=r"dense_sequences=.* must name distinct training sequences \(of \[1, 2\]\)"):
+            SyntheticScene("indoor", "tiny", train_stride=2, dense_sequences=dense)
+    s = SyntheticScene("indoor", "tiny", train_stride=4, dense_sequences=(2, 1))
+    assert s.params["dense_sequences"] == [1, 2]
+    assert list(s.kept_frames(1, 9)) == list(range(9)) and list(s.kept_frames(3, 9)) == list(range(9))
+    assert list(SyntheticScene("indoor", "tiny", train_stride=4).kept_frames(1, 9)) == [0, 4, 8]
+
+
+@pytest.mark.parametrize("kind", ["indoor", "outdoor"])
 def test_rendering_in_worker_processes_writes_the_same_bytes(tmp_path, kind, monkeypatch):
     """Sequences rendered side by side in two spawned workers give the serial render's files, byte for byte,
     and the same scene.json apart from the timing and the process count; small scenes stay in-process."""

@@ -124,6 +124,33 @@ def _check_geometry(params: dict, bad) -> None:
         bad("half_width", "more than 1.5 m")
 
 
+# Optional parameters, absent from PRESETS so that a scene without them keeps its name (the name hashes the
+# parameters): ``train_stride`` k keeps every k-th frame of each training sequence, as Cambridge Landmarks keeps
+# frames sampled from video, so a scene can hold more sequences (more of the room's viewpoints) for the same
+# number of frames; ``dense_sequences`` names training sequences kept whole (a validation sequence). Test
+# sequences are always whole. A kept frame is byte-identical to the same frame of the whole sequence.
+OPTIONAL = ("train_stride", "dense_sequences")
+
+
+def _check_stride(params: dict) -> None:
+    """Refuse a bad ``train_stride`` or ``dense_sequences``; drop both when the stride is 1 (every frame), so the
+    scene is the one without them, under the same name."""
+    k = params.get("train_stride", 1)
+    if isinstance(k, bool) or not isinstance(k, int) or k < 1:
+        raise ValueError(f"scene parameter train_stride={k!r} must be a positive integer")
+    dense = params.get("dense_sequences", [])
+    train = [s for s in range(1, params["sequences"] + 1) if s not in params["test_sequences"]]
+    if (not isinstance(dense, list) or any(isinstance(s, bool) or not isinstance(s, int) for s in dense)
+            or len(set(dense)) != len(dense) or not set(dense) <= set(train)):
+        raise ValueError(f"scene parameter dense_sequences={dense!r} must name distinct training sequences "
+                         f"(of {train})")
+    if k == 1:
+        params.pop("train_stride", None)
+        params.pop("dense_sequences", None)
+    elif "dense_sequences" in params:
+        params["dense_sequences"] = sorted(dense)
+
+
 def _fmt7(v: float) -> str:
     """7-Scenes number format: ``9.9815768e-001`` (three-digit exponent)."""
     m, e = f"{v:.7e}".split("e")
@@ -143,9 +170,9 @@ class SyntheticScene:
                              f"and size in ('tiny', 'cpu')")
         scenes._check_aliasing(aliasing)
         params = copy.deepcopy(PRESETS[(kind, size)])
-        bad = set(overrides) - set(params)
+        bad = set(overrides) - set(params) - set(OPTIONAL)
         if bad:
-            raise ValueError(f"unknown scene parameter(s) {sorted(bad)}; valid: {sorted(params)}")
+            raise ValueError(f"unknown scene parameter(s) {sorted(bad)}; valid: {sorted([*params, *OPTIONAL])}")
         params.update(overrides)
         params = json.loads(json.dumps(params))  # as scene.json stores it: tuples become lists, so is_valid matches
         _check_params(params)
@@ -155,6 +182,7 @@ class SyntheticScene:
                 or len(tests) >= params["sequences"]):
             raise ValueError(f"test_sequences {tests!r} must be distinct sequence numbers, a non-empty proper subset "
                              f"of 1..{params['sequences']}")
+        _check_stride(params)
         if isinstance(seed, bool) or not isinstance(seed, numbers.Integral) or not 0 <= seed <= 2**32 - 18:
             raise ValueError(f"seed must be an integer in [0, 2**32 - 18] (numpy's seed range), got {seed!r}")
         self.kind, self.size, self.seed, self.aliasing, self.params = kind, size, int(seed), aliasing, params
@@ -163,6 +191,13 @@ class SyntheticScene:
         key = json.dumps({"v": VERSION[kind], "kind": kind, "seed": self.seed, "aliasing": aliasing, "params": params},
                          sort_keys=True)
         self.name = f"{kind}-{size}-{aliasing}-s{self.seed}-{hashlib.sha1(key.encode()).hexdigest()[:8]}"
+
+    def kept_frames(self, s: int, n: int) -> np.ndarray:
+        """Indices ``(m,)`` of the frames of sequence ``s`` (of ``n``) that the scene holds: every frame, or with
+        ``train_stride`` k every k-th (0, k, 2k, ...) of a training sequence not in ``dense_sequences``."""
+        k = self.params.get("train_stride", 1)
+        whole = s in self.params["test_sequences"] or s in self.params.get("dense_sequences", [])
+        return np.arange(0, n, 1 if whole else k)
 
     def __repr__(self) -> str:
         return f"SyntheticScene({self.kind!r}, {self.size!r}, seed={self.seed}, aliasing={self.aliasing!r}) -> {self.name}"
@@ -267,10 +302,13 @@ class SyntheticScene:
         return [walk(np.random.RandomState([self.seed, s]), p["frames"], p, free, look)
                 for s in range(1, p["sequences"] + 1)]
 
-    def render_sequence(self, s: int, C: np.ndarray, ypr: np.ndarray, batch: int = 8) -> np.ndarray:
+    def render_sequence(self, s: int, C: np.ndarray, ypr: np.ndarray, batch: int = 8,
+                        keep: np.ndarray | None = None) -> np.ndarray:
         """Frames ``(n, H, W, 3)`` uint8 of sequence ``s`` (1-based) along ``C``/``ypr``, with motion blur (some
         frames average ``blur_samples`` poses over ``blur_exposure`` of the inter-frame interval), a smooth
-        exposure drift and pixel noise, all drawn from the seed."""
+        exposure drift and pixel noise, all drawn from the seed. ``keep``: only the frames at these indices
+        ``(m,)``, increasing (``(m, H, W, 3)``), each byte-identical to the same frame of the whole sequence:
+        blur, exposure and noise of frame ``i`` depend on the seed, ``s`` and ``i`` alone."""
         p, k = self.params, self.intrinsics
         boxes, atlas, light, _, _ = self._world
         flat, off, n_tex = atlas.build() if not hasattr(self, "_atlas") else self._atlas
@@ -282,16 +320,17 @@ class SyntheticScene:
         blurred = rng.rand(n) < p["blur_prob"]
         gain = np.exp(scenes._ar(rng, n, p["exposure_std"], 0.97)[:, 0])
         nxt = np.minimum(np.arange(n) + 1, n - 1)
-        out = np.zeros((n, k["height"], k["width"], 3), np.uint8)
-        for i0 in range(0, n, batch):
-            idx = np.arange(i0, min(i0 + batch, n))
+        keep = np.arange(n) if keep is None else np.asarray(keep)
+        out = np.zeros((len(keep), k["height"], k["width"], 3), np.uint8)
+        for i0 in range(0, len(keep), batch):
+            idx = keep[i0:i0 + batch]
             own, Cs, Ys = [], [], []
-            for i in idx:
+            for j, i in enumerate(idx):
                 fr = np.linspace(0, p["blur_exposure"], p["blur_samples"]) if blurred[i] and i + 1 < n else [0.0]
                 for a in fr:
                     dy = np.array(ypr[nxt[i]]) - ypr[i]
                     dy[0] = math.remainder(dy[0], 2 * math.pi)
-                    own.append(i - i0)
+                    own.append(j)
                     Cs.append(C[i] + a * (C[nxt[i]] - C[i]))
                     Ys.append(ypr[i] + a * dy)
             R = torch.from_numpy(scenes.camera_matrix(np.array(Ys))).float()
@@ -302,7 +341,7 @@ class SyntheticScene:
             for j, i in enumerate(idx):
                 g = torch.Generator().manual_seed(self.seed * 1_000_003 + s * 10_007 + int(i))
                 noisy = acc[j] + p["noise"] * torch.randn(acc[j].shape, generator=g)
-                out[i] = (noisy.clamp(0, 1) * 255).round().to(torch.uint8).reshape(k["height"], k["width"], 3).numpy()
+                out[i0 + j] = (noisy.clamp(0, 1) * 255).round().to(torch.uint8).reshape(k["height"], k["width"], 3).numpy()
         return out
 
     def write(self, path: Path, progress: bool = False, processes: int | str | None = None) -> dict:
@@ -382,18 +421,20 @@ def _usable_cores() -> int:
 
 
 def _write_sequence(scene: SyntheticScene, path: Path, s: int, C: np.ndarray, ypr: np.ndarray, part: str):
-    """Render sequence ``s`` of ``scene`` and write its frames under ``path``; returns ``(s, (thumbnails
-    (n, 576), (positions (n, 3), quaternions (n, 4))), part, Cambridge list lines)``."""
-    imgs = scene.render_sequence(s, C, ypr)
-    Rm = scenes.camera_matrix(ypr)
+    """Render sequence ``s`` of ``scene`` (its :meth:`~SyntheticScene.kept_frames`) and write its frames under
+    ``path``; returns ``(s, (thumbnails (n, 576), (positions (n, 3), quaternions (n, 4))), part, Cambridge list
+    lines)`` over the ``n`` frames written."""
+    keep = scene.kept_frames(s, len(C))
+    imgs = scene.render_sequence(s, C, ypr, keep=keep)
+    C, Rm = C[keep], scenes.camera_matrix(ypr)[keep]
     lines = []
     if scene.kind == "indoor":
         d = path / f"seq-{s:02d}"
         d.mkdir()
-        for i in range(len(C)):
-            Image.fromarray(imgs[i]).save(d / f"frame-{i:06d}.color.png")
+        for j, i in enumerate(keep):  # a kept frame keeps its number in the whole sequence
+            Image.fromarray(imgs[j]).save(d / f"frame-{i:06d}.color.png")
             M = np.eye(4)
-            M[:3, :3], M[:3, 3] = Rm[i], C[i]
+            M[:3, :3], M[:3, 3] = Rm[j], C[j]
             (d / f"frame-{i:06d}.pose.txt").write_text(
                 "".join("\t".join(_fmt7(v) for v in row) + "\t\n" for row in M))
     else:
@@ -401,10 +442,10 @@ def _write_sequence(scene: SyntheticScene, path: Path, s: int, C: np.ndarray, yp
         d.mkdir()
         # Cambridge stores world-to-camera (R^T); the loader conjugates it back to camera-to-world R
         qw2c = matrix_to_quat(torch.from_numpy(Rm.transpose(0, 2, 1).copy())).numpy()
-        for i in range(len(C)):
+        for j, i in enumerate(keep):
             rel = f"seq{s}/frame{i + 1:05d}.png"
-            Image.fromarray(imgs[i]).save(path / rel)
-            lines.append(f"{rel} " + " ".join(f"{v:.6f}" for v in (*C[i], *qw2c[i])))
+            Image.fromarray(imgs[j]).save(path / rel)
+            lines.append(f"{rel} " + " ".join(f"{v:.6f}" for v in (*C[j], *qw2c[j])))
     small = torch.nn.functional.adaptive_avg_pool2d(torch.from_numpy(imgs).float().permute(0, 3, 1, 2),
                                                     (12, 16))
     pose = (torch.from_numpy(C).float(), matrix_to_quat(torch.from_numpy(Rm).float()))
