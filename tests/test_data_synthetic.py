@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import torch
 
-from rgsiam.data import PairDataset, SyntheticScene, small_transforms
+from rgsiam.data import PairDataset, SyntheticScene, holdout_sequences, small_transforms
 from rgsiam.data.scenes import camera_matrix
 from rgsiam.geometry import matrix_to_quat, quat_to_matrix, rotation_error_deg
 
@@ -144,6 +144,9 @@ def test_a_strided_scene_holds_every_kth_training_frame_byte_identical(tmp_path,
         train = SyntheticScene(kind, "tiny", **dict(SMALL, frames=frames, train_stride=3, dense_sequences=[2]))
         ds = train.dataset("train", root=tmp_path / "b")
         assert ds.frame[:4] == [0, 3, 6, 9] and len(ds) == 4 + frames
+        fit_part, val = holdout_sequences(ds, [2])  # the dense sequence validates on every frame
+        assert val.frame == list(range(frames)) and fit_part.frame == [0, 3, 6, 9]
+        assert PairDataset(fit_part, "next").ref_index.tolist() == [1, 2, 3, 2]  # the next kept frame
     else:
         rows = (b / "dataset_train.txt").read_text().splitlines()[3:]
         assert [r.split()[0] for r in rows[:4]] == [f"seq1/frame{i + 1:05d}.png" for i in (0, 3, 6, 9)]

@@ -104,6 +104,36 @@ def test_round10_speed_rule_reads_validation_against_its_base_on_every_seed():
         m.choose_speed(base + [_rec("again", base_over, 0, 0.3)])
 
 
+def test_round11_rules_read_validation_against_the_base_and_the_quick_demo_on_every_seed(tmp_path):
+    m = _module()
+    base, quick = m.ROUND11_BASE, m.ROUND11_QUICK
+    sparse = {**base, "scene_params": {"width": 96, "height": 72, "sequences": 16, "train_stride": 4,
+                                       "dense_sequences": [5]}}
+    wider = {**base, "scene_params": {**sparse["scene_params"], "sequences": 29, "train_stride": 8}}
+    rows = [_rec(f"b{s}", base, s, 0.30, seconds=600.0) for s in (0, 1)]
+    rows += [_rec(f"q{s}", quick, s, 0.42, seconds=100.0) for s in (0, 1)]
+    assert m.choose_speed(rows, base, m.ROUND11_SPEED) == base  # the quick demo is a lever, far beyond 1.09
+    assert m.choose_quick(rows) == []  # nothing else ran: the quick demo stands
+    close = [_rec(f"l{s}", sparse, s, 0.30 * 1.09 - 0.001, seconds=150.0, test=9.0) for s in (0, 1)]
+    assert m.choose_speed(rows + close, base, m.ROUND11_SPEED) == sparse  # a scene lever is a speed lever here
+    assert m.choose_speed(rows + close, base) == base  # round 10's fields: a scene change chooses nothing
+    better = [_rec(f"m{s}", wider, s, v, seconds=150.0) for s, v in ((0, 0.35), (1, 0.36))]
+    assert m.choose_quick(rows + close + better) == [sparse, wider]  # lowest mean ratio to the quick demo first
+    mixed = [_rec("m0", wider, 0, 0.35), _rec("m1", wider, 1, 0.43)]  # above the quick demo on seed 1
+    assert m.choose_quick(rows + mixed) == []
+    orphan = [_rec("m5", wider, 5, 0.1)]  # no quick run of its seed
+    assert m.choose_quick(rows + better[:1] + orphan) == []
+    diag = [_rec(f"g{s}", {**sparse, "terms": "G"}, s, 0.1) for s in (0, 1)]
+    assert m.choose_quick(rows + diag) == [] and m.choose_quick(rows + rows[:2]) == []  # the base is no lever
+    with pytest.raises(ValueError, match="two reference runs"):
+        m.choose_quick(rows + [_rec("again", quick, 0, 0.4)])
+    for r in rows + close:
+        (tmp_path / f"{r['name']}.json").write_text(json.dumps(r))
+    text = m.report(tmp_path, base, m.ROUND11_SPEED)
+    assert "| l0 | scene: sequences=16, train_stride=4, dense_sequences=[5] | 0 |" in text
+    assert f"over scene_params, epochs): {sparse}." in text and f"best first: {[sparse]}." in text
+
+
 def test_round10_report_labels_what_each_run_changes(tmp_path):
     m = _module()
     f4 = {**m.ROUND10_BASE, "freeze_blocks": 4}
@@ -205,6 +235,15 @@ def test_round10_command_line_reports_its_folder_with_its_rule(capsys):
     assert "| base | (round 9's demo) |" in text and "base-amd" not in text and "(`choose_speed`)" in text
     assert m.main(["--round10", "--out", str(m.ROUND10_AMD), "--report"]) == 0
     assert "| base-amd | (round 9's demo) |" in capsys.readouterr().out
+
+
+def test_round11_command_line_reports_its_folder_with_both_rules(capsys, tmp_path):
+    m = _module()
+    assert m.main(["--round11", "--out", str(tmp_path), "--report"]) == 0
+    text = capsys.readouterr().out
+    assert "(`choose_speed` over scene_params, epochs)" in text and "(`choose_quick`), best first: none." in text
+    with pytest.raises(SystemExit):
+        m.main(["--round10", "--round11", "--report"])
 
 
 def test_the_quick_demo_is_the_committed_c8_cache8_runs():
