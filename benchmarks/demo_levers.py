@@ -194,16 +194,18 @@ ROUND11 = OUT / "round11"
 ROUND11_BASE = ROUND10_BASE
 ROUND11_QUICK = {**ROUND10_BASE, "scene_params": {"width": 96, "height": 72, "sequences": 8}, "epochs": 30}
 ROUND11_SPEED = ("scene_params", "epochs")  # a round-11 lever changes the scene (sequences, stride) or the length
+ROUND12_QUICK_FIELDS = (*ROUND11_SPEED, "lr", "batch_size")  # round 12: what a quick-demo lever may change
 
 
-def choose_quick(records: list[dict], quick: dict = ROUND11_QUICK, base: dict = ROUND11_BASE) -> list[dict]:
-    """Round 11's rule for ``demo --quick``, on validation medians alone: the levers (runs whose overrides are
-    ``base``'s except in :data:`ROUND11_SPEED` fields, neither ``base`` nor ``quick``) whose validation error is
+def choose_quick(records: list[dict], quick: dict = ROUND11_QUICK, base: dict = ROUND11_BASE,
+                 fields: tuple = ROUND12_QUICK_FIELDS) -> list[dict]:
+    """Rounds 11-12's rule for ``demo --quick``, on validation medians alone: the levers (runs whose overrides are
+    ``base``'s except in ``fields``, round 12's :data:`ROUND12_QUICK_FIELDS`; neither ``base`` nor ``quick``) whose validation error is
     below the ``quick`` run of the same seed on every seed they ran, best first by the mean per-seed ratio to it.
     The first whose fresh-clone ``demo --quick`` takes at most 3 minutes replaces it (measured after the
     choice; ``demo_levers.md``); an empty list keeps ``quick``. Two ``quick`` runs of one seed are a ValueError."""
     ref, by_lever = _grouped(records, quick)
-    rest = lambda over: {k: v for k, v in over.items() if k not in ROUND11_SPEED}  # noqa: E731
+    rest = lambda over: {k: v for k, v in over.items() if k not in fields}  # noqa: E731
     ranked = []
     for runs in by_lever.values():
         over = runs[0]["overrides"]

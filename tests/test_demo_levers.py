@@ -177,7 +177,7 @@ def test_label_shows_what_a_scene_override_changes():
 def test_demo_adopts_what_the_committed_runs_chose():
     """The demo's levers are the rule's choice on the committed records (benchmarks/demo_levers_runs/), so a
     change of the demo without the runs behind it fails here."""
-    from rgsiam.demo import DEMO_LEVERS, demo_config
+    from rgsiam.demo import DEMO_LEVERS, DEMO_QUICK, demo_config
 
     m = _module()
     records = m.load()
@@ -186,6 +186,9 @@ def test_demo_adopts_what_the_committed_runs_chose():
     for folder in (m.ROUND10, m.ROUND10_AMD):  # round 10, one folder per machine: no speed lever passed
         assert len(m.load(folder)) >= 2
         assert m.choose_speed(m.load(folder)) == DEMO_LEVERS
+    r11 = m.load(m.ROUND11)  # round 11: neither rule adopted a sparser scene
+    assert len(r11) >= 6 and m.choose_speed(r11, m.ROUND11_BASE, m.ROUND11_SPEED) == DEMO_LEVERS
+    assert m.choose_quick(r11) == [] and m.ROUND11_QUICK == DEMO_QUICK
     cfg = demo_config("cpu").to_dict()  # JSON types, as in the records
     assert all(cfg[k] == v for k, v in DEMO_LEVERS.items())
 
@@ -223,6 +226,7 @@ def test_the_committed_report_is_the_records():
     lines = m.report(m.OUT).splitlines()
     for folder in (m.ROUND10, m.ROUND10_AMD):
         lines += m.report(folder, m.ROUND10_BASE).splitlines()
+    lines += m.report(m.ROUND11, m.ROUND11_BASE, m.ROUND11_SPEED).splitlines()
     for line in lines:
         if line.startswith("|"):
             assert line in text, line
