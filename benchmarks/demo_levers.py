@@ -254,6 +254,7 @@ def report(out: Path, base: dict | None = None, fields: tuple = ROUND10_SPEED) -
     else:
         lines.append(f"\nThe demo's rule on these records (`choose_speed` over {', '.join(fields)}): "
                      f"{choose_speed(rows, base, fields)}.")
+        lines += ["", *paired_markdown(rows, ROUND11_QUICK, "quick demo")]
         lines.append(f"\nThe quick demo's rule (`choose_quick`), best first: {choose_quick(rows) or 'none'}.")
     return "\n".join(lines)
 
@@ -266,14 +267,15 @@ def _changes(over: dict, base: dict | None) -> dict:
     return {**{k: v for k, v in over.items() if base.get(k) != v}, **{k: "default" for k in base if k not in over}}
 
 
-def paired_markdown(rows: list[dict], base: dict | None = None) -> list[str]:
+def paired_markdown(rows: list[dict], base: dict | None = None, head: str | None = None) -> list[str]:
     """Per-seed ratios lever / reference of the median position error, for the levers run at more than one
     seed: mean ± std and a 95 % t interval (``rgsiam.protocol_report.t_interval``), validation and test. The
-    reference is the runs without overrides, or those of ``base`` (then training seconds too)."""
+    reference is the runs without overrides, or those of ``base`` (then training seconds too), named ``head`` in
+    the header (default: the demo as it stood, or round 9's demo)."""
     from rgsiam.protocol_report import t_interval
 
     ref, levers = _grouped(rows, base)
-    head = "demo as it stood" if base is None else "round 9's demo"
+    head = head or ("demo as it stood" if base is None else "round 9's demo")
     out = [f"| lever / {head} | split | seeds | per seed | mean ± std | 95 % interval |",
            "|:---|:---|:---|:---|:---|:---|"]
     for runs in levers.values():

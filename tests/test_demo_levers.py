@@ -125,6 +125,10 @@ def test_round11_rules_read_validation_against_the_base_and_the_quick_demo_on_ev
     assert m.choose_quick(rows + better[:1] + orphan) == []
     diag = [_rec(f"g{s}", {**sparse, "terms": "G"}, s, 0.1) for s in (0, 1)]
     assert m.choose_quick(rows + diag) == [] and m.choose_quick(rows + rows[:2]) == []  # the base is no lever
+    lr = {**quick, "lr": 4e-3, "batch_size": 128}  # round 12: the lr and the batch may change too
+    fast = [_rec(f"n{s}", lr, s, 0.40) for s in (0, 1)]
+    assert m.choose_quick(rows + fast) == [lr] and m.choose_quick(rows + fast, fields=m.ROUND11_SPEED) == []
+    assert m.choose_speed(rows + fast, base, m.ROUND11_SPEED) == base  # not the demo's fields
     with pytest.raises(ValueError, match="two reference runs"):
         m.choose_quick(rows + [_rec("again", quick, 0, 0.4)])
     for r in rows + close:
@@ -186,9 +190,10 @@ def test_demo_adopts_what_the_committed_runs_chose():
     for folder in (m.ROUND10, m.ROUND10_AMD):  # round 10, one folder per machine: no speed lever passed
         assert len(m.load(folder)) >= 2
         assert m.choose_speed(m.load(folder)) == DEMO_LEVERS
-    r11 = m.load(m.ROUND11)  # round 11: neither rule adopted a sparser scene
+    r11 = m.load(m.ROUND11)  # rounds 11-12: no sparser scene; the quick demo took lr 4e-3
     assert len(r11) >= 6 and m.choose_speed(r11, m.ROUND11_BASE, m.ROUND11_SPEED) == DEMO_LEVERS
-    assert m.choose_quick(r11) == [] and m.ROUND11_QUICK == DEMO_QUICK
+    assert m.choose_quick(r11) == [DEMO_QUICK]  # round 12's lr, on the quick demo it replaced:
+    assert m.ROUND11_QUICK == {k: v for k, v in DEMO_QUICK.items() if k != "lr"}
     cfg = demo_config("cpu").to_dict()  # JSON types, as in the records
     assert all(cfg[k] == v for k, v in DEMO_LEVERS.items())
 
@@ -250,17 +255,17 @@ def test_round11_command_line_reports_its_folder_with_both_rules(capsys, tmp_pat
         m.main(["--round10", "--round11", "--report"])
 
 
-def test_the_quick_demo_is_the_committed_c8_cache8_runs():
-    """demo --quick trains exactly the configuration of the committed records c8-cache8 (seeds 0-2), whose
-    validation and test medians the --quick help and the README quote."""
+def test_the_quick_demo_is_the_committed_r12_lr_runs():
+    """demo --quick trains exactly the configuration of the committed records r12-lr4e-3 (round 12, seeds 0-2),
+    whose validation and test medians the --quick help and the README quote."""
     import json
 
     from rgsiam.demo import demo_config
 
     m = _module()
-    for seed, name in enumerate(("c8-cache8", "c8-cache8-s1", "c8-cache8-s2")):
-        rec = json.loads((m.OUT / f"{name}.json").read_text())
+    for seed, name in enumerate(("r12-lr4e-3", "r12-lr4e-3-s1", "r12-lr4e-3-s2")):
+        rec = json.loads((m.ROUND11 / f"{name}.json").read_text())
         assert demo_config("cpu", quick=True, seed=seed).to_dict() == rec["config"]
-        assert 0.41 < rec["val"]["pos"] < 0.43 and 0.53 < rec["test"]["pos"] < 0.56
+        assert 0.38 < rec["val"]["pos"] < 0.40 and 0.48 < rec["test"]["pos"] < 0.52
     with pytest.raises(ValueError, match="--quick shortens the cpu demo"):
         demo_config("tiny", quick=True)
