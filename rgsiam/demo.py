@@ -33,9 +33,10 @@ DEMO_LEVERS = {"freeze_blocks": 2, "stem_crops": 8, "scene_params": {**DEMO_SCEN
                "val_sequences": [5], "epochs": 50}
 
 # ``demo --quick``: the levers with 8 sequences and 30 epochs, the fastest setting benchmarks/demo_levers.md ran
-# with the cache (its records c8-cache8*, seeds 0-2: validation 0.416-0.429 m, test 0.53-0.55 m, against the
-# demo's 0.263-0.277 m and 0.29 m). Not what the rule chose; a shorter demo at a known cost in accuracy.
-DEMO_QUICK = {**DEMO_LEVERS, "scene_params": {**DEMO_SCENE, "sequences": 8}, "epochs": 30}
+# with the cache, at lr 4e-3: round 12's rule chose the higher lr on validation, below the same setting at
+# 2e-3 on each of 3 seeds (tests/test_demo_levers.py checks the choice against the committed records). A
+# shorter demo at a known cost in accuracy against the default one; the numbers are in the README.
+DEMO_QUICK = {**DEMO_LEVERS, "scene_params": {**DEMO_SCENE, "sequences": 8}, "epochs": 30, "lr": 4e-3}
 
 # The demo before the levers: the cpu preset with DEMO_CHOSEN on the DEMO_SCENE rendering (a lever's
 # ``scene_params`` replaces DEMO_SCENE whole).
@@ -48,7 +49,7 @@ def demo_config(preset: str = "cpu", quick: bool = False, **overrides) -> Config
     ``cpu``: the preset's cosine run from the pretrained backbone, at the lr and alpha chosen on the
     validation split (:data:`DEMO_CHOSEN`), with the levers chosen on validation (:data:`DEMO_LEVERS`: the
     scene, its validation sequence, the frozen and cached first two blocks, the number of epochs); with
-    ``quick``, :data:`DEMO_QUICK` instead (fewer sequences and epochs). The final model is reported; it is the
+    ``quick``, :data:`DEMO_QUICK` instead (fewer sequences and epochs, a higher lr). The final model is reported; it is the
     one the cosine schedule leaves at lr 0, chosen by no split. ``tiny``: 4 epochs."""
     if quick and preset != "cpu":
         raise ValueError("--quick shortens the cpu demo; the tiny one takes seconds already")

@@ -190,11 +190,11 @@ def test_demo_adopts_what_the_committed_runs_chose():
     for folder in (m.ROUND10, m.ROUND10_AMD):  # round 10, one folder per machine: no speed lever passed
         assert len(m.load(folder)) >= 2
         assert m.choose_speed(m.load(folder)) == DEMO_LEVERS
-    r11 = m.load(m.ROUND11)  # rounds 11-12: no sparser scene, and the quick demo as it was
+    r11 = m.load(m.ROUND11)  # rounds 11-12: no sparser scene; the quick demo took lr 4e-3
     assert len(r11) >= 6 and m.choose_speed(r11, m.ROUND11_BASE, m.ROUND11_SPEED) == DEMO_LEVERS
-    # round 12's rule ranked lr 4e-3 first on validation, but its fresh-clone demo --quick took 4 min 2 s, over
-    # the rule's 3 minutes, so the quick demo stayed as it was (demo_levers.md, round 12)
-    assert m.choose_quick(r11) == [{**DEMO_QUICK, "lr": 4e-3}] and m.ROUND11_QUICK == DEMO_QUICK
+    # round 12's rule ranked lr 4e-3 first on validation, and its fresh-clone demo --quick took 1 min 57 s at the
+    # second timing (demo_levers.md, round 12 amendment): the quick demo took it
+    assert m.choose_quick(r11) == [DEMO_QUICK] and {**m.ROUND11_QUICK, "lr": 4e-3} == DEMO_QUICK
     cfg = demo_config("cpu").to_dict()  # JSON types, as in the records
     assert all(cfg[k] == v for k, v in DEMO_LEVERS.items())
 
@@ -256,20 +256,20 @@ def test_round11_command_line_reports_its_folder_with_both_rules(capsys, tmp_pat
         m.main(["--round10", "--round11", "--report"])
 
 
-def test_the_quick_demo_is_the_committed_quick_runs():
-    """demo --quick trains exactly the configuration of the committed records c8-cache8 (round 7, seeds 0-2) and
-    quick (round 11's reruns on one machine), whose validation and test medians the --quick help and the README
-    quote."""
+def test_the_quick_demo_is_the_committed_r12_lr_runs():
+    """demo --quick trains exactly the configuration of the committed records r12-lr4e-3 (round 12, seeds 0-2),
+    whose validation and test medians the --quick help and the README quote; round 11's quick runs are it at
+    lr 2e-3."""
     import json
 
     from rgsiam.demo import demo_config
 
     m = _module()
-    for folder, names in ((m.OUT, ("c8-cache8", "c8-cache8-s1", "c8-cache8-s2")),
-                          (m.ROUND11, ("quick", "quick-s1", "quick-s2"))):
-        for seed, name in enumerate(names):
-            rec = json.loads((folder / f"{name}.json").read_text())
-            assert demo_config("cpu", quick=True, seed=seed).to_dict() == rec["config"]
-            assert 0.41 < rec["val"]["pos"] < 0.46 and 0.52 < rec["test"]["pos"] < 0.57
+    for seed, name in enumerate(("r12-lr4e-3", "r12-lr4e-3-s1", "r12-lr4e-3-s2")):
+        rec = json.loads((m.ROUND11 / f"{name}.json").read_text())
+        assert demo_config("cpu", quick=True, seed=seed).to_dict() == rec["config"]
+        assert 0.38 < rec["val"]["pos"] < 0.40 and 0.48 < rec["test"]["pos"] < 0.52
+        before = json.loads((m.ROUND11 / f"{name.replace('r12-lr4e-3', 'quick')}.json").read_text())["config"]
+        assert demo_config("cpu", quick=True, seed=seed, lr=2e-3).to_dict() == before
     with pytest.raises(ValueError, match="--quick shortens the cpu demo"):
         demo_config("tiny", quick=True)
