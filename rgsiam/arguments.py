@@ -37,8 +37,8 @@ def _add_demo(sub) -> None:
     d = _add(sub, "demo", "render the synthetic indoor scene if missing, train the full model (cpu: 50 epochs "
                           "from the pretrained backbone, minutes), evaluate, print the error table and write figures")
     d.add_argument("--preset", choices=["cpu", "tiny"], default="cpu", help="cpu (default, minutes) or tiny (seconds)")
-    d.add_argument("--quick", action="store_true", help="a shorter cpu demo (8 sequences, 30 epochs, lr 4e-3: about "
-                   "a quarter of the time, at about 0.50 m instead of 0.29 m on test; rgsiam.demo.DEMO_QUICK), into "
+    d.add_argument("--quick", action="store_true", help="a shorter cpu demo (8 sequences, 30 epochs, lr 4e-3: under "
+                   "a quarter of the training steps, at about 0.50 m instead of 0.29 m on test; rgsiam.demo.DEMO_QUICK), into "
                    "runs/demo-quick")
     d.add_argument("--epochs", type=_positive, help="override the demo's number of epochs")
     d.add_argument("--out", help="folder for the run (in its run/), table.md and figures (default runs/demo; "

@@ -32,8 +32,8 @@ DEMO_CHOSEN = {"lr": 2e-3, "alpha": 100.0, "pretrained": True}
 DEMO_LEVERS = {"freeze_blocks": 2, "stem_crops": 8, "scene_params": {**DEMO_SCENE, "sequences": 16},
                "val_sequences": [5], "epochs": 50}
 
-# ``demo --quick``: the levers with 8 sequences and 30 epochs, the fastest setting benchmarks/demo_levers.md ran
-# with the cache, at lr 4e-3: round 12's rule chose the higher lr on validation, below the same setting at
+# ``demo --quick``: the levers with 8 sequences and 30 epochs, the shortest cached setting of rounds 7-9 of
+# benchmarks/demo_levers.md, at lr 4e-3: round 12's rule chose the higher lr on validation, below the same setting at
 # 2e-3 on each of 3 seeds (tests/test_demo_levers.py checks the choice against the committed records). A
 # shorter demo at a known cost in accuracy against the default one; the numbers are in the README.
 DEMO_QUICK = {**DEMO_LEVERS, "scene_params": {**DEMO_SCENE, "sequences": 8}, "epochs": 30, "lr": 4e-3}

@@ -129,6 +129,7 @@ def test_a_strided_scene_holds_every_kth_training_frame_byte_identical(tmp_path,
     b = SyntheticScene(kind, "tiny", **dict(SMALL, frames=frames, train_stride=3, dense_sequences=[2]))
     assert b.name != a.name and b.params["dense_sequences"] == [2]
     b = b.ensure(tmp_path / "b")
+    assert json.loads((b / "scene.json").read_text())["frames"] == {"train": 4 + frames, "test": frames}
     files_a = sorted(p.relative_to(a).as_posix() for p in a.glob("*/*") if p.is_file())
     files_b = sorted(p.relative_to(b).as_posix() for p in b.glob("*/*") if p.is_file())
     per = len(files_a) // (3 * frames)  # files per frame: image and pose (indoor) or image (outdoor)
@@ -153,18 +154,38 @@ def test_a_strided_scene_holds_every_kth_training_frame_byte_identical(tmp_path,
         assert set(rows) < set((a / "dataset_train.txt").read_text().splitlines()[3:])
 
 
+def test_a_strided_scene_renders_the_same_in_workers_and_counts_only_its_kept_pixels(tmp_path, monkeypatch):
+    from rgsiam.data import synthetic
+
+    scene = SyntheticScene("indoor", "tiny", **dict(SMALL, frames=9, train_stride=3))  # 3 + 3 + 9 frames kept
+    a, b = tmp_path / "serial", tmp_path / "parallel"
+    serial, parallel = scene.write(a, processes=1), scene.write(b, processes=2)
+    files = sorted(p.relative_to(a).as_posix() for p in a.rglob("*") if p.is_file() and p.name != "scene.json")
+    assert len(files) == 2 * 15 + 2 and files == sorted(  # image and pose per frame, two split files
+        p.relative_to(b).as_posix() for p in b.rglob("*") if p.is_file() and p.name != "scene.json")
+    assert all((a / n).read_bytes() == (b / n).read_bytes() for n in files)
+    assert serial["frames"] == parallel["frames"] == {"train": 6, "test": 9}
+    monkeypatch.setattr(synthetic, "_usable_cores", lambda: 2)
+    monkeypatch.setattr(synthetic, "PARALLEL_PIXELS", 20 * 32 * 24)  # above the 15 kept frames, below all 27
+    assert scene.write(tmp_path / "auto", processes="auto")["processes"] == 1
+
+
 def test_a_stride_of_one_is_the_scene_without_one_and_bad_strides_are_refused():
     plain = SyntheticScene("indoor", "tiny", **SMALL)
     assert SyntheticScene("indoor", "tiny", **dict(SMALL, train_stride=1, dense_sequences=[1])).name == plain.name
+    assert SyntheticScene("indoor", "tiny", **dict(SMALL, train_stride=3, dense_sequences=[2, 1])).name == plain.name
+    strided = SyntheticScene("indoor", "tiny", **dict(SMALL, train_stride=3))
+    assert SyntheticScene("indoor", "tiny", **dict(SMALL, train_stride=3, dense_sequences=[])).name == strided.name
     for k in (0, -2, 1.5, True, "2"):
         with pytest.raises(ValueError, match="scene parameter train_stride=.* must be a positive integer"):
             SyntheticScene("indoor", "tiny", train_stride=k)
     for dense in ([3], [1, 1], [7], "1", [True], 1):  # sequence 3 is the tiny scene's test sequence
         with pytest.raises(ValueError, match=r"dense_sequences=.* must name distinct training sequences \(of \[1, 2\]\)"):
             SyntheticScene("indoor", "tiny", train_stride=2, dense_sequences=dense)
-    s = SyntheticScene("indoor", "tiny", train_stride=4, dense_sequences=(2, 1))
-    assert s.params["dense_sequences"] == [1, 2]
+    s = SyntheticScene("indoor", "tiny", sequences=4, train_stride=4, dense_sequences=(4, 1))  # training 1, 2, 4
+    assert s.params["dense_sequences"] == [1, 4]
     assert list(s.kept_frames(1, 9)) == list(range(9)) and list(s.kept_frames(3, 9)) == list(range(9))
+    assert list(s.kept_frames(2, 9)) == [0, 4, 8]
     assert list(SyntheticScene("indoor", "tiny", train_stride=4).kept_frames(1, 9)) == [0, 4, 8]
 
 

@@ -133,8 +133,9 @@ OPTIONAL = ("train_stride", "dense_sequences")
 
 
 def _check_stride(params: dict) -> None:
-    """Refuse a bad ``train_stride`` or ``dense_sequences``; drop both when the stride is 1 (every frame), so the
-    scene is the one without them, under the same name."""
+    """Refuse a bad ``train_stride`` or ``dense_sequences``; drop both when they keep every frame (a stride of 1,
+    or every training sequence dense), so the scene is the one without them under the same name, and drop an
+    empty ``dense_sequences``."""
     k = params.get("train_stride", 1)
     if isinstance(k, bool) or not isinstance(k, int) or k < 1:
         raise ValueError(f"scene parameter train_stride={k!r} must be a positive integer")
@@ -144,11 +145,13 @@ def _check_stride(params: dict) -> None:
             or len(set(dense)) != len(dense) or not set(dense) <= set(train)):
         raise ValueError(f"scene parameter dense_sequences={dense!r} must name distinct training sequences "
                          f"(of {train})")
-    if k == 1:
+    if k == 1 or set(dense) == set(train):  # every frame of every sequence: the scene without them
         params.pop("train_stride", None)
         params.pop("dense_sequences", None)
-    elif "dense_sequences" in params:
+    elif dense:
         params["dense_sequences"] = sorted(dense)
+    else:  # an empty list names the scene of the stride alone
+        params.pop("dense_sequences", None)
 
 
 def _fmt7(v: float) -> str:
@@ -308,7 +311,8 @@ class SyntheticScene:
         frames average ``blur_samples`` poses over ``blur_exposure`` of the inter-frame interval), a smooth
         exposure drift and pixel noise, all drawn from the seed. ``keep``: only the frames at these indices
         ``(m,)``, increasing (``(m, H, W, 3)``), each byte-identical to the same frame of the whole sequence:
-        blur, exposure and noise of frame ``i`` depend on the seed, ``s`` and ``i`` alone."""
+        blur, exposure and noise of frame ``i`` depend on the seed, ``s``, ``i`` and the sequence's length
+        ``n = len(C)`` alone (so ``keep`` picks frames; a shorter ``C`` would be another sequence)."""
         p, k = self.params, self.intrinsics
         boxes, atlas, light, _, _ = self._world
         flat, off, n_tex = atlas.build() if not hasattr(self, "_atlas") else self._atlas
@@ -364,7 +368,8 @@ class SyntheticScene:
                 for s, (C, ypr) in enumerate(trajs, start=1)]
         processes = RENDER_PROCESSES if processes is None else processes
         if processes == "auto":
-            pixels = sum(len(C) for _, C, _, _ in jobs) * self.intrinsics["width"] * self.intrinsics["height"]
+            frames = sum(len(self.kept_frames(s, len(C))) for s, C, _, _ in jobs)
+            pixels = frames * self.intrinsics["width"] * self.intrinsics["height"]
             processes = _usable_cores() if pixels >= PARALLEL_PIXELS else 1
         if isinstance(processes, bool) or not isinstance(processes, int) or processes < 1:
             raise ValueError(f"processes must be a positive int, 'auto' or None, got {processes!r}")
