@@ -216,6 +216,21 @@ def choose_quick(records: list[dict], quick: dict = ROUND11_QUICK, base: dict = 
     return [over for _, over in sorted(ranked, key=lambda t: t[0])]
 
 
+def choose_lr(records: list[dict], base: dict = ROUND11_BASE) -> float | None:
+    """Round 13's rule, on validation medians alone: the ``lr`` of the runs whose overrides are ``base``'s plus
+    an ``lr`` when their validation error is below the ``base`` run of the same seed on every seed they ran
+    (the lowest mean per-seed ratio of several), else None (``base`` keeps its lr)."""
+    ref, by_lever = _grouped(records, base)
+    passing = []
+    for runs in by_lever.values():
+        over = runs[0]["overrides"]
+        if set(over) != set(base) | {"lr"} or {k: v for k, v in over.items() if k != "lr"} != base:
+            continue
+        if all(r["seed"] in ref and r["val"]["pos"] < ref[r["seed"]]["val"]["pos"] for r in runs):
+            passing.append((sum(r["val"]["pos"] / ref[r["seed"]]["val"]["pos"] for r in runs) / len(runs), over["lr"]))
+    return min(passing)[1] if passing else None
+
+
 def label(overrides: dict) -> str:
     """``"pool=2, jitter=0.2"``; a ``scene_params`` override shows only what it changes in the demo's scene
     (``scene: sequences=8``)."""

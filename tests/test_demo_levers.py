@@ -138,6 +138,22 @@ def test_round11_rules_read_validation_against_the_base_and_the_quick_demo_on_ev
     assert f"over scene_params, epochs): {sparse}." in text and f"best first: {[sparse]}." in text
 
 
+def test_round13_lr_rule_needs_every_seed_below_the_base():
+    m = _module()
+    base = m.ROUND11_BASE
+    rows = [_rec(f"b{s}", base, s, 0.27) for s in (0, 1)]
+    hi = {**base, "lr": 4e-3}
+    assert m.choose_lr(rows) is None
+    assert m.choose_lr(rows + [_rec(f"h{s}", hi, s, 0.26, test=9.0) for s in (0, 1)]) == 4e-3
+    assert m.choose_lr(rows + [_rec("h0", hi, 0, 0.26), _rec("h1", hi, 1, 0.27)]) is None  # not below on seed 1
+    assert m.choose_lr(rows + [_rec("h5", hi, 5, 0.1)]) is None  # no base run of its seed
+    other = {**hi, "epochs": 30}  # changes more than the lr: not this rule's lever
+    assert m.choose_lr(rows + [_rec(f"o{s}", other, s, 0.1) for s in (0, 1)]) is None
+    lo = {**base, "lr": 3e-3}
+    both = [_rec(f"h{s}", hi, s, 0.26) for s in (0, 1)] + [_rec(f"l{s}", lo, s, 0.25) for s in (0, 1)]
+    assert m.choose_lr(rows + both) == 3e-3  # the lower mean ratio
+
+
 def test_round10_report_labels_what_each_run_changes(tmp_path):
     m = _module()
     f4 = {**m.ROUND10_BASE, "freeze_blocks": 4}
