@@ -216,6 +216,12 @@ def choose_quick(records: list[dict], quick: dict = ROUND11_QUICK, base: dict = 
     return [over for _, over in sorted(ranked, key=lambda t: t[0])]
 
 
+def quick_records(records: list[dict]) -> list[dict]:
+    """The records ``choose_quick`` reads: rounds 11-12's. Round 13's (``r13-*``) are levers of the default demo,
+    run after the quick demo's choice, and choose nothing for it."""
+    return [r for r in records if not r["name"].startswith("r13-")]
+
+
 def choose_lr(records: list[dict], base: dict = ROUND11_BASE) -> float | None:
     """Round 13's rule, on validation medians alone: the ``lr`` of the runs whose overrides are ``base``'s plus
     an ``lr`` when their validation error is below the ``base`` run of the same seed on every seed they ran
@@ -269,8 +275,11 @@ def report(out: Path, base: dict | None = None, fields: tuple = ROUND10_SPEED) -
     else:
         lines.append(f"\nThe demo's rule on these records (`choose_speed` over {', '.join(fields)}): "
                      f"{choose_speed(rows, base, fields)}.")
-        lines += ["", *paired_markdown(rows, ROUND11_QUICK, "quick demo")]
-        lines.append(f"\nThe quick demo's rule (`choose_quick`), best first: {choose_quick(rows) or 'none'}.")
+        quick_rows = quick_records(rows)
+        lines += ["", *paired_markdown(quick_rows, ROUND11_QUICK, "quick demo")]
+        lines.append(f"\nThe quick demo's rule (`choose_quick`, rounds 11-12), best first: "
+                     f"{choose_quick(quick_rows) or 'none'}.")
+        lines.append(f"\nRound 13's rule (`choose_lr`): lr {choose_lr(rows) or 'unchanged'}.")
     return "\n".join(lines)
 
 

@@ -28,15 +28,16 @@ DEMO_CHOSEN = {"lr": 2e-3, "alpha": 100.0, "pretrained": True}
 # the same room, and 50 epochs. The scene renders 16 sequences instead of 6; sequences 1-6 are the same frames
 # as before (each sequence is drawn from the seed and its number alone), so the test split (3, 6) and the
 # validation sequence (5, named here because the default would be the last training sequence, 16) are
-# unchanged, and the demo trains on 1, 2, 4 and 7-16.
+# unchanged, and the demo trains on 1, 2, 4 and 7-16. Round 13 then raised its lr from DEMO_CHOSEN's 2e-3 to 4e-3,
+# the quick demo's (below the lr 2e-3 runs on validation on each of 3 seeds).
 DEMO_LEVERS = {"freeze_blocks": 2, "stem_crops": 8, "scene_params": {**DEMO_SCENE, "sequences": 16},
-               "val_sequences": [5], "epochs": 50}
+               "val_sequences": [5], "epochs": 50, "lr": 4e-3}
 
 # ``demo --quick``: the levers with 8 sequences and 30 epochs, the shortest cached setting of rounds 7-9 of
-# benchmarks/demo_levers.md, at lr 4e-3: round 12's rule chose the higher lr on validation, below the same setting at
-# 2e-3 on each of 3 seeds (tests/test_demo_levers.py checks the choice against the committed records). A
-# shorter demo at a known cost in accuracy against the default one; the numbers are in the README.
-DEMO_QUICK = {**DEMO_LEVERS, "scene_params": {**DEMO_SCENE, "sequences": 8}, "epochs": 30, "lr": 4e-3}
+# benchmarks/demo_levers.md, at the levers' lr 4e-3, which round 12's rule chose for it on validation, below the
+# same setting at 2e-3 on each of 3 seeds (tests/test_demo_levers.py checks the choice against the committed
+# records). A shorter demo at a known cost in accuracy against the default one; the numbers are in the README.
+DEMO_QUICK = {**DEMO_LEVERS, "scene_params": {**DEMO_SCENE, "sequences": 8}, "epochs": 30}
 
 # The demo before the levers: the cpu preset with DEMO_CHOSEN on the DEMO_SCENE rendering (a lever's
 # ``scene_params`` replaces DEMO_SCENE whole).
@@ -48,8 +49,8 @@ def demo_config(preset: str = "cpu", quick: bool = False, **overrides) -> Config
 
     ``cpu``: the preset's cosine run from the pretrained backbone, at the lr and alpha chosen on the
     validation split (:data:`DEMO_CHOSEN`), with the levers chosen on validation (:data:`DEMO_LEVERS`: the
-    scene, its validation sequence, the frozen and cached first two blocks, the number of epochs); with
-    ``quick``, :data:`DEMO_QUICK` instead (fewer sequences and epochs, a higher lr). The final model is reported; it is the
+    scene, its validation sequence, the frozen and cached first two blocks, the number of epochs, the lr); with
+    ``quick``, :data:`DEMO_QUICK` instead (fewer sequences and epochs). The final model is reported; it is the
     one the cosine schedule leaves at lr 0, chosen by no split. ``tiny``: 4 epochs."""
     if quick and preset != "cpu":
         raise ValueError("--quick shortens the cpu demo; the tiny one takes seconds already")

@@ -202,15 +202,20 @@ def test_demo_adopts_what_the_committed_runs_chose():
     m = _module()
     records = m.load()
     assert len(records) >= 3 and any(not r["overrides"] for r in records)
-    assert m.choose(records) == m.ROUND10_BASE == DEMO_LEVERS  # rounds 1-9 chose round 10's base
+    before13 = {k: v for k, v in DEMO_LEVERS.items() if k != "lr"}  # the levers before round 13's lr
+    assert m.choose(records) == m.ROUND10_BASE == before13  # rounds 1-9 chose round 10's base
     for folder in (m.ROUND10, m.ROUND10_AMD):  # round 10, one folder per machine: no speed lever passed
         assert len(m.load(folder)) >= 2
-        assert m.choose_speed(m.load(folder)) == DEMO_LEVERS
+        assert m.choose_speed(m.load(folder)) == before13
     r11 = m.load(m.ROUND11)  # rounds 11-12: no sparser scene; the quick demo took lr 4e-3
-    assert len(r11) >= 6 and m.choose_speed(r11, m.ROUND11_BASE, m.ROUND11_SPEED) == DEMO_LEVERS
+    assert len(r11) >= 6 and m.choose_speed(r11, m.ROUND11_BASE, m.ROUND11_SPEED) == before13
+    assert m.choose_lr(r11) == DEMO_LEVERS["lr"] == 4e-3  # round 13: the demo took it too
     # round 12's rule ranked lr 4e-3 first on validation, and its fresh-clone demo --quick took 1 min 57 s at the
     # second timing (demo_levers.md, round 12 amendment): the quick demo took it
-    assert m.choose_quick(r11) == [DEMO_QUICK] and {**m.ROUND11_QUICK, "lr": 4e-3} == DEMO_QUICK
+    assert m.choose_quick(m.quick_records(r11)) == [DEMO_QUICK] and {**m.ROUND11_QUICK, "lr": 4e-3} == DEMO_QUICK
+    assert len(m.quick_records(r11)) == len(r11) - 3  # round 13's three runs are the default demo's levers
+    for seed, name in enumerate(("r13-lr4e-3", "r13-lr4e-3-s1", "r13-lr4e-3-s2")):  # the demo is round 13's runs
+        assert demo_config("cpu", seed=seed).to_dict() == json.loads((m.ROUND11 / f"{name}.json").read_text())["config"]
     cfg = demo_config("cpu").to_dict()  # JSON types, as in the records
     assert all(cfg[k] == v for k, v in DEMO_LEVERS.items())
 
@@ -267,7 +272,8 @@ def test_round11_command_line_reports_its_folder_with_both_rules(capsys, tmp_pat
     m = _module()
     assert m.main(["--round11", "--out", str(tmp_path), "--report"]) == 0
     text = capsys.readouterr().out
-    assert "(`choose_speed` over scene_params, epochs)" in text and "(`choose_quick`), best first: none." in text
+    assert "(`choose_speed` over scene_params, epochs)" in text and "(`choose_quick`, rounds 11-12), best first: none." in text
+    assert "Round 13's rule (`choose_lr`): lr unchanged." in text
     with pytest.raises(SystemExit):
         m.main(["--round10", "--round11", "--report"])
 
