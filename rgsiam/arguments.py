@@ -38,7 +38,7 @@ def _add_demo(sub) -> None:
                           "from the pretrained backbone, minutes), evaluate, print the error table and write figures")
     d.add_argument("--preset", choices=["cpu", "tiny"], default="cpu", help="cpu (default, minutes) or tiny (seconds)")
     d.add_argument("--quick", action="store_true", help="a shorter cpu demo (8 sequences, 30 epochs, lr 4e-3: under "
-                   "a quarter of the training steps, at about 0.50 m instead of 0.29 m on test; rgsiam.demo.DEMO_QUICK), into "
+                   "a quarter of the training steps, at about 0.50 m instead of 0.30 m on test; rgsiam.demo.DEMO_QUICK), into "
                    "runs/demo-quick")
     d.add_argument("--epochs", type=_positive, help="override the demo's number of epochs")
     d.add_argument("--out", help="folder for the run (in its run/), table.md and figures (default runs/demo; "

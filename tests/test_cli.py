@@ -135,8 +135,9 @@ def test_demo_train_and_ablate_render_a_missing_scene_first_with_a_bar(tmp_path,
 
 
 def test_demo_config_is_the_protocols_validation_choice():
-    """The cpu demo trains the preset's whole converged run with the indoor lr, init and alpha that the
-    protocol's stages A and B chose on validation (results/selection.json), never on test."""
+    """The cpu demo trains the preset's whole converged run with the indoor init and alpha that the protocol's
+    stages A and B chose on validation (results/selection.json), never on test, and the lr of stage A unless a
+    lever round replaced it on validation too (round 13 of benchmarks/demo_levers.md; test_demo_levers.py)."""
     from pathlib import Path
 
     from rgsiam.demo import DEMO_CHOSEN, DEMO_LEVERS, demo_config
@@ -146,7 +147,8 @@ def test_demo_config_is_the_protocols_validation_choice():
     chosen = {**choose(sel, "A", "indoor", PROTOCOL.stage_a), **choose(sel, "B", "indoor", PROTOCOL.stage_b)}
     assert chosen == DEMO_CHOSEN
     cfg, full = demo_config("cpu"), Config.preset("cpu")
-    assert (cfg.lr, cfg.alpha, cfg.pretrained) == (chosen["lr"], chosen["alpha"], chosen["pretrained"])
+    lr = DEMO_LEVERS.get("lr", chosen["lr"])
+    assert (cfg.lr, cfg.alpha, cfg.pretrained) == (lr, chosen["alpha"], chosen["pretrained"])
     epochs = DEMO_LEVERS.get("epochs", full.epochs)  # the levers' length, chosen on validation too
     assert (cfg.epochs, cfg.schedule, cfg.terms, cfg.metric) == (epochs, "cosine", "G+C+R+M", "md")
 
