@@ -197,23 +197,27 @@ ROUND11_SPEED = ("scene_params", "epochs")  # a round-11 lever changes the scene
 ROUND12_QUICK_FIELDS = (*ROUND11_SPEED, "lr", "batch_size")  # round 12: what a quick-demo lever may change
 
 
-def choose_quick(records: list[dict], quick: dict = ROUND11_QUICK, base: dict = ROUND11_BASE,
-                 fields: tuple = ROUND12_QUICK_FIELDS) -> list[dict]:
-    """Rounds 11-12's rule for ``demo --quick``, on validation medians alone: the levers (runs whose overrides are
-    ``base``'s except in ``fields``, round 12's :data:`ROUND12_QUICK_FIELDS`; neither ``base`` nor ``quick``) whose validation error is
-    below the ``quick`` run of the same seed on every seed they ran, best first by the mean per-seed ratio to it.
-    The first whose fresh-clone ``demo --quick`` takes at most 3 minutes replaces it (measured after the
-    choice; ``demo_levers.md``); an empty list keeps ``quick``. Two ``quick`` runs of one seed are a ValueError."""
-    ref, by_lever = _grouped(records, quick)
-    rest = lambda over: {k: v for k, v in over.items() if k not in fields}  # noqa: E731
+def _ranked_below(ref: dict[int, dict], by_lever: dict[str, list[dict]], accept) -> list[dict]:
+    """The overrides of the levers in ``by_lever`` that ``accept(overrides)`` takes and whose validation error is
+    below the ``ref`` run of the same seed on every seed they ran, best first by the mean per-seed ratio."""
     ranked = []
     for runs in by_lever.values():
         over = runs[0]["overrides"]
-        if over == base or rest(over) != rest(base):
-            continue
-        if all(r["seed"] in ref and r["val"]["pos"] < ref[r["seed"]]["val"]["pos"] for r in runs):
+        if accept(over) and all(r["seed"] in ref and r["val"]["pos"] < ref[r["seed"]]["val"]["pos"] for r in runs):
             ranked.append((sum(r["val"]["pos"] / ref[r["seed"]]["val"]["pos"] for r in runs) / len(runs), over))
     return [over for _, over in sorted(ranked, key=lambda t: t[0])]
+
+
+def choose_quick(records: list[dict], quick: dict = ROUND11_QUICK, base: dict = ROUND11_BASE,
+                 fields: tuple = ROUND12_QUICK_FIELDS) -> list[dict]:
+    """Rounds 11-12's rule for ``demo --quick``, on validation medians alone: the levers (runs whose overrides are
+    ``base``'s except in ``fields``, round 12's :data:`ROUND12_QUICK_FIELDS`; neither ``base`` nor ``quick``)
+    whose validation error is below the ``quick`` run of the same seed on every seed they ran, best first by the
+    mean per-seed ratio to it. The first whose fresh-clone ``demo --quick`` takes at most 3 minutes replaces it
+    (measured after the choice; ``demo_levers.md``); an empty list keeps ``quick``. Two ``quick`` runs of one
+    seed are a ValueError."""
+    rest = lambda over: {k: v for k, v in over.items() if k not in fields}  # noqa: E731
+    return _ranked_below(*_grouped(records, quick), lambda over: over != base and rest(over) == rest(base))
 
 
 def quick_records(records: list[dict]) -> list[dict]:
@@ -226,15 +230,9 @@ def choose_lr(records: list[dict], base: dict = ROUND11_BASE) -> float | None:
     """Round 13's rule, on validation medians alone: the ``lr`` of the runs whose overrides are ``base``'s plus
     an ``lr`` when their validation error is below the ``base`` run of the same seed on every seed they ran
     (the lowest mean per-seed ratio of several), else None (``base`` keeps its lr)."""
-    ref, by_lever = _grouped(records, base)
-    passing = []
-    for runs in by_lever.values():
-        over = runs[0]["overrides"]
-        if set(over) != set(base) | {"lr"} or {k: v for k, v in over.items() if k != "lr"} != base:
-            continue
-        if all(r["seed"] in ref and r["val"]["pos"] < ref[r["seed"]]["val"]["pos"] for r in runs):
-            passing.append((sum(r["val"]["pos"] / ref[r["seed"]]["val"]["pos"] for r in runs) / len(runs), over["lr"]))
-    return min(passing)[1] if passing else None
+    only_lr = lambda over: "lr" in over and {k: v for k, v in over.items() if k != "lr"} == base  # noqa: E731
+    ranked = _ranked_below(*_grouped(records, base), only_lr)
+    return ranked[0]["lr"] if ranked else None
 
 
 def label(overrides: dict) -> str:

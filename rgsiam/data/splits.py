@@ -28,13 +28,13 @@ from collections.abc import Iterable
 
 from torch.utils.data import Dataset
 
-from .synthetic import PRESETS
+from .synthetic import PRESETS, training_sequences
 
 __all__ = ["SequenceSubset", "holdout_sequences", "default_validation", "SYNTHETIC_VALIDATION"]
 
 
 def _last_training_sequence(params: dict) -> tuple[int, ...]:
-    train = [s for s in range(1, params["sequences"] + 1) if s not in params["test_sequences"]]
+    train = training_sequences(params)
     return (max(train),) if len(train) > 1 else ()
 
 

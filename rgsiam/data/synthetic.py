@@ -132,6 +132,11 @@ def _check_geometry(params: dict, bad) -> None:
 OPTIONAL = ("train_stride", "dense_sequences")
 
 
+def training_sequences(params: dict) -> list[int]:
+    """The sequence numbers of a scene's ``train`` split: every sequence that is not a test sequence."""
+    return [s for s in range(1, params["sequences"] + 1) if s not in params["test_sequences"]]
+
+
 def _check_stride(params: dict) -> None:
     """Refuse a bad ``train_stride`` or ``dense_sequences``; drop both when they keep every frame (a stride of 1,
     or every training sequence dense), so the scene is the one without them under the same name, and drop an
@@ -140,7 +145,7 @@ def _check_stride(params: dict) -> None:
     if isinstance(k, bool) or not isinstance(k, int) or k < 1:
         raise ValueError(f"scene parameter train_stride={k!r} must be a positive integer")
     dense = params.get("dense_sequences", [])
-    train = [s for s in range(1, params["sequences"] + 1) if s not in params["test_sequences"]]
+    train = training_sequences(params)
     if (not isinstance(dense, list) or any(isinstance(s, bool) or not isinstance(s, int) for s in dense)
             or len(set(dense)) != len(dense) or not set(dense) <= set(train)):
         raise ValueError(f"scene parameter dense_sequences={dense!r} must name distinct training sequences "
@@ -214,7 +219,7 @@ class SyntheticScene:
 
     def _meta(self) -> dict:
         p = self.params
-        train = [s for s in range(1, p["sequences"] + 1) if s not in p["test_sequences"]]
+        train = training_sequences(p)
         return dict(generator="rgsiam.data.synthetic", version=VERSION[self.kind], name=self.name, kind=self.kind,
                     size=self.size, seed=self.seed, aliasing=self.aliasing, params=p, intrinsics=self.intrinsics,
                     layout="7scenes" if self.kind == "indoor" else "cambridge", train_sequences=train,
