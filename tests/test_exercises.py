@@ -170,15 +170,18 @@ def assert_hint_hides(line: str, answer) -> None:
 
 
 def _rounded(v) -> set[str]:
-    """How a hint could print the number ``v`` rounded to 2-4 significant digits (``0.0872``, ``528,400``); no
-    forms for a non-numeric answer."""
+    """How a hint could print the number ``v`` rounded to 2-4 significant digits (``0.0872``, ``528,400``,
+    ``9.79e-05``, ``9.79e-5``, ``0.0000979``); no forms for a non-numeric answer."""
     if isinstance(v, bool) or not isinstance(v, (int, float)):
         return set()
     out = set()
     for digits in (2, 3, 4):
         s = f"{v:.{digits}g}"
-        if "e" in s:  # a large count: written out, with and without thousands separators
+        if "e" in s and abs(v) >= 1:  # a large count: written out, with and without thousands separators
             out |= {f"{float(s):.0f}", f"{round(float(s)):,}"}
+        elif "e" in s:  # a small number: in scientific notation (both exponent forms) and written out
+            mantissa, exponent = s.split("e")
+            out |= {s, f"{mantissa}e{int(exponent)}", f"{float(s):.{digits - 1 - int(exponent)}f}"}
         else:
             out.add(s)
     return out
@@ -188,11 +191,14 @@ def test_rounded_forms_of_an_answer():
     assert _rounded(0.087238774730672) == {"0.087", "0.0872", "0.08724"}
     assert _rounded(528391) == {"530000", "530,000", "528000", "528,000", "528400", "528,400"}
     assert _rounded(-20.0) == {"-20"} and _rounded(True) == set() and _rounded("preserve") == set()
+    assert _rounded(9.788696740969294e-05) == {"9.8e-05", "9.8e-5", "0.000098", "9.79e-05", "9.79e-5", "0.0000979",
+                                               "9.789e-05", "9.789e-5", "0.00009789"}
 
 
 def test_the_hint_guard_catches_a_shown_answer():
     for line, answer in (("about 0.038 here", 0.0380123), ("a batch of 15 images", 15), ("528,400 of them", 528391),
-                         ("(6, 3000)", (6, 3000)), ("then 3000 frames", (6, 3000)), ("-20 degrees", -20.0)):
+                         ("(6, 3000)", (6, 3000)), ("then 3000 frames", (6, 3000)), ("-20 degrees", -20.0),
+                         ("lr 9.79e-5", 9.7887e-05), ("about 0.0000979", 9.7887e-05)):
         with pytest.raises(AssertionError):
             assert_hint_hides(line, answer)
     for line, answer in (("divide by 2N", 2.0), ("the 2D inputs", 2.0), ("1.5 m", 15.0), ("0.381", 0.038),

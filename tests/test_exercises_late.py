@@ -55,7 +55,7 @@ RIGHT = {
     "06.1": 4096, "06.2": "backbone", "06.3": L.relative_regression_loss, "06.4": "a",
     "07.1": L.metric_distance_loss, "07.2": L.triplet_loss, "07.3": (2.0, 1.0),
     "07.4": 0.1 + 10 * 2 * math.sin(math.radians(60) / 4),
-    "08.1": math.exp(2.0) / math.exp(-0.5), "08.2": math.log(0.3), "08.3": comprehensive_loss, "08.4": "centre crop",
+    "08.1": math.exp(2.0) / math.exp(-0.5), "08.2": 4e-3 * (1 + math.cos(0.9 * math.pi)) / 2, "08.3": comprehensive_loss, "08.4": "centre crop",
     "09.1": 30, "09.2": 0.198 / 0.230, "09.3": "Stairs", "09.4": {"G+C+R", "Next"},
     "10.1": 72, "10.2": "ShopFacade", "10.3": "b", "10.4": block_energy,
 }
@@ -301,9 +301,18 @@ def test_08_values_and_choice_hint_the_likely_mistakes(capsys):
     _wrong(capsys, "08.1", 2.5, "exponential")
     _wrong(capsys, "08.1", math.exp(2), "exp(-s_x)")
     _wrong(capsys, "08.1", math.exp(1.5), "product")
-    _wrong(capsys, "08.2", -math.log(0.3), "sign")
-    line = _wrong(capsys, "08.2", 0.3, "L itself", "derivative")
-    assert not any(b in line for b in ("exp(s) = L", "log L", "log(L)", "ln L")), line  # the method, not the answer
+    lr0, t = 4e-3, 0.9
+    right = lr0 * (1 + math.cos(math.pi * t)) / 2
+    _wrong(capsys, "08.2", right / lr0, "factor", "multiply")
+    _wrong(capsys, "08.2", lr0 * (1 - t), "linear")
+    _wrong(capsys, "08.2", lr0 * math.cos(math.pi * t / 2), "quarter")
+    _wrong(capsys, "08.2", 2 * right, "halve")
+    _wrong(capsys, "08.2", lr0 * (1 + math.cos(math.pi * (1 - t))) / 2, "10 %")
+    _wrong(capsys, "08.2", lr0 * (1 + math.cos(math.radians(math.pi * t))) / 2, "radians")
+    line = _wrong(capsys, "08.2", 1e-4, "(1 + cos(pi k / T)) / 2")
+    assert "9.79" not in line and "9.8e" not in line, line  # the method, not the answer
+    assert _line(capsys, "08.2", 9.79e-5) == (True, "correct")  # three significant digits
+    assert _line(capsys, "08.2", 9.7e-5)[0] is False
     _wrong(capsys, "08.4", "random crop", "augmentation")
 
 

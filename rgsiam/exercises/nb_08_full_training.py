@@ -41,23 +41,34 @@ def _check_08_1(answer: Any) -> Optional[str]:
 
 
 @register("08.2", "08_full_training", "value",
-          "A loss part has the value L = 0.3 on the training data. Which s minimises L exp(-s) + s?")
+          "The cosine schedule from lr 4e-3 to 0 over 10,200 steps (the demo's): its lr at step 9,180, 90 % in?")
 def _check_08_2(answer: Any) -> Optional[str]:
     import math
 
+    import torch
+
+    from ..build import build_scheduler
+    from ..config import Config
+
+    lr0, total, k = 4e-3, 10_200, 9_180
+    opt = torch.optim.SGD([torch.zeros(1, requires_grad=True)], lr=lr0)
+    sched = build_scheduler(Config.preset("cpu", schedule="cosine"), opt, total)
+    want = sched.base_lrs[0] * sched.lr_lambdas[0](k)  # the reference: the trainer's own schedule at step k
     v = _late_number(answer)
     if v is None:
-        return "give one number"
-    L = 0.3
-    s = [i / 10000 for i in range(-50000, 50001)]  # the reference, found numerically on a grid
-    want = min(s, key=lambda t: L * math.exp(-t) + t)
-    if abs(v - want) < 2e-3:
+        return "give one number, the learning rate itself"
+    if _late_close(v, want, rtol=5e-3, atol=1e-9):  # three significant digits are enough
         return None
-    if abs(v + want) < 2e-3:
-        return "the sign: set the derivative -L exp(-s) + 1 to 0"
-    if abs(v - L) < 1e-6:
-        return "that is L itself, not the s that minimises L exp(-s) + s: set its derivative in s to zero and solve"
-    return "set the derivative of L exp(-s) + s to zero and solve for s"
+    t = k / total
+    return _late_first_match(v, [
+        (want / lr0, "that is the factor (1 + cos(pi k / T)) / 2; multiply it by the start lr 4e-3"),
+        (lr0 * (1 - t), "that is a linear decay; the schedule is a half cosine, (1 + cos(pi k / T)) / 2"),
+        (lr0 * math.cos(math.pi * t / 2), "that is a quarter cosine; the schedule runs over half a period: "
+                                          "lr0 (1 + cos(pi k / T)) / 2"),
+        (lr0 * (1 + math.cos(math.pi * t)), "halve it: the factor (1 + cos) / 2 runs from 1 to 0"),
+        (lr0 * (1 + math.cos(math.pi * (1 - t))) / 2, "that is the lr 10 % into the run; k / T is 0.9 here"),
+        (lr0 * (1 + math.cos(math.radians(math.pi * t))) / 2, "the cosine takes radians: cos(pi k / T), not degrees"),
+    ], rtol=1e-3) or "lr_k = lr0 (1 + cos(pi k / T)) / 2 with k / T = 0.9 (rgsiam.build.build_scheduler)"
 
 
 @register("08.3", "08_full_training", "implement",
