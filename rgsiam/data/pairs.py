@@ -94,8 +94,9 @@ class PairDataset(Dataset):
         if self.strategy == "next":
             self.ref_index = next_references(self.base.seq, self.base.frame)
         else:
-            g = torch.Generator().manual_seed(self.seed * 1_000_003 + self.epoch)
-            self.ref_index = derangement(len(self.base), g)
+            from ..sampler import epoch_generator  # the epoch's own seed, as the shuffle's (rgsiam.sampler)
+
+            self.ref_index = derangement(len(self.base), epoch_generator(self.seed, self.epoch))
         self.neg_index = negative_references(self.ref_index, self.base.seq, self.base.frame)
 
     @property
