@@ -28,7 +28,8 @@ is evaluated once, at the end. The cpu/tiny networks start from the shipped fami
 (``pretrained=True``), which the protocol's stage A chose over random weights on validation (the choices and
 their numbers: ``results/protocol.md``, ``results/ablation.md``). The cosine schedule ends at lr 0, so the
 final model moves little between its last evaluations (the curves: ``results/regime.md``). lr 1e-3
-is stage A's choice outdoors; indoors it chose 2e-3, which the demo uses (``rgsiam.demo.demo_config``). Why not
+is stage A's choice outdoors; indoors it chose 2e-3, where the demo started (``rgsiam.demo.DEMO_CHOSEN``; the
+demo's own study on validation later raised it to 4e-3, ``rgsiam.demo.DEMO_LEVERS``). Why not
 the paper's 1e-5: Adam moves each weight by about one lr per step, so in a CPU run's few thousand steps 1e-5
 barely moves a compact network (notebook 03, section 6); the paper fine-tunes an ImageNet ResNet50 until it
 converges.

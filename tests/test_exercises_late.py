@@ -308,7 +308,8 @@ def test_08_values_and_choice_hint_the_likely_mistakes(capsys):
     _wrong(capsys, "08.2", lr0 * math.cos(math.pi * t / 2), "quarter")
     _wrong(capsys, "08.2", 2 * right, "halve")
     _wrong(capsys, "08.2", lr0 * (1 + math.cos(math.pi * (1 - t))) / 2, "10 %")
-    _wrong(capsys, "08.2", lr0 * (1 + math.cos(math.radians(math.pi * t))) / 2, "radians")
+    _wrong(capsys, "08.2", lr0 * (1 + math.cos(math.radians(math.pi * t))) / 2, "start lr", "radians")
+    _wrong(capsys, "08.2", lr0, "start lr", "decayed")
     line = _wrong(capsys, "08.2", 1e-4, "(1 + cos(pi k / T)) / 2")
     assert "9.79" not in line and "9.8e" not in line, line  # the method, not the answer
     assert _line(capsys, "08.2", 9.79e-5) == (True, "correct")  # three significant digits
