@@ -108,6 +108,30 @@ def test_negatives_in_short_sequences():
     assert cases == {"after", "before", "outwards", "reference"}
 
 
+def test_references_of_tensors_equal_those_of_lists():
+    """``seq`` and ``frame`` as tensors (0-d tensors hash by identity, so grouping them as they are would make
+    every frame a sequence of its own, referencing itself) give the references and negatives of lists."""
+    from rgsiam.data.pairs import negative_references, next_references
+
+    base = FakeBase((30, 20, 7))
+    seq_t, frame_t = torch.tensor(base.seq), torch.tensor(base.frame)
+    ref = next_references(base.seq, base.frame)
+    assert torch.equal(next_references(seq_t, frame_t), ref)
+    assert not (ref == torch.arange(len(base))).any()
+    for r in (ref, PairDataset(base, "random", seed=1).ref_index):
+        neg = negative_references(r, base.seq, base.frame)
+        assert torch.equal(negative_references(r, seq_t, frame_t), neg)
+        assert [int(n) for n in neg] == [_expected_negative(base, i, int(r[i]))[0] for i in range(len(base))]
+
+
+def test_next_references_are_found_once():
+    """"next" pairs are fixed: a new epoch keeps the same tensors instead of searching the sequences again."""
+    pd = PairDataset(FakeBase((30, 20, 7)), "next", with_negative=True)
+    ref, neg = pd.ref_index, pd.neg_index
+    pd.set_epoch(3)
+    assert pd.epoch == 3 and pd.ref_index is ref and pd.neg_index is neg
+
+
 @pytest.mark.parametrize("strategy", ["next", "random"])
 def test_items_and_negatives(strategy):
     base = FakeBase((5, 4, 3))

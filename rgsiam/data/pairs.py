@@ -23,7 +23,11 @@ from ..geometry import relative_pose
 
 
 def _sequences(seq, frame) -> list[list[int]]:
-    """Dataset indices grouped by sequence, each group ordered by frame number."""
+    """Dataset indices grouped by sequence, each group ordered by frame number. ``seq`` and ``frame`` are
+    sequences of numbers (lists, tensors or arrays; a tensor's elements become Python numbers, since 0-d
+    tensors hash by identity and would each make a group of their own)."""
+    seq = seq.tolist() if hasattr(seq, "tolist") else seq
+    frame = frame.tolist() if hasattr(frame, "tolist") else frame
     groups: dict = {}
     for i, s in enumerate(seq):
         groups.setdefault(s, []).append(i)
@@ -63,11 +67,10 @@ def negative_references(ref: torch.Tensor, seq, frame) -> torch.Tensor:
     neg = torch.empty_like(ref)
     for i, r in enumerate(ref.tolist()):
         g, j = pos[r]
-        neg[i] = r
-        for k in [o for d in range(1, len(g)) for o in (j + d, j - d)]:
-            if 0 <= k < len(g) and g[k] != i:
-                neg[i] = g[k]
-                break
+        # outwards from the reference: j+1, j-1, j+2, ... (a lazy search: only the current frame is skipped, so
+        # it ends within the first few candidates)
+        outwards = (k for d in range(1, len(g)) for k in (j + d, j - d) if 0 <= k < len(g) and g[k] != i)
+        neg[i] = g[next(outwards, j)]
     return neg
 
 
@@ -92,6 +95,8 @@ class PairDataset(Dataset):
         """Redraw the random references for ``epoch`` (deterministic in ``seed`` and ``epoch``; "next" is fixed)."""
         self.epoch = int(epoch)
         if self.strategy == "next":
+            if hasattr(self, "ref_index"):  # fixed, found once
+                return
             self.ref_index = next_references(self.base.seq, self.base.frame)
         else:
             from ..sampler import epoch_generator  # the epoch's own seed, as the shuffle's (rgsiam.sampler)
