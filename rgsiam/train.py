@@ -81,8 +81,9 @@ def fit(cfg: Config, out_dir=None, resume: bool = False, progress: bool = True) 
         unwrapped); ``history = {"steps": [per logged step: step, epoch, lr, total, L_* parts, s_x, s_q,
         seconds], "evals": [per validation evaluation: step, epoch, split ("val"), median_pos, median_rot,
         mean_pos, mean_rot, ...]}`` (no evaluations without validation); ``metrics``, the final model's
-        test-split summary (``rgsiam.evaluate.summarize``) plus ``train_seconds``, ``steps``, ``epochs``,
-        ``val_sequences``, ``val`` and ``train`` (the final model's summaries on the validation part, ``None``
+        test-split summary (``rgsiam.evaluate.summarize``) plus ``train_seconds`` (wall time of the training
+        loop: the steps and, between epochs, the periodic validations and checkpoint writes, so two runs'
+        times compare fairly at equal ``eval_every`` and output folder), ``steps``, ``epochs``, ``val_sequences``, ``val`` and ``train`` (the final model's summaries on the validation part, ``None``
         without validation, and on the training part, both with the test transform: train / val / test and the
         overfitting gap); ``evaluation``, the final test-split ``rgsiam.evaluate.evaluate`` result with the
         per-image predictions (``None`` on ranks > 0 and when a finished run was resumed); ``splits``, the
@@ -357,6 +358,7 @@ def _validate(run: Run) -> dict | None:
     if not run.main or run.splits.val is None:
         return None
     if evals and evals[-1]["step"] == run.step:
+        _redo_best(run)
         return {k: v for k, v in evals[-1].items() if k not in ("step", "epoch", "split")}
     _, summary = _summary(run, run.splits.val)
     evals.append({"step": run.step, "epoch": run.epoch, "split": "val", **summary})
@@ -364,6 +366,22 @@ def _validate(run: Run) -> dict | None:
         run.best = summary["median_pos"]
         _save(run, run.out / "best.pt", selected_on="val")
     return summary
+
+
+def _redo_best(run: Run) -> None:
+    """On resuming at a step already validated: write ``best.pt`` again if this step's evaluation is the best
+    recorded (the first with the lowest median) and ``best.pt`` does not hold this step, because a Ctrl-C cut
+    its write after the evaluation was recorded (``last.pt`` then keeps the record and the resumed model is
+    the validated one)."""
+    if run.out is None:
+        return
+    first_best = next((e for e in run.history["evals"] if e["median_pos"] == run.best), None)
+    path = run.out / "best.pt"
+    if first_best is None or first_best["step"] != run.step:
+        return
+    if path.is_file() and read_checkpoint(path)["step"] == run.step:
+        return
+    _save(run, path, selected_on="val")
 
 
 def _save(run: Run, path: Path, **extra) -> None:

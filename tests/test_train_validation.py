@@ -131,6 +131,44 @@ def test_best_is_chosen_on_validation_and_test_is_evaluated_once(tmp_path, monke
     assert calls == [] and again["metrics"] == r["metrics"] and again["evaluation"] is None
 
 
+@pytest.mark.parametrize("earlier_best", [False, True])
+def test_a_ctrl_c_inside_the_best_write_is_redone_on_resume(tmp_path, monkeypatch, earlier_best):
+    """A Ctrl-C while best.pt is written, after its evaluation is recorded: last.pt keeps the record, and the
+    resumed run writes best.pt for that step (there was none, or an older one) instead of losing the choice."""
+    import rgsiam.checkpoint as C
+
+    fake_val = iter([0.9, 0.2, 0.5, 0.7] if earlier_best else [0.2, 0.5, 0.7])
+    real_eval, real_save = E.evaluate, C.atomic_torch_save
+    cut = {"at": 2 if earlier_best else 1, "n": 0}
+
+    def spy(model, dataset, **kw):
+        ev = real_eval(model, dataset, **kw)
+        if _split_of(dataset) == "val":
+            ev["median_pos"] = next(fake_val)
+        return ev
+
+    def flaky(obj, path):
+        if path.name == "best.pt":
+            cut["n"] += 1
+            if cut["n"] == cut["at"]:
+                raise KeyboardInterrupt  # the Ctrl-C lands inside the write
+        return real_save(obj, path)
+
+    monkeypatch.setattr(E, "evaluate", spy)
+    monkeypatch.setattr(C, "atomic_torch_save", flaky)
+    cfg = tiny(epochs=4 if earlier_best else 3, eval_every=1)
+    with pytest.raises(KeyboardInterrupt):
+        train.fit(cfg, out_dir=tmp_path, progress=False)
+    last = torch.load(tmp_path / "last.pt", weights_only=True)
+    chosen = last["history"]["evals"][-1]
+    assert last["best"] == 0.2 and chosen["median_pos"] == 0.2 and last["step"] == chosen["step"]
+    assert (tmp_path / "best.pt").exists() == earlier_best
+    r = train.fit(cfg, out_dir=tmp_path, resume=True, progress=False)
+    best = torch.load(tmp_path / "best.pt", weights_only=True)
+    assert best["step"] == chosen["step"] and best["best"] == 0.2
+    assert [e["median_pos"] for e in r["history"]["evals"]][-2:] == [0.5, 0.7]
+
+
 def test_without_validation_there_is_no_best_and_no_periodic_evaluation(tmp_path, monkeypatch):
     calls = []
     real = E.evaluate
