@@ -3,8 +3,8 @@
 
 A checkpoint holds ``format``, ``torch_version``, ``config`` (``Config.to_dict()``, which names the
 architecture), ``model``, ``optimizer``, ``loss_fn`` (s_x, s_q), ``rng``
-(:func:`rgsiam.rng.rng_state`) and what ``fit`` adds: ``epoch``, ``step``, ``epoch_step``, ``best``,
-``train_seconds``, ``history``.
+(:func:`rgsiam.rng.rng_state`) and what ``fit`` adds: ``epoch``, ``step``, ``epoch_step``, ``world`` (the number
+of processes), ``best``, ``train_seconds``, ``history``.
 """
 
 from __future__ import annotations

@@ -115,6 +115,7 @@ def _build(run: Run, resume: bool, progress: bool = False) -> None:
     if resume and run.last_path.is_file():  # refuse a mismatching checkpoint before building anything
         ckpt = read_checkpoint(run.last_path)
         check_compatible(Config.from_dict(ckpt["config"]), cfg, run.last_path)
+        _check_world(ckpt, run)
     elif run.main and run.out is not None:  # a fresh start: nothing in the folder may speak for this run
         for name in ("best.pt", "metrics.json"):
             (run.out / name).unlink(missing_ok=True)
@@ -155,6 +156,18 @@ def _build(run: Run, resume: bool, progress: bool = False) -> None:
     if run.main and run.out is not None:
         run.out.mkdir(parents=True, exist_ok=True)
         cfg.to_json(run.out / "config.json")
+
+
+def _check_world(ckpt: dict, run: Run) -> None:
+    """Refuse to resume with another number of processes than the run was saved by (checkpoints written before
+    ``world`` was stored are not checked): each process trains ``batch_size`` pairs a step on its share of the
+    epoch, so the steps per epoch, the schedule's length and the pairs already seen all depend on it."""
+    saved = ckpt.get("world")
+    if saved is not None and saved != run.world:
+        launch = f"torchrun --nproc_per_node={saved}" if saved > 1 else "one process (no torchrun)"
+        raise CheckpointError(f"{run.last_path} was saved by a run of {saved} process(es), this one has {run.world}: "
+                              f"resume it with {launch}; the steps per epoch, the learning-rate schedule and "
+                              "the pairs already trained on depend on the number of processes")
 
 
 def _say_if_past_the_end(run: Run) -> None:
@@ -386,7 +399,7 @@ def _redo_best(run: Run) -> None:
 
 def _save(run: Run, path: Path, **extra) -> None:
     save_checkpoint(path, run.model, run.optimizer, run.loss_fn, run.cfg, epoch=run.epoch, step=run.step,
-                    epoch_step=run.epoch_step, best=run.best, train_seconds=run.train_seconds, history=run.history,
+                    epoch_step=run.epoch_step, world=run.world, best=run.best, train_seconds=run.train_seconds, history=run.history,
                     scheduler=run.scheduler.state_dict() if run.scheduler is not None else None, final=run.final,
                     **extra)
 

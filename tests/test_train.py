@@ -567,7 +567,8 @@ def test_ddp_two_cpu_ranks_end_with_identical_weights(tmp_path, terms):
     for k in a:
         assert torch.equal(a[k], b[k]), k
     assert a["loss.weighting.s_x"] != 0.0  # the learned weights moved (their gradients are averaged too)
-    assert torch.load(tmp_path / "last.pt", weights_only=True)["step"] == 3  # written by rank 0
+    last = torch.load(tmp_path / "last.pt", weights_only=True)
+    assert last["step"] == 3 and last["world"] == 2  # written by rank 0
     # the ranks draw different crops and dropout masks: rank 1 starts every step from its own (seed, rank, step)
     # stream, so that a resume redraws it exactly; rank 0 keeps the run's seeded stream
     # (step 2 twice: the end of step 2 and the loader of epoch 1, two steps an epoch per rank here)
@@ -580,6 +581,39 @@ def test_ddp_two_cpu_ranks_end_with_identical_weights(tmp_path, terms):
             torch.manual_seed(rng.rank_seed(0, 1, step))
             want[step] = _state_digest()
     assert [d for _, d in s1] == [want[s] for s, _ in s1]
+
+
+def test_resuming_with_another_number_of_processes_is_refused(tmp_path):
+    """A checkpoint names the number of processes that wrote it; resuming with another is refused in one line
+    (the steps per epoch, the schedule and the pairs already seen depend on it). One without the field (written
+    before it existed) resumes as before."""
+    cfg = tiny(epochs=2, max_steps=2, eval_every=0)
+    train.fit(cfg, out_dir=tmp_path, progress=False)
+    last = torch.load(tmp_path / "last.pt", weights_only=True)
+    assert last["world"] == 1
+    train.save_checkpoint(tmp_path / "last.pt", *_parts(last, cfg), **{**_state(last), "world": 2})
+    with pytest.raises(train.CheckpointError, match=r"2 process\(es\), this one has 1.*nproc_per_node=2"):
+        train.fit(cfg.replace(max_steps=3), out_dir=tmp_path, resume=True, progress=False)
+    state = _state(last)
+    del state["world"]
+    train.save_checkpoint(tmp_path / "last.pt", *_parts(last, cfg), **state)
+    assert train.fit(cfg.replace(max_steps=3), out_dir=tmp_path, resume=True, progress=False)["metrics"]["steps"] == 3
+
+
+def _parts(ckpt, cfg):
+    """(model, optimizer, loss_fn, cfg) rebuilt from a checkpoint, for save_checkpoint."""
+    model, loss_fn = train.build_model(cfg.replace(pretrained=False)), train.build_loss(cfg)
+    model.load_state_dict(ckpt["model"])
+    loss_fn.load_state_dict(ckpt["loss_fn"])
+    optimizer = train.build_optimizer(cfg, model, loss_fn)
+    optimizer.load_state_dict(ckpt["optimizer"])
+    return model, optimizer, loss_fn, cfg
+
+
+def _state(ckpt):
+    """The keys fit adds to a checkpoint (and its rng), to write it again."""
+    skip = ("format", "torch_version", "config", "model", "optimizer", "loss_fn")
+    return {k: v for k, v in ckpt.items() if k not in skip}
 
 
 def test_ctrl_c_during_validation_then_resume_validates_that_epoch(tmp_path, monkeypatch):
