@@ -147,6 +147,10 @@ def test_sevenscenes_bad_splits(seven):
     (root / "chess/TestSplit.txt").write_text("sequence2\n# again:\nSequence2\n")  # its frames would count twice
     with pytest.raises(ValueError, match=r"TestSplit.txt, line 3: sequence 2 is listed already \(line 1\)"):
         SevenScenes(root, "chess", "test")
+    (root / "chess/TestSplit.txt").write_text("sequence2\nsequence3\n")  # 3 is a training sequence too
+    for split in ("train", "test"):
+        with pytest.raises(ValueError, match=r"both list sequence\(s\) 3: its frames would be trained on and tested"):
+            SevenScenes(root, "chess", split)
 
 
 @pytest.mark.parametrize("text,match", [
@@ -234,7 +238,7 @@ def test_cambridge_numbers_unnumbered_folders_alike_in_both_splits(cambridge):
     (root / "ShopFacade/dataset_train.txt").write_text(
         HEADER + "".join(f"{d}/frame{k:05d}.png{pose}\n" for k, d in enumerate(["img_west", "img_east", "seq3"])))
     (root / "ShopFacade/dataset_test.txt").write_text(
-        HEADER + "".join(f"{d}/frame{k:05d}.png{pose}\n" for k, d in enumerate(["img_south", "img_east"])))
+        HEADER + "".join(f"{d}/frame{k:05d}.png{pose}\n" for k, d in enumerate(["img_south", "img_east"], 10)))
     tr, te = Cambridge(root, "ShopFacade", "train"), Cambridge(root, "ShopFacade", "test")
     # sorted: img_east 4, img_south 5, img_west 6 (seq3 keeps its 3)
     assert tr.seq == [6, 4, 3] and te.seq == [5, 4]
@@ -300,6 +304,18 @@ def test_windows_line_endings_bom_and_stray_bytes(cambridge, seven):
     root7, _ = seven
     (root7 / "chess/TestSplit.txt").write_bytes(b"sequence2\r\n\r\n")
     assert len(SevenScenes(root7, "chess", "test")) == 2
+
+
+def test_cambridge_refuses_an_image_in_both_split_files(cambridge):
+    """An edited copy whose test file lists a training image: refused from either split, naming the image (the
+    official files share none; a folder such as Street's img_east may appear in both, its images may not)."""
+    root, _ = cambridge
+    train_rows = (root / "ShopFacade/dataset_train.txt").read_text().splitlines()[3:]
+    with open(root / "ShopFacade/dataset_test.txt", "a") as f:
+        f.write(train_rows[1] + "\n")
+    for split in ("train", "test"):
+        with pytest.raises(ValueError, match=r"both list 1 image\(s\), first seq2/frame00002.png"):
+            Cambridge(root, "ShopFacade", split)
 
 
 def test_cambridge_bad_files(cambridge):

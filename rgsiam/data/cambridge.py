@@ -98,6 +98,12 @@ class Cambridge(PoseDataset):
         self.scene, self.split = scene, split
         split_file = self.scene_dir / f"dataset_{split}.txt"
         rows = read_rows(split_file)
+        other = self.scene_dir / f"dataset_{'test' if split == 'train' else 'train'}.txt"
+        if other.is_file():  # an edited copy; the official files share no image
+            shared = sorted({r[0] for r in rows} & {r[0] for r in read_rows(other)})
+            if shared:
+                raise ValueError(f"{split_file} and {other.name} both list {len(shared)} image(s), first "
+                                 f"{shared[0]}: they would be trained on and tested on")
         if max_position is not None:
             rows = [r for r in rows if math.sqrt(sum(v * v for v in r[1][:3])) <= max_position]
         if not rows:

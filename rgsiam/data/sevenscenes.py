@@ -46,6 +46,18 @@ def read_split(path: Path) -> list[tuple[int, int]]:
     return out
 
 
+def _check_disjoint(split_file: Path, listed: list[tuple[int, int]]) -> None:
+    """Refuse a split file that shares a sequence with the other split's file beside it (an edited copy: the
+    official splits share none, and a shared sequence would put test frames into training)."""
+    other = split_file.with_name("TestSplit.txt" if split_file.name == "TrainSplit.txt" else "TrainSplit.txt")
+    if not other.is_file():
+        return
+    shared = sorted({n for n, _ in listed} & {n for n, _ in read_split(other)})
+    if shared:
+        raise ValueError(f"{split_file} and {other.name} both list sequence(s) {', '.join(map(str, shared))}: its "
+                         "frames would be trained on and tested on (the official splits share no sequence)")
+
+
 def read_pose(path: Path, tol: float = 1e-3) -> torch.Tensor:
     """Read a 7-Scenes ``pose.txt`` into a float64 ``(4, 4)`` camera-to-world matrix, checked: four rows of four
     finite numbers, last row ``0 0 0 1``, rotation block orthonormal within ``tol`` with determinant +1."""
@@ -108,7 +120,9 @@ class SevenScenes(PoseDataset):
         self.scene, self.split = scene, split
         split_file = self.scene_dir / ("TrainSplit.txt" if split == "train" else "TestSplit.txt")
         self.paths, self.seq, self.frame, mats = [], [], [], []
-        for n, ln in read_split(split_file):
+        listed = read_split(split_file)
+        _check_disjoint(split_file, listed)
+        for n, ln in listed:
             d = self.scene_dir / f"seq-{n:02d}"
             if not d.is_dir():
                 zipped = d.with_name(d.name + ".zip")
