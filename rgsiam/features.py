@@ -183,6 +183,8 @@ def pair_forward(model: SiameseNet, stem: FrozenStem, f: Tensor, f_ref: Tensor,
     triplet loss's negative), each ``(B, C, h, w)``, e.g. from a :class:`CropFeatureCache`: one trunk call on the concatenated
     streams, the GPRU on every stream, the RPRU on ``[feat, feat_ref]``. Same outputs as
     :meth:`SiameseNet.forward` on the images the features came from."""
+    if stem.backbone is not model.backbone:  # another model's stem would train (and be) the wrong trunk
+        raise ValueError("stem must be the FrozenStem of this model's own backbone (FrozenStem(model.backbone, n))")
     streams = (f, f_ref) if f_neg is None else (f, f_ref, f_neg)
     if any(s.shape != f.shape for s in streams):
         raise ValueError(f"pair features must have the same shape, got {[tuple(s.shape) for s in streams]}")

@@ -117,6 +117,9 @@ def test_pair_forward_with_a_negative_matches_the_model():
         torch.testing.assert_close(g, w, rtol=1e-5, atol=1e-6)
     with pytest.raises(ValueError, match="same shape"):
         pair_forward(model, stem, stem.stem(a), stem.stem(b), stem.stem(c[:1]))
+    other = SiameseNet(backbone="compact", hidden=32).eval()
+    with pytest.raises(ValueError, match="this model's own backbone"):
+        pair_forward(other, stem, stem.stem(a), stem.stem(b))
 
 
 @pytest.mark.parametrize("bf16, progress", [(False, False), (True, False), (False, True)])
