@@ -83,11 +83,12 @@ def fit(cfg: Config, out_dir=None, resume: bool = False, progress: bool = True) 
         mean_pos, mean_rot, ...]}`` (no evaluations without validation); ``metrics``, the final model's
         test-split summary (``rgsiam.evaluate.summarize``) plus ``train_seconds`` (wall time of the training
         loop: the steps and, between epochs, the periodic validations and checkpoint writes, so two runs'
-        times compare fairly at equal ``eval_every`` and output folder), ``steps``, ``epochs``, ``val_sequences``, ``val`` and ``train`` (the final model's summaries on the validation part, ``None``
-        without validation, and on the training part, both with the test transform: train / val / test and the
-        overfitting gap); ``evaluation``, the final test-split ``rgsiam.evaluate.evaluate`` result with the
-        per-image predictions (``None`` on ranks > 0 and when a finished run was resumed); ``splits``, the
-        run's :class:`rgsiam.build.Splits`.
+        times compare fairly at equal ``eval_every`` and output folder), ``steps``, ``epochs``, ``val_sequences``,
+        ``val`` and ``train`` (the final model's summaries on the validation part, ``None`` without validation,
+        and on the training part, both with the test transform: train / val / test and the overfitting gap);
+        ``evaluation``, the final test-split ``rgsiam.evaluate.evaluate`` result with the per-image predictions
+        (``None`` on ranks > 0 and when a finished run was resumed); ``splits``, the run's
+        :class:`rgsiam.build.Splits`.
 
     Raises :class:`NonFiniteLossError` when the loss becomes NaN/inf (before that step changes any weight; the
     last checkpoint on disk stays the last good one).
@@ -383,14 +384,19 @@ def _validate(run: Run) -> dict | None:
 
 def _redo_best(run: Run) -> None:
     """On resuming at a step already validated: write ``best.pt`` again if this step's evaluation is the best
-    recorded (the first with the lowest median) and ``best.pt`` does not hold this step, because a Ctrl-C cut
-    its write after the evaluation was recorded (``last.pt`` then keeps the record and the resumed model is
-    the validated one)."""
+    recorded (the first with the lowest finite median, as the strict ``<`` of :func:`_validate` chooses) and
+    ``best.pt`` does not hold this step, because a Ctrl-C cut its write after the evaluation was recorded
+    (``last.pt`` then keeps the record and the resumed model is the validated one). ``run.best`` is taken
+    from the record too, in case the Ctrl-C came between recording the evaluation and updating it."""
     if run.out is None:
         return
-    first_best = next((e for e in run.history["evals"] if e["median_pos"] == run.best), None)
+    finite = [e for e in run.history["evals"] if math.isfinite(e["median_pos"])]
+    if not finite:  # no evaluation ever became best.pt
+        return
+    first_best = min(finite, key=lambda e: e["median_pos"])  # the first of equal ones
+    run.best = first_best["median_pos"]
     path = run.out / "best.pt"
-    if first_best is None or first_best["step"] != run.step:
+    if first_best["step"] != run.step:
         return
     if path.is_file() and read_checkpoint(path)["step"] == run.step:
         return
@@ -399,9 +405,9 @@ def _redo_best(run: Run) -> None:
 
 def _save(run: Run, path: Path, **extra) -> None:
     save_checkpoint(path, run.model, run.optimizer, run.loss_fn, run.cfg, epoch=run.epoch, step=run.step,
-                    epoch_step=run.epoch_step, world=run.world, best=run.best, train_seconds=run.train_seconds, history=run.history,
-                    scheduler=run.scheduler.state_dict() if run.scheduler is not None else None, final=run.final,
-                    **extra)
+                    epoch_step=run.epoch_step, world=run.world, best=run.best, train_seconds=run.train_seconds,
+                    history=run.history, final=run.final,
+                    scheduler=run.scheduler.state_dict() if run.scheduler is not None else None, **extra)
 
 
 def _save_last(run: Run, **extra) -> None:

@@ -179,11 +179,11 @@ def _rounded(v) -> set[str]:
         s = f"{v:.{digits}g}"
         if "e" in s and abs(v) >= 1:  # a large count: written out, with and without thousands separators
             out |= {f"{float(s):.0f}", f"{round(float(s)):,}"}
-        elif "e" in s:  # a small number: in scientific notation (both exponent forms) and written out
-            mantissa, exponent = s.split("e")
-            out |= {s, f"{mantissa}e{int(exponent)}", f"{float(s):.{digits - 1 - int(exponent)}f}"}
         else:
-            out.add(s)
+            out.add(f"{float(s):.{digits - 1 - math.floor(math.log10(abs(float(s))))}f}" if "e" in s else s)
+            if 0 < abs(v) < 0.01:  # a small number: also in scientific notation, with both exponent forms
+                mantissa, exponent = f"{v:.{digits - 1}e}".split("e")
+                out |= {f"{mantissa}e{exponent}", f"{mantissa}e{int(exponent)}"}
     return out
 
 
@@ -193,6 +193,8 @@ def test_rounded_forms_of_an_answer():
     assert _rounded(-20.0) == {"-20"} and _rounded(True) == set() and _rounded("preserve") == set()
     assert _rounded(9.788696740969294e-05) == {"9.8e-05", "9.8e-5", "0.000098", "9.79e-05", "9.79e-5", "0.0000979",
                                                "9.789e-05", "9.789e-5", "0.00009789"}
+    assert _rounded(0.000979) == {"0.00098", "9.8e-04", "9.8e-4", "0.000979", "9.79e-04", "9.79e-4", "9.790e-04",
+                                  "9.790e-4"}
 
 
 def test_the_hint_guard_catches_a_shown_answer():

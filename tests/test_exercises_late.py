@@ -304,6 +304,8 @@ def test_08_values_and_choice_hint_the_likely_mistakes(capsys):
     lr0, t = 4e-3, 0.9
     right = lr0 * (1 + math.cos(math.pi * t)) / 2
     _wrong(capsys, "08.2", right / lr0, "factor", "multiply")
+    _wrong(capsys, "08.2", 0.0245, "factor", "multiply")  # wrong answers rounded to three digits are told apart
+    _wrong(capsys, "08.2", 0.000196, "halve")
     _wrong(capsys, "08.2", lr0 * (1 - t), "linear")
     _wrong(capsys, "08.2", lr0 * math.cos(math.pi * t / 2), "quarter")
     _wrong(capsys, "08.2", 2 * right, "halve")

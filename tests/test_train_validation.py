@@ -129,12 +129,36 @@ def test_best_is_chosen_on_validation_and_test_is_evaluated_once(tmp_path, monke
     calls.clear()
     again = train.fit(tiny(epochs=3, eval_every=1), out_dir=tmp_path, resume=True, progress=False)
     assert calls == [] and again["metrics"] == r["metrics"] and again["evaluation"] is None
+    kept = torch.load(tmp_path / "best.pt", weights_only=True)  # the final evaluation was not the best
+    assert kept["step"] == best["step"] and all(torch.equal(v, kept["model"][k]) for k, v in best["model"].items())
 
 
+def test_a_run_whose_validation_was_never_finite_writes_no_best_even_when_resumed(tmp_path, monkeypatch):
+    """A validation median of inf (a NaN prediction, ``nan="inf"``) never beats the start, so no best.pt, and
+    resuming the finished run does not write one either."""
+    real = E.evaluate
+
+    def spy(model, dataset, **kw):
+        ev = real(model, dataset, **kw)
+        if _split_of(dataset) == "val":
+            ev["median_pos"] = float("inf")
+        return ev
+
+    monkeypatch.setattr(E, "evaluate", spy)
+    cfg = tiny(epochs=1, eval_every=1)  # one evaluation, at the end
+    assert len(train.fit(cfg, out_dir=tmp_path, progress=False)["history"]["evals"]) == 1
+    assert not (tmp_path / "best.pt").exists()
+    train.fit(cfg, out_dir=tmp_path, resume=True, progress=False)
+    assert not (tmp_path / "best.pt").exists()
+
+
+@pytest.mark.parametrize("stale", [False, True])
 @pytest.mark.parametrize("earlier_best", [False, True])
-def test_a_ctrl_c_inside_the_best_write_is_redone_on_resume(tmp_path, monkeypatch, earlier_best):
+def test_a_ctrl_c_inside_the_best_write_is_redone_on_resume(tmp_path, monkeypatch, earlier_best, stale):
     """A Ctrl-C while best.pt is written, after its evaluation is recorded: last.pt keeps the record, and the
-    resumed run writes best.pt for that step (there was none, or an older one) instead of losing the choice."""
+    resumed run writes best.pt for that step (there was none, or an older one) instead of losing the choice.
+    ``stale``: the Ctrl-C came between recording the evaluation and updating the best (last.pt's ``best`` is
+    the old one); the record decides."""
     import rgsiam.checkpoint as C
 
     fake_val = iter([0.9, 0.2, 0.5, 0.7] if earlier_best else [0.2, 0.5, 0.7])
@@ -163,6 +187,8 @@ def test_a_ctrl_c_inside_the_best_write_is_redone_on_resume(tmp_path, monkeypatc
     chosen = last["history"]["evals"][-1]
     assert last["best"] == 0.2 and chosen["median_pos"] == 0.2 and last["step"] == chosen["step"]
     assert (tmp_path / "best.pt").exists() == earlier_best
+    if stale:
+        torch.save({**last, "best": 0.9 if earlier_best else float("inf")}, tmp_path / "last.pt")
     r = train.fit(cfg, out_dir=tmp_path, resume=True, progress=False)
     best = torch.load(tmp_path / "best.pt", weights_only=True)
     assert best["step"] == chosen["step"] and best["best"] == 0.2

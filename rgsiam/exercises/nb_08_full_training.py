@@ -67,10 +67,10 @@ def _check_08_2(answer: Any) -> Optional[str]:
                                           "lr0 (1 + cos(pi k / T)) / 2"),
         (lr0 * (1 + math.cos(math.pi * t)), "halve it: the factor (1 + cos) / 2 runs from 1 to 0"),
         (lr0 * (1 + math.cos(math.pi * (1 - t))) / 2, "that is the lr 10 % into the run; k / T is 0.9 here"),
-        # the start lr, and the cosine taken in degrees (cos 0.9 pi degrees is 0.9994): one hint for both
+        # the start lr, and the cosine taken in degrees ((1 + cos 2.83 degrees) / 2 = 0.9994): one hint for both
         (lr0, "that is about the start lr; by step 9,180 the schedule has decayed it (if you computed the cosine, "
               "it takes radians: cos(pi k / T))"),
-    ], rtol=1e-3) or "lr_k = lr0 (1 + cos(pi k / T)) / 2 with k / T = 0.9 (rgsiam.build.build_scheduler)"
+    ], rtol=5e-3) or "lr_k = lr0 (1 + cos(pi k / T)) / 2 with k / T = 0.9 (rgsiam.build.build_scheduler)"
 
 
 @register("08.3", "08_full_training", "implement",
