@@ -403,11 +403,18 @@ def main(argv=None) -> int:
     cfg = Config.preset(a.preset, **({"device": a.device} if a.device else {}))
     device = resolve_device(cfg.device)
     results = {"steps": _time_presets(a, cfg, device, reps)}
-    if a.sweep:
-        results["sweep"] = _time_sweep(cfg, device, reps)
-    if cfg.data == "synthetic":
-        results["loader"] = bench_loader(cfg, max_batches=3 if a.quick else 20)
-    results["latency"] = bench_latency(cfg, device, repeats=5 if a.quick else 30)
+    threads0 = torch.get_num_threads()
+    # the sweep, loader and latency run at the thread count of the preset's own row, which the header names and
+    # the sweep's baseline is (with --threads it need not be the process's own count)
+    torch.set_num_threads(results["steps"][a.preset]["threads"])
+    try:
+        if a.sweep:
+            results["sweep"] = _time_sweep(cfg, device, reps)
+        if cfg.data == "synthetic":
+            results["loader"] = bench_loader(cfg, max_batches=3 if a.quick else 20)
+        results["latency"] = bench_latency(cfg, device, repeats=5 if a.quick else 30)
+    finally:
+        torch.set_num_threads(threads0)
     results["machine"] = _machine(a, cfg, device, results["steps"][a.preset], load_start)
     text = render(results)
     print(text)  # first: the measurements survive a write that fails

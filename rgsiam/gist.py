@@ -135,14 +135,16 @@ def _lowpass_matrix(n: int, fc: float) -> Tensor:
 
 
 def prefilter(img: Tensor, fc: float = FC_PREFILT) -> Tensor:
-    """LMgist's ``prefilt``: whitening and local contrast normalisation of ``img`` (B, S, S) in [0, 255].
-    ``log(1 + I)``, 5 pixels of symmetric padding (to an even square), ``out = x - lowpass(x)``,
-    ``out / (0.2 + sqrt(|lowpass(out^2)|))``, cropped back to (B, S, S)."""
+    """LMgist's ``prefilt``: whitening and local contrast normalisation of ``img`` (B, S, S) in [0, 255], S even.
+    ``log(1 + I)``, 5 pixels of symmetric padding, ``out = x - lowpass(x)``,
+    ``out / (0.2 + sqrt(|lowpass(out^2)|))``, cropped back to (B, S, S). An odd S is refused: ``prefilt`` then pads
+    one more pixel by mirroring the padded image, which this does not reproduce, and :func:`gist` takes even
+    sides only."""
     w = 5
     s = img.shape[-1]
-    x = torch.log(img + 1.0)
-    n = s + 2 * w
-    x = _pad_symmetric(x, w, w + n % 2)  # square and even, like prefilt's extra 'post' padding
+    if s % 2 or img.shape[-2] != s:
+        raise ValueError(f"prefilter needs square images of an even side, got {tuple(img.shape[-2:])}")
+    x = _pad_symmetric(torch.log(img + 1.0), w, w)
     C = _lowpass_matrix(x.shape[-1], float(fc)).to(x.device)
     out = x - C @ x @ C
     localstd = torch.sqrt((C @ out.square() @ C).abs())

@@ -657,6 +657,25 @@ def test_bench_header_describes_the_timed_row_and_the_command_reruns_it(tmp_path
     assert re.search(r"load average \d+(\.\d{1,2})? at the start", load), load  # rounded, not 1.7734375
 
 
+def test_bench_times_everything_at_the_thread_count_its_header_names(tmp_path, monkeypatch):
+    """With --threads 1 on a process of more threads, the sweep, loader and latency run at 1 thread too (the
+    header's count and the sweep's baseline row), and the process keeps its own count afterwards."""
+    mod = _fake_bench(monkeypatch)
+    seen = []
+    monkeypatch.setattr(mod, "bench_latency", lambda cfg, device, repeats: seen.append(torch.get_num_threads()) or
+                        {"latency_fp32_ms": 1.0})
+    monkeypatch.setattr(mod, "_time_sweep", lambda cfg, device, reps: seen.append(torch.get_num_threads()) or {})
+    before = torch.get_num_threads()
+    torch.set_num_threads(2)
+    try:
+        out = tmp_path / "bench.md"
+        assert main(["bench", "--preset", "tiny", "--quick", "--sweep", "--threads", "1", "--out", str(out)]) == 0
+        assert seen == [1, 1] and torch.get_num_threads() == 2
+        assert "torch threads 1" in out.read_text()
+    finally:
+        torch.set_num_threads(before)
+
+
 def test_bench_refuses_an_unwritable_out_and_defaults_to_the_repository(tmp_path, monkeypatch, capsys):
     import os
 

@@ -181,6 +181,9 @@ def test_odd_sizes_are_rejected_like_lmgist_defines_them():
             G.gabor_bank(n)
     with pytest.raises(ValueError, match="even"):
         G.gist(torch.rand(1, 3, 40, 40), size=33, boundary=8)
+    for shape in ((1, 33, 33), (1, 32, 34)):  # prefilt pads an odd side once more, mirroring the padded image
+        with pytest.raises(ValueError, match="square images of an even side"):
+            G.prefilter(torch.rand(*shape) * 255)
 
 
 def test_even_gabor_bank_has_dc_at_the_origin_and_the_fft_symmetry():
