@@ -376,6 +376,12 @@ def cmd_ablate(a) -> int:
     protocol (:func:`rgsiam.protocol.run_protocol`), resumable, optionally one shard of several processes."""
     from .ablate import run_suite
 
+    check_output_folder(a.out, "--out")
+    if a.runs:
+        check_output_folder(a.runs, "--runs")
+    a.scenes = list(dict.fromkeys(a.scenes))  # a scene or table given twice would train its runs twice at once
+    if a.tables:
+        a.tables = list(dict.fromkeys(a.tables))
     over = {}
     if a.max_steps:
         over["max_steps"] = a.max_steps

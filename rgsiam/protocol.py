@@ -103,6 +103,18 @@ def choose(selection: dict, stage: str, kind: str, grid: Sequence[dict]) -> dict
     return dict(best)
 
 
+def _check_validation(preset, scenes, root, overrides, protocol) -> None:
+    """Refuse, before any run, a protocol whose runs would have no validation split: every choice of stages A and
+    B is made on it (after ``prepare``, which renders the scenes)."""
+    from .build import build_splits
+
+    for kind in scenes:
+        cfg = job_config(preset, kind, Run("G"), protocol.selection_seed, root, overrides)
+        if build_splits(cfg).val is None:
+            raise ValueError(f"the {kind} scene's runs have no validation split (val_sequences={cfg.val_sequences}), "
+                             "and the protocol chooses every setting on it")
+
+
 def _stage_items(preset, stage, kind, grid, base, terms_run, protocol, root, overrides):
     items = []
     for setting in grid:
@@ -160,6 +172,11 @@ def run_protocol(preset: str = "cpu", scenes: Sequence[str] = ("indoor", "outdoo
     if not 0 <= i < n:
         raise ValueError(f"shard must be (i, n) with 0 <= i < n; got {shard}")
     overrides = dict(overrides or {})
+    chosen_here = {f for grid in (protocol.stage_a, protocol.stage_b) for setting in grid for f in setting}
+    taken = sorted(set(overrides) & (chosen_here | {"log_every"}))
+    if taken:  # they would be overwritten in every run and still be recorded as given
+        raise ValueError(f"{', '.join(taken)}: the protocol chooses or sets these itself in every run (its stages A "
+                         "and B, results/protocol.md); run a plain suite to fix them")
     sel_path, json_path = out / "selection.json", out / "ablation.json"
 
     sel, results = load_results(sel_path), load_results(json_path)
@@ -167,6 +184,7 @@ def run_protocol(preset: str = "cpu", scenes: Sequence[str] = ("indoor", "outdoo
     check_folder(results, json_path, preset, protocol=True, replace=replace)  # the protocol's own folder
     if prepare is not None:
         prepare()
+    _check_validation(preset, scenes, root, overrides, protocol)
     sel.setdefault("meta", {})["preset"] = preset
     items = [it for k in scenes for it in _stage_items(preset, "A", k, protocol.stage_a, {}, Run("G"), protocol,
                                                        root, overrides)]

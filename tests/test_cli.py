@@ -657,6 +657,25 @@ def test_bench_header_describes_the_timed_row_and_the_command_reruns_it(tmp_path
     assert re.search(r"load average \d+(\.\d{1,2})? at the start", load), load  # rounded, not 1.7734375
 
 
+def test_ablate_checks_its_folders_and_drops_repeated_scenes_and_tables(tmp_path, monkeypatch, capsys):
+    """--out or --runs blocked by a file: one line before any run; a scene or table named twice is run once (two
+    shards would otherwise train the same run folder at the same time)."""
+    import rgsiam.ablate as A
+
+    blocker = tmp_path / "afile"
+    blocker.write_text("")
+    for flag in ("--out", "--runs"):
+        args = ["ablate", "--preset", "tiny", "--out", str(tmp_path / "o"), flag, str(blocker / "x")]
+        assert main(args) == 2
+        err = capsys.readouterr().err.strip()
+        assert err.startswith(f"rgsiam ablate: error: {flag}") and "is a file" in err and len(err.splitlines()) == 1
+    seen = {}
+    monkeypatch.setattr(A, "run_suite", lambda **kw: seen.update(kw))
+    assert main(["ablate", "--preset", "tiny", "--scenes", "indoor", "indoor", "--tables", "loss", "loss", "metric",
+                 "--out", str(tmp_path / "o"), "--no-progress"]) == 0
+    assert seen["scenes"] == ["indoor"] and seen["tables"] == ["loss", "metric"]
+
+
 def test_bench_times_everything_at_the_thread_count_its_header_names(tmp_path, monkeypatch):
     """With --threads 1 on a process of more threads, the sweep, loader and latency run at 1 thread too (the
     header's count and the sweep's baseline row), and the process keeps its own count afterwards."""

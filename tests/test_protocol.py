@@ -213,6 +213,20 @@ def test_the_protocol_and_a_plain_suite_never_share_a_folder(tmp_path):
                   progress=False)
 
 
+@pytest.mark.parametrize("overrides, match", [
+    ({"lr": 3e-4}, "lr: the protocol chooses or sets these itself"),
+    ({"log_every": 7, "alpha": 1.0}, "alpha, log_every: the protocol chooses"),
+    ({"val_sequences": []}, "indoor scene's runs have no validation split"),
+])
+def test_the_protocol_refuses_what_it_cannot_honour_before_any_run(tmp_path, overrides, match):
+    """Overrides of what stages A and B choose (they would be overwritten and still recorded as given), and runs
+    without a validation split (every choice is made on it): refused before stage A trains anything."""
+    with pytest.raises(ValueError, match=match):
+        run_protocol("tiny", scenes=["indoor"], out=tmp_path / "out", runs_dir=tmp_path / "runs", progress=False,
+                     overrides={"max_steps": 1, **overrides}, protocol=SMALL, scene_checks=False)
+    assert not (tmp_path / "runs").exists() and not (tmp_path / "out" / "selection.json").exists()
+
+
 def test_a_save_keeps_records_in_memory_that_the_file_lacks(tmp_path):
     from rgsiam.ablate import load_results, save_results
 
