@@ -192,6 +192,8 @@ def run_suite(preset: str = "cpu", seeds: int = 3, scenes: Sequence[str] = ("ind
     results = load_results(json_path)
     check_folder(results, json_path, preset, protocol=False, replace=replace)
     results["meta"] = {**results.get("meta", {}), "preset": preset, "seeds": seeds}
+    if results["meta"].get("protocol"):  # --replace into the protocol's folder: from now on a plain suite's,
+        results["meta"]["protocol"] = None  # whose report says so (None, not absent: saving merges the file's meta)
     results["meta"].setdefault("loadavg_start", _loadavg())
     if overrides:
         results["meta"]["overrides"] = dict(overrides)

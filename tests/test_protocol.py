@@ -227,6 +227,25 @@ def test_the_protocol_refuses_what_it_cannot_honour_before_any_run(tmp_path, ove
     assert not (tmp_path / "runs").exists() and not (tmp_path / "out" / "selection.json").exists()
 
 
+def test_a_plain_suite_replacing_the_protocols_runs_writes_a_plain_report(tmp_path):
+    """--replace lets a plain suite write into the protocol's folder; its report is then a plain suite's, not one
+    that names the protocol's choices over runs that no longer have them."""
+    from rgsiam.ablate import load_results, run_suite, save_results
+    from rgsiam.config import Config
+
+    out = tmp_path / "out"
+    out.mkdir()
+    rec = {"config": Config.preset("tiny", lr=2e-3).to_dict(), "median_pos": 1.0, "median_rot": 10.0}
+    save_results({"meta": {"preset": "tiny", "seeds": 1, "protocol": {"chosen": {"indoor": {"lr": 2e-3}},
+                                                                       "seeds": {"loss": 1}}},
+                  "runs": {"indoor/G-next/seed0": rec}}, out / "ablation.json", written=["indoor/G-next/seed0"])
+    run_suite("tiny", seeds=1, scenes=["indoor"], tables=["loss"], out=out, runs_dir=tmp_path / "runs",
+              progress=False, overrides={"max_steps": 1}, replace=True)
+    res = load_results(out / "ablation.json")
+    assert res["meta"]["protocol"] is None and res["runs"]["indoor/G-next/seed0"]["config"]["lr"] == 1e-3
+    assert "How much has run" not in (out / "ablation.md").read_text()
+
+
 def test_a_save_keeps_records_in_memory_that_the_file_lacks(tmp_path):
     from rgsiam.ablate import load_results, save_results
 
