@@ -189,9 +189,10 @@ def curves_figure(out: Path, kind: str, max_seeds: int = 10):
 def progress_markdown(results: dict, scenes: Sequence[str]) -> list[str]:
     """How much of stage C has run: the planned jobs (``rgsiam.protocol.protocol_jobs``) done and missing, the
     missing ones grouped by configuration and scene with their seeds."""
-    from .protocol import protocol_jobs
+    from .protocol import PROTOCOL, Protocol, protocol_jobs
 
-    jobs = protocol_jobs(scenes)
+    seeds = (results.get("meta", {}).get("protocol") or {}).get("seeds")  # those of the protocol that ran
+    jobs = protocol_jobs(scenes, Protocol(seeds=dict(seeds)) if seeds else PROTOCOL)
     missing: dict = {}
     for kind, run, seed in jobs:
         if run_id(kind, run, seed) not in results.get("runs", {}):

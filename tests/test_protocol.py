@@ -165,6 +165,8 @@ def test_run_protocol_end_to_end(tmp_path, monkeypatch):
     assert res["runs"][run_id("indoor", FULL, 0)]["evidence"]["metric_active"] is not None
     md = (out / "ablation.md").read_text()
     assert "## Paired ratios" in md and "## Mechanism" in md and "chosen pretrained=False" in md
+    n = len(protocol_jobs(["indoor"], SMALL))  # the progress line counts the jobs of the protocol that ran
+    assert f"Stage C: {n} of the protocol's {n} runs" in md and "Not run yet" not in md
     before = (out / "ablation.json").read_text()
     run_protocol("tiny", scenes=["indoor"], out=out, runs_dir=tmp_path / "runs", root=None, progress=False,
                  overrides={"max_steps": 1}, protocol=SMALL)  # resumed: nothing is trained again
