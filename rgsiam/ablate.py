@@ -56,10 +56,14 @@ def load_results(path) -> dict:
     path = Path(path)
     if path.is_file():
         try:
-            return json.loads(path.read_text())
+            data = json.loads(path.read_text())
         except json.JSONDecodeError as e:
             raise ValueError(f"{path} is not valid JSON ({e}); restore it (git checkout, a backup) or move it away "
                              "to start the suite afresh") from None
+        if not isinstance(data, dict):
+            raise ValueError(f"{path} holds a JSON {type(data).__name__}, not a suite's results (an object with "
+                             "meta and runs); restore it or move it away to start the suite afresh")
+        return data
     return {"meta": {}, "runs": {}, "similarity": {}}
 
 

@@ -171,6 +171,9 @@ def test_broken_results_files_are_named(tmp_path):
     path.write_text('{"meta": {}, "runs": {"indoor/G-next/seed0": {"median_pos": 0.5,')
     with pytest.raises(ValueError, match=rf"{path} is not valid JSON"):
         ablate.load_results(path)
+    path.write_text("[]")
+    with pytest.raises(ValueError, match=rf"{path} holds a JSON list, not a suite's results"):
+        ablate.load_results(path)
     cfg = suite.job_config("tiny", "indoor", Run("G"), 0)
     res = {"meta": {}, "runs": {"indoor/G-next/seed0": {"median_pos": 0.5}}}
     with pytest.raises(ValueError, match="a run record without its config"):
