@@ -315,7 +315,8 @@ def mean_std(values) -> tuple[float, float]:
     v = np.asarray([float(x) for x in values], dtype=np.float64)
     if v.size == 0:
         raise ValueError("mean ± std of no values")
-    return float(v.mean()), float(v.std(ddof=1)) if v.size > 1 else 0.0
+    with np.errstate(invalid="ignore"):  # an inf among the values (a diverged run) makes the std NaN, quietly
+        return float(v.mean()), float(v.std(ddof=1)) if v.size > 1 else 0.0
 
 
 def format_mean_std(pos_values, rot_values, pos_digits: int = 3, rot_digits: int = 2) -> str:

@@ -73,12 +73,16 @@ def paired(results: dict, kind: str, num: Run, den: Run, split: str = "test", wh
     return seeds, ratios
 
 
-def _verdict(lo: float, hi: float) -> str:
+def _verdict(lo: float, hi: float, n: int = 2) -> str:
+    """The interval ``[lo, hi]`` of ``n`` paired ratios against 1; no interval (NaN) is one seed's, or a ratio that
+    is not finite (a diverged run) among several."""
     if hi < 1:
         return "helps"
     if lo > 1:
         return "hurts"
-    return "cannot tell" if lo == lo else "one seed"
+    if lo == lo:
+        return "cannot tell"
+    return "one seed" if n < 2 else "not finite"
 
 
 def ratio_rows(results: dict, kind: str) -> list[list[str]]:
@@ -94,7 +98,7 @@ def ratio_rows(results: dict, kind: str) -> list[list[str]]:
             m, sd, lo, hi = t_interval(pos)
             rows.append([name, label, str(len(seeds)), ", ".join(f"{v:.3f}" for v in pos),
                          f"{m:.3f} ± {sd:.3f}" if len(pos) > 1 else f"{m:.3f}",
-                         f"[{lo:.3f}, {hi:.3f}]" if len(pos) > 1 else "—", _verdict(lo, hi),
+                         f"[{lo:.3f}, {hi:.3f}]" if len(pos) > 1 else "—", _verdict(lo, hi, len(pos)),
                          f"{mean_std(rot)[0]:.3f}"])
     return rows
 

@@ -75,6 +75,12 @@ def test_paired_ratios_pair_by_seed_and_split():
     assert rows[0][:3] == ["full / G", "all", "1"] and rows[0][6] == "one seed"
     assert protocol_report._verdict(0.7, 0.9) == "helps" and protocol_report._verdict(1.1, 1.3) == "hurts"
     assert protocol_report._verdict(0.9, 1.1) == "cannot tell"
+    nan = float("nan")
+    assert protocol_report._verdict(nan, nan, 1) == "one seed" and protocol_report._verdict(nan, nan, 3) == "not finite"
+    runs_inf = {**runs, **{k.replace("seed0", "seed1"): v for k, v in runs.items()}}
+    runs_inf[run_id("indoor", FULL, 1)] = {**runs_inf[run_id("indoor", FULL, 1)], "median_pos": float("inf")}
+    rows = protocol_report.ratio_rows({"runs": runs_inf}, "indoor")
+    assert rows[0][:3] == ["full / G", "all", "2"] and rows[0][6] == "not finite"
 
 
 def test_loss_shares_and_the_active_share():
