@@ -73,7 +73,7 @@ def paired(results: dict, kind: str, num: Run, den: Run, split: str = "test", wh
     return seeds, ratios
 
 
-def _verdict(lo: float, hi: float, n: int = 2) -> str:
+def _verdict(lo: float, hi: float, n: int) -> str:
     """The interval ``[lo, hi]`` of ``n`` paired ratios against 1; no interval (NaN) is one seed's, or a ratio that
     is not finite (a diverged run) among several."""
     if hi < 1:

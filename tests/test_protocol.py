@@ -73,8 +73,8 @@ def test_paired_ratios_pair_by_seed_and_split():
     assert protocol_report.paired(res, "indoor", FULL, Run("G"), "val") == ([0], [2.0])
     rows = protocol_report.ratio_rows(res, "indoor")
     assert rows[0][:3] == ["full / G", "all", "1"] and rows[0][6] == "one seed"
-    assert protocol_report._verdict(0.7, 0.9) == "helps" and protocol_report._verdict(1.1, 1.3) == "hurts"
-    assert protocol_report._verdict(0.9, 1.1) == "cannot tell"
+    assert protocol_report._verdict(0.7, 0.9, 3) == "helps" and protocol_report._verdict(1.1, 1.3, 3) == "hurts"
+    assert protocol_report._verdict(0.9, 1.1, 3) == "cannot tell"
     nan = float("nan")
     assert protocol_report._verdict(nan, nan, 1) == "one seed" and protocol_report._verdict(nan, nan, 3) == "not finite"
     runs_inf = {**runs, **{k.replace("seed0", "seed1"): v for k, v in runs.items()}}
