@@ -73,13 +73,13 @@ def measure(paths: list[Path], repeats: int) -> list[dict]:
 
 def machine() -> str:
     """One line naming the CPU, its bf16 support, the cores, the commit and the load average now."""
-    from rgsiam.runtime import cpu_has_native_bf16, cpu_info
+    from rgsiam.runtime import cpu_has_native_bf16, cpu_info, usable_cores
 
     commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True,
                             text=True).stdout.strip() or "unknown"
     load = ", ".join(f"{x:.2f}" for x in os.getloadavg()) if hasattr(os, "getloadavg") else "unknown"
     bf16 = "native bf16" if cpu_has_native_bf16() else "no native bf16"
-    return (f"{cpu_info()['model']} ({bf16}), {os.cpu_count()} cores, commit {commit}, "
+    return (f"{cpu_info()['model']} ({bf16}), {usable_cores()} cores, commit {commit}, "
             f"load average {load} at the start")
 
 

@@ -36,7 +36,7 @@ import torch
 
 from .config import IO_FIELDS, Config, atomic_write_text
 from .report import RATIOS, ablation_figure, ablation_table, headline_ratios, mean_std_text, write_report
-from .runtime import cpu_info
+from .runtime import cpu_info, usable_cores
 from .scene_checks import (ALIAS_MIN_DISTANCE, aliased_pair, aliasing_figure, mean_pose_rows, similarity_figure,
                            similarity_markdown, similarity_rows)
 from .suite import FULL, GCR, SCENES, TABLES, Run, job_config, run_id, suite_runs
@@ -115,7 +115,7 @@ def machine_meta() -> dict:
     (``results["meta"]``): written when a run is trained (``train_items``), so that rebuilding a report elsewhere
     does not describe the rebuilding machine as the one that trained."""
     return {"torch": str(torch.__version__), "python": platform.python_version(), "cpu": cpu_info()["model"],
-            "cores": os.cpu_count(), "threads": torch.get_num_threads(), "platform": platform.platform()}
+            "cores": usable_cores(), "threads": torch.get_num_threads(), "platform": platform.platform()}
 
 
 def check_folder(results: dict, json_path: Path, preset: str, protocol: bool | None = None,
@@ -206,7 +206,7 @@ def run_suite(preset: str = "cpu", seeds: int = 3, scenes: Sequence[str] = ("ind
     _train_jobs(results, json_path, jobs, configs, Path(runs_dir) / preset, progress, desc=f"ablate {preset}",
                 replace=replace, on_train={"command": command} if command else None, prepare=prepare)
     if i == n - 1:  # the last shard has the fewest runs
-        record_scene_checks(results, json_path, preset, tables, scenes, root, progress)
+        record_scene_checks(results, json_path, preset, tables, scenes, root, progress, overrides)
     save_results(results, json_path)
     write_report(results, out, tables=tables, scenes=scenes, seeds=seeds)
     return results
@@ -303,22 +303,25 @@ def _refuse_replacing(results: dict, json_path: Path, items: list, replace: bool
 
 
 def record_scene_checks(results: dict, json_path: Path, preset: str, tables: Sequence[str],
-                        scenes: Sequence[str], root, progress: bool) -> None:
+                        scenes: Sequence[str], root, progress: bool, overrides: dict | None = None) -> None:
     """Similarity rows (when its table is asked for), the mean-pose baseline and one aliased pair per scene, for
-    the scenes not yet checked at this preset's size."""
+    the scenes not yet checked at this preset's size on the scene the runs trained on (``overrides``'
+    ``scene_params``, as every run of the suite got them)."""
     size = Config.preset(preset).scene_size
+    params = dict((overrides or {}).get("scene_params") or {})
+    stale = lambda row: row is None or row.get("size") != size or row.get("scene_params", {}) != params  # noqa: E731
     if "similarity" in tables:
         done = results.setdefault("similarity", {})
-        todo = [k for k in scenes if k not in done or done[k].get("size") != size]
+        todo = [k for k in scenes if stale(done.get(k))]
         if todo:
-            for row in similarity_rows(todo, size=size, root=root, progress=progress):
+            for row in similarity_rows(todo, size=size, root=root, progress=progress, scene_params=params):
                 done[row["scene"]] = row
             save_results(results, json_path)
     base = results.setdefault("baseline", {})
-    for kind, row in mean_pose_rows([k for k in scenes if base.get(k, {}).get("size") != size],
-                                    size=size, root=root).items():
+    for kind, row in mean_pose_rows([k for k in scenes if stale(base.get(k))], size=size, root=root,
+                                    scene_params=params).items():
         base[kind] = row
     alias = results.setdefault("aliasing", {})
     for kind in scenes:
-        if alias.get(kind, {}).get("size") != size:
-            alias[kind] = aliased_pair(kind, size=size, root=root, progress=progress)
+        if stale(alias.get(kind)):
+            alias[kind] = aliased_pair(kind, size=size, root=root, progress=progress, scene_params=params)

@@ -29,7 +29,7 @@ import torch
 from .arguments import _positive
 from .build import build_loss, build_model, build_optimizer
 from .config import PRESETS, Config, check_output_file
-from .runtime import cpu_info, resolve_amp, resolve_channels_last, resolve_device, to_device
+from .runtime import cpu_info, usable_cores, resolve_amp, resolve_channels_last, resolve_device, to_device
 from .train import TrainStep
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -384,7 +384,7 @@ def _machine(a, cfg: Config, device, step: dict, load_start) -> dict:
     is what was timed (the paper preset runs 8 pairs a step on a CPU)."""
     return {
         "preset": a.preset, "command": bench_command(a), "date": time.strftime("%Y-%m-%d"), "cpu": cpu_info()["model"],
-        "cores": os.cpu_count(), "threads": step.get("threads", torch.get_num_threads()),
+        "cores": usable_cores(), "threads": step.get("threads", torch.get_num_threads()),
         "torch": str(torch.__version__), "python": platform.python_version(), "platform": platform.platform(),
         "device": str(device), "amp": step["amp"], "channels_last": step["channels_last"],
         "backbone": step["backbone"], "image_size": step["image_size"], "batch_size": step["batch_size"],

@@ -143,12 +143,12 @@ def _wait_for(sel_path: Path, stage: str, scenes, grid, timeout: float, poll: fl
         time.sleep(poll)
 
 
-def protocol_command(preset: str, scenes: Sequence[str], shards: int, overrides: dict) -> str:
-    """The command line that runs this protocol, for the report's "Written by" line: the preset, scenes and
-    overrides only where they are not the defaults, and ``shards`` processes of one thread each."""
+def protocol_command(preset: str, scenes: Sequence[str], shards: int, overrides: dict, out=None) -> str:
+    """The command line that runs this protocol, for the report's "Written by" line: the preset, scenes,
+    overrides and ``out`` only where they are not the defaults, and ``shards`` processes of one thread each."""
     from .report import suite_command
 
-    return suite_command(preset, None, scenes, overrides=overrides, shards=shards, protocol=True)
+    return suite_command(preset, None, scenes, overrides=overrides, shards=shards, out=out, protocol=True)
 
 
 def run_protocol(preset: str = "cpu", scenes: Sequence[str] = ("indoor", "outdoor"), out="results",
@@ -210,10 +210,10 @@ def run_protocol(preset: str = "cpu", scenes: Sequence[str] = ("indoor", "outdoo
               job_config(preset, k, r, s, root, {**overrides, **chosen[k], "log_every": protocol.log_every}))
              for k, r, s in jobs]
     train_items(results, json_path, items, runs_dir, progress, f"protocol C {i}/{n}", evidence=True,
-                replace=replace, on_train={"command": protocol_command(preset, scenes, n, overrides)})
+                replace=replace, on_train={"command": protocol_command(preset, scenes, n, overrides, out)})
     tables = [t for t in TABLES if t in protocol.seeds or t == "similarity"]
     if i == n - 1 and scene_checks:
-        record_scene_checks(results, json_path, preset, tables, scenes, root, progress)
+        record_scene_checks(results, json_path, preset, tables, scenes, root, progress, overrides)
     save_results(results, json_path)
     write_report(load_results(json_path), out, tables=tables, scenes=scenes, seeds=protocol.max_seeds)
     return load_results(json_path)

@@ -6,11 +6,13 @@
 
 from __future__ import annotations
 
+import os
 import platform
 
 import torch
 
-__all__ = ["resolve_device", "resolve_amp", "resolve_channels_last", "cpu_has_native_bf16", "cpu_info", "to_device"]
+__all__ = ["resolve_device", "resolve_amp", "resolve_channels_last", "cpu_has_native_bf16", "cpu_info", "usable_cores",
+           "to_device"]
 
 
 def _mps_available() -> bool:
@@ -58,6 +60,15 @@ def cpu_info() -> dict:
     except OSError:
         pass
     return {"model": model or platform.processor() or platform.machine(), "flags": flags}
+
+
+def usable_cores() -> int:
+    """CPU cores this process may run on: the affinity mask where the OS has one (a container or ``taskset`` may
+    allow fewer than ``os.cpu_count()`` reports), else ``os.cpu_count()``."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # macOS, Windows
+        return os.cpu_count() or 1
 
 
 def cpu_has_native_bf16() -> bool:

@@ -20,18 +20,32 @@ __all__ = ["mean_pose_rows", "ALIAS_MIN_DISTANCE", "aliased_pair", "aliasing_fig
            "similarity_markdown", "similarity_figure"]
 
 
-def mean_pose_rows(scenes: Sequence[str] = ("indoor", "outdoor"), size: str = "cpu", root=None) -> dict:
-    """Per synthetic scene: median test errors of always answering the training set's mean pose
-    (rgsiam.evaluate.mean_pose_baseline), the number every trained configuration has to beat."""
+def _scene(kind: str, size: str, scene_params: dict | None):
+    """The synthetic scene a run with ``Config.scene_params=scene_params`` trains on (:func:`rgsiam.build`)."""
     from .data import SyntheticScene
+
+    return SyntheticScene(kind=kind, size=size, **(scene_params or {}))
+
+
+def _tagged(row: dict, scene_params: dict | None) -> dict:
+    """``row`` with the scene overrides it was computed on, when there are any (so that a suite run with other
+    ``scene_params`` recomputes it; rows of the preset's scene stay as they were)."""
+    return {**row, "scene_params": dict(scene_params)} if scene_params else row
+
+
+def mean_pose_rows(scenes: Sequence[str] = ("indoor", "outdoor"), size: str = "cpu", root=None,
+                   scene_params: dict | None = None) -> dict:
+    """Per synthetic scene: median test errors of always answering the training set's mean pose
+    (rgsiam.evaluate.mean_pose_baseline), the number every trained configuration has to beat. ``scene_params``:
+    the runs' ``Config.scene_params``, so that the baseline is of the scene they trained on."""
     from .evaluate import mean_pose_baseline
 
     rows = {}
     for kind in scenes:
-        scene = SyntheticScene(kind=kind, size=size)
+        scene = _scene(kind, size, scene_params)
         scene.ensure(root)
         pos, rot = mean_pose_baseline(scene.dataset("train", root=root), scene.dataset("test", root=root))
-        rows[kind] = {"size": size, "median_pos": pos, "median_rot": rot}
+        rows[kind] = _tagged({"size": size, "median_pos": pos, "median_rot": rot}, scene_params)
     return rows
 
 
@@ -40,20 +54,19 @@ ALIAS_MIN_DISTANCE = {"indoor": 1.5, "outdoor": 15.0}
 
 
 def aliased_pair(kind: str, size: str = "cpu", root=None, stride: int | None = None,
-                 min_distance: float | None = None, progress: bool = False) -> dict:
+                 min_distance: float | None = None, progress: bool = False, scene_params: dict | None = None) -> dict:
     """The most similar pair of training frames (smallest GIST distance, rgsiam.gist) among pairs whose camera
     centres are at least ``min_distance`` metres apart (default :data:`ALIAS_MIN_DISTANCE`), over every
     ``stride``-th training frame (default: about 500 frames). Also returns the median GIST distance of neighbours
     in that subsample (frames ``stride`` apart in one sequence), to read the pair's distance against. Indices are
-    into the training split."""
-    from .data import SyntheticScene
+    into the training split; ``scene_params`` as in :func:`mean_pose_rows`."""
     from .geometry import position_error, rotation_error_deg
     from .gist import dataset_gist
 
     min_distance = ALIAS_MIN_DISTANCE[kind] if min_distance is None else float(min_distance)
     if not min_distance > 0:  # at 0 a frame would be its own look-alike
         raise ValueError(f"min_distance must be > 0 metres, got {min_distance}")
-    scene = SyntheticScene(kind=kind, size=size)
+    scene = _scene(kind, size, scene_params)
     scene.ensure(root)
     train = scene.dataset("train", root=root)
     stride = max(1, len(train) // 500) if stride is None else int(stride)
@@ -74,20 +87,18 @@ def aliased_pair(kind: str, size: str = "cpu", root=None, stride: int | None = N
         raise ValueError(f"stride {stride} leaves no two frames of one sequence in the subsample: choose a stride "
                          "below the sequences' length")
     nxt = torch.linalg.vector_norm(g[1:] - g[:-1], dim=-1)[same]
-    return {"scene": kind, "size": size, "stride": stride, "min_distance": min_distance,
+    return _tagged({"scene": kind, "size": size, "stride": stride, "min_distance": min_distance,
             "i": idx[a], "j": idx[b], "gist_distance": float(d_gist[a, b]),
             "position_distance": float(d_pos[a, b]), "rotation_distance": float(rotation_error_deg(q[a], q[b])),
             "next_median_gist": float(nxt.median()), "all_median_gist": float(d_gist[far].median()),
-            "paths": [Path(train.paths[idx[a]]).as_posix(), Path(train.paths[idx[b]]).as_posix()]}
+            "paths": [Path(train.paths[idx[a]]).as_posix(), Path(train.paths[idx[b]]).as_posix()]}, scene_params)
 
 
 def aliasing_figure(rec: dict, root=None):
     """The two frames of :func:`aliased_pair` side by side with their poses' distance and the GIST distances."""
     import matplotlib.pyplot as plt
 
-    from .data import SyntheticScene
-
-    train = SyntheticScene(kind=rec["scene"], size=rec["size"]).dataset("train", root=root)
+    train = _scene(rec["scene"], rec["size"], rec.get("scene_params")).dataset("train", root=root)
     fig, axes = plt.subplots(1, 2, figsize=(7.5, 3.0))
     for ax, k in zip(axes, (rec["i"], rec["j"])):
         item = train[k]
@@ -110,23 +121,23 @@ def _extent(x: torch.Tensor) -> tuple[float, float]:
 
 
 def similarity_rows(scenes: Sequence[str] = ("indoor", "outdoor"), size: str = "cpu", root=None, seed: int = 0,
-                    progress: bool = False) -> list[dict]:
+                    progress: bool = False, scene_params: dict | None = None) -> list[dict]:
     """Per synthetic scene: train/test counts, spatial extent of the training cameras, and the average GIST
-    distance of Next and Random pairs over the training split (rgsiam.gist.pair_similarity)."""
-    from .data import SyntheticScene
+    distance of Next and Random pairs over the training split (rgsiam.gist.pair_similarity); ``scene_params``
+    as in :func:`mean_pose_rows`."""
     from .gist import pair_similarity
 
     rows = []
     for kind in scenes:
-        scene = SyntheticScene(kind=kind, size=size)
+        scene = _scene(kind, size, scene_params)
         scene.ensure(root)
         train, test = scene.dataset("train", root=root), scene.dataset("test", root=root)
-        rows.append({
+        rows.append(_tagged({
             "scene": kind, "size": size, "train": len(train), "test": len(test),
             "extent": list(_extent(torch.as_tensor(train.x))),
             "next": pair_similarity(train, "next", seed=seed, progress=progress),
             "random": pair_similarity(train, "random", seed=seed, progress=progress),
-        })
+        }, scene_params))
     return rows
 
 

@@ -220,3 +220,30 @@ def test_a_run_folder_of_other_settings_is_trained_afresh(tmp_path, capsys):
     assert "afresh" not in capsys.readouterr().err
     assert longer["steps"] == 4
     assert longer["median_pos"] == fit(cfg.replace(max_steps=4), progress=False)["metrics"]["median_pos"]
+
+
+def test_scene_checks_are_of_the_scene_the_runs_trained_on(tmp_path, monkeypatch):
+    """A suite run with ``--set scene_params=...`` trains on another scene than the preset's: its mean-pose
+    baseline, aliased pair and similarity rows must be of that scene, and rows of another scene are redone."""
+    seen = []
+
+    def fake_rows(scenes, size, root, scene_params=None, **kw):
+        if scenes:  # called with none left to do too
+            seen.append(("baseline", tuple(scenes), scene_params))
+        return {k: {"size": size, **({"scene_params": scene_params} if scene_params else {})} for k in scenes}
+
+    def fake_alias(kind, size, root, scene_params=None, **kw):
+        seen.append(("aliasing", kind, scene_params))
+        return {"size": size, **({"scene_params": scene_params} if scene_params else {})}
+
+    monkeypatch.setattr(ablate, "mean_pose_rows", fake_rows)
+    monkeypatch.setattr(ablate, "aliased_pair", fake_alias)
+    results, path = {}, tmp_path / "ablation.json"
+    small = {"frames": 20}
+    ablate.record_scene_checks(results, path, "tiny", ["loss"], ["indoor"], None, False, {"scene_params": small})
+    assert seen == [("baseline", ("indoor",), small), ("aliasing", "indoor", small)]
+    ablate.record_scene_checks(results, path, "tiny", ["loss"], ["indoor"], None, False, {"scene_params": small})
+    assert len(seen) == 2  # done for this scene
+    ablate.record_scene_checks(results, path, "tiny", ["loss"], ["indoor"], None, False, {"max_steps": 1})
+    assert seen[2:] == [("baseline", ("indoor",), {}), ("aliasing", "indoor", {})]  # the preset's scene again
+    assert "scene_params" not in results["baseline"]["indoor"]

@@ -132,10 +132,9 @@ def test_build_splits_and_scene_checks_render_and_read_under_the_given_root(tmp_
     # the training split read twice (training crops, evaluation) holds one decoded copy of its images
     assert splits.train.base._cache is splits.train_eval.base._cache is splits.val.base._cache
     assert splits.test.transform is not splits.train.base.transform
-    # scene_checks builds SyntheticScene(kind, size): the same small scene, already under `given`
-    monkeypatch.setattr("rgsiam.data.SyntheticScene", lambda kind, size: SyntheticScene(kind, size, **FOUR))
-    rows = mean_pose_rows((cfg.scene,), size="tiny", root=given)
-    assert not default.exists() and set(rows) == {cfg.scene}
+    # the scene checks take the runs' scene_params: the same small scene, already under `given`
+    rows = mean_pose_rows((cfg.scene,), size="tiny", root=given, scene_params=dict(FOUR))
+    assert not default.exists() and set(rows) == {cfg.scene} and rows[cfg.scene]["scene_params"] == FOUR
     assert sorted(p.name for p in given.iterdir() if not p.name.startswith(".")) == [scene_dir.name]
 
 

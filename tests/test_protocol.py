@@ -3,6 +3,7 @@ chosen, the statistics and the per-run evidence. The end-to-end run uses the tin
 
 import json
 import math
+import shlex
 from types import SimpleNamespace
 
 import pytest
@@ -180,8 +181,9 @@ def test_run_protocol_end_to_end(tmp_path, monkeypatch):
     assert resumed["runs"] == json.loads(before)["runs"]
     assert all("indoor" in resumed.get(k, {}) for k in ("baseline", "aliasing", "similarity"))
     # the report's "Written by" is this run's command, not the committed cpu suite's
-    assert resumed["meta"]["command"] == "python -m rgsiam ablate --protocol --preset tiny --scenes indoor --set max_steps=1"
-    assert "Written by `python -m rgsiam ablate --protocol --preset tiny --scenes indoor" in (out / "ablation.md").read_text()
+    command = f"python -m rgsiam ablate --protocol --preset tiny --out {shlex.quote(str(out))} --scenes indoor"
+    assert resumed["meta"]["command"] == command + " --set max_steps=1"  # --out too: another folder than results
+    assert f"Written by `{command}" in (out / "ablation.md").read_text()
     # a rebuild elsewhere, with nothing to train, keeps the training machine's description
     import rgsiam.ablate as ablate_module
 

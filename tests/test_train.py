@@ -437,6 +437,19 @@ def test_cpu_info_reads_model_and_flags():
         assert info["model"] in text and all(f in text for f in info["flags"])
 
 
+def test_usable_cores_counts_the_affinity_mask_not_the_machine(monkeypatch):
+    """A container or ``taskset`` may give a process fewer cores than the machine has (``os.cpu_count``)."""
+    from rgsiam import bench
+    from rgsiam.data import synthetic
+
+    monkeypatch.setattr(os, "cpu_count", lambda: 64)
+    monkeypatch.setattr(os, "sched_getaffinity", lambda pid: {0, 3}, raising=False)
+    assert runtime.usable_cores() == 2 and synthetic._usable_cores() == 2
+    assert bench.usable_cores is runtime.usable_cores  # what bench's and ablate's records call "cores"
+    monkeypatch.delattr(os, "sched_getaffinity", raising=False)  # macOS, Windows
+    assert runtime.usable_cores() == 64
+
+
 @pytest.mark.parametrize("native, emulated, want", [(True, True, True), (False, True, False), (False, False, False)])
 def test_auto_bf16_on_cuda_needs_native_support(monkeypatch, native, emulated, want):
     """A pre-Ampere GPU emulates bf16 (slower than float32): "auto" must only count native support."""

@@ -423,11 +423,10 @@ RENDER_PROCESSES: int | str = 1
 
 
 def _usable_cores() -> int:
-    """CPU cores this process may run on (the affinity mask where the OS has one, e.g. in a container)."""
-    try:
-        return len(os.sched_getaffinity(0))
-    except AttributeError:  # macOS, Windows
-        return os.cpu_count() or 1
+    """CPU cores this process may run on (:func:`rgsiam.runtime.usable_cores`)."""
+    from ..runtime import usable_cores
+
+    return usable_cores()
 
 
 def _write_sequence(scene: SyntheticScene, path: Path, s: int, C: np.ndarray, ypr: np.ndarray, part: str):
