@@ -58,12 +58,19 @@ def _value(rec: dict, split: str, what: str = "median_pos"):
     return None if part is None else part[what]
 
 
-def paired(results: dict, kind: str, num: Run, den: Run, split: str = "test", what: str = "median_pos",
-           max_seeds: int = 10) -> tuple[list[int], list[float]]:
+def _seeds(results: dict) -> list[int]:
+    """Every seed that some run of ``results`` was recorded at (the ``seed<N>`` of its run id,
+    :func:`rgsiam.suite.run_id`), in order: a protocol may run any number of seeds."""
+    tails = (rid.rpartition("/seed")[2] for rid in results.get("runs", {}))
+    return sorted({int(t) for t in tails if t.isdigit()})
+
+
+def paired(results: dict, kind: str, num: Run, den: Run, split: str = "test",
+           what: str = "median_pos") -> tuple[list[int], list[float]]:
     """``(seeds, ratios)``: per seed with both runs recorded, ``num``'s median error over ``den``'s on ``split``
     ("test", "lookalike", "val" or "train"); ``what`` is "median_pos" or "median_rot"."""
     seeds, ratios = [], []
-    for s in range(max_seeds):
+    for s in _seeds(results):
         a, b = (results["runs"].get(run_id(kind, r, s)) for r in (num, den))
         if a and b:
             va, vb = _value(a, split, what), _value(b, split, what)
@@ -109,7 +116,7 @@ def _cell(values: list[float], digits: int = 3) -> str:
 
 
 def _records(results: dict, kind: str, run: Run) -> list[dict]:
-    return [r for s in range(20) if (r := results["runs"].get(run_id(kind, run, s)))]
+    return [r for s in _seeds(results) if (r := results["runs"].get(run_id(kind, run, s)))]
 
 
 def split_rows(results: dict, kind: str) -> list[list[str]]:
@@ -166,23 +173,28 @@ def selection_markdown(selection: dict, chosen: dict, scenes: Sequence[str]) -> 
     return lines
 
 
-def curves_figure(out: Path, kind: str, max_seeds: int = 10):
+def _history_paths(out: Path, kind: str, run: Run) -> list[Path]:
+    """The run's histories ``out/histories/<kind>/<slug>/seed<N>.json`` of every seed present, by seed."""
+    folder = (out / "histories" / f"{run_id(kind, run, 0)}.json").parent
+    found = [(int(p.stem[4:]), p) for p in folder.glob("seed*.json") if p.stem[4:].isdigit()]
+    return [p for _, p in sorted(found)]
+
+
+def curves_figure(out: Path, kind: str):
     """Validation curves (median position error against epoch) of every configuration with a history under
     ``out/histories/<kind>/``: one thin line per seed, one colour per configuration."""
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(7.5, 4))
     for j, run in enumerate(CONFIGS):
-        for s in range(max_seeds):
-            p = out / "histories" / f"{run_id(kind, run, s)}.json"
-            if p.is_file():
-                try:
-                    ev = json.loads(p.read_text())["evals"]
-                except (json.JSONDecodeError, KeyError) as e:
-                    raise ValueError(f"{p} is not a run history ({type(e).__name__}: {e}); the run's record keeps "
-                                     "its numbers, delete the file to draw the curves without it") from None
-                ax.plot([e["epoch"] for e in ev], [e["median_pos"] for e in ev], color=f"C{j}", lw=0.8, alpha=0.8,
-                        label=run.slug if s == 0 else None)
+        for i, p in enumerate(_history_paths(out, kind, run)):
+            try:
+                ev = json.loads(p.read_text())["evals"]
+            except (json.JSONDecodeError, KeyError) as e:
+                raise ValueError(f"{p} is not a run history ({type(e).__name__}: {e}); the run's record keeps "
+                                 "its numbers, delete the file to draw the curves without it") from None
+            ax.plot([e["epoch"] for e in ev], [e["median_pos"] for e in ev], color=f"C{j}", lw=0.8, alpha=0.8,
+                    label=run.slug if i == 0 else None)
     ax.set(xlabel="epoch", ylabel="validation median position error (m)",
            title=f"Validation curves, {SCENES[kind][0]}")
     ax.legend(fontsize=7, bbox_to_anchor=(1.01, 1), loc="upper left")

@@ -318,3 +318,27 @@ def test_a_shard_never_writes_back_a_stale_record(tmp_path):
     p["runs"]["b"] = {"steps": 12}
     save_results(p, path, written=["b"])
     assert load_results(path)["runs"] == {"a": {"steps": 12}, "b": {"steps": 12}} == p["runs"]
+
+
+def test_the_report_reads_every_seed_recorded_not_the_first_ten(tmp_path):
+    """A protocol of more than 10 seeds: the ratios, the per-split rows and the curves take all of them."""
+    seeds = [0, 3, 12, 25]
+    runs = {run_id("indoor", r, s): {"median_pos": pos * (1 + s / 100), "median_rot": 1.0}
+            for s in seeds for r, pos in ((FULL, 0.5), (Run("G"), 1.0))}
+    res = {"runs": runs}
+    assert protocol_report._seeds(res) == seeds
+    got, ratios = protocol_report.paired(res, "indoor", FULL, Run("G"))
+    assert got == seeds and ratios == pytest.approx([0.5] * 4)
+    assert len(protocol_report._records(res, "indoor", FULL)) == 4
+    for s in (12, 2):  # histories of seeds above 10, and none at seed 0
+        path = tmp_path / "histories" / f"{run_id('indoor', FULL, s)}.json"
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps({"evals": [{"epoch": 1, "median_pos": 0.9}, {"epoch": 2, "median_pos": 0.7 + s}]}))
+    assert [p.stem for p in protocol_report._history_paths(tmp_path, "indoor", FULL)] == ["seed2", "seed12"]
+    fig = protocol_report.curves_figure(tmp_path, "indoor")
+    lines = fig.axes[0].get_lines()
+    assert [line.get_ydata()[-1] for line in lines] == pytest.approx([2.7, 12.7])
+    assert [t.get_text() for t in fig.axes[0].get_legend().get_texts()] == [FULL.slug]  # one entry, without seed 0
+    import matplotlib.pyplot as plt
+
+    plt.close(fig)
