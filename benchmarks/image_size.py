@@ -4,8 +4,9 @@
 
 Issue 12 names smaller images among the levers for the demo's 3-minute target. For each crop side s this renders
 the demo's 16-sequence indoor scene afresh at 1.5 s x 1.125 s pixels (96x72 for the demo's 64 px crops: the same
-field of view, the focal length scales with the width) into a temporary folder with the demo's two worker
-processes, builds the frozen blocks' crop cache, and trains ``--epochs`` epochs of the demo's cached steps (the
+field of view, the focal length scales with the width) into a temporary folder, in worker processes as
+``python -m rgsiam`` renders (``RENDER_PROCESSES = "auto"``: one per usable core for a scene of at least 20 M
+pixels, which every side from 40 px up is), builds the frozen blocks' crop cache, and trains ``--epochs`` epochs of the demo's cached steps (the
 first two blocks frozen, crops of side s from images resized to 1.125 s, so the random crop moves the same angle).
 It prints the seconds of each part and the demo's 10,200 training steps at that step time. It measures speed
 only: what the smaller crops cost in accuracy is not measured here. Run it on an idle machine.
@@ -26,12 +27,12 @@ if str(ROOT) not in sys.path:
 
 def scaled(side: int) -> dict:
     """The demo's overrides for crops of ``side`` px: the scene's width and height, ``resize`` and ``image_size``
-    in the demo's proportions (96 : 72 : 72 : 64); ``ValueError`` unless ``side`` is a positive multiple of 8
-    (so that every size is a whole number of pixels)."""
+    in the demo's proportions (96 : 72 : 72 : 64); ``ValueError`` unless ``side`` is a multiple of 8 (so that every
+    size is a whole number of pixels) and at least 32 (``Config``'s smallest crop)."""
     from rgsiam.demo import DEMO_LEVERS
 
-    if isinstance(side, bool) or not isinstance(side, int) or side <= 0 or side % 8:
-        raise ValueError(f"the crop side must be a positive multiple of 8, got {side!r}")
+    if isinstance(side, bool) or not isinstance(side, int) or side < 32 or side % 8:
+        raise ValueError(f"the crop side must be a multiple of 8 and at least 32, got {side!r}")
     scene = {**DEMO_LEVERS["scene_params"], "width": side * 3 // 2, "height": side * 9 // 8}
     return {"scene_params": scene, "resize": side * 9 // 8, "image_size": side}
 
@@ -64,11 +65,12 @@ def measure(side: int, epochs: int, root: Path) -> dict:
     return {"side": side, "render": render, "cache": cache, "step": step, "steps": per_epoch * cfg.epochs}
 
 
-def row(m: dict, first: dict) -> str:
-    """One markdown row: the side, the frame size, rendering, the cache, ms per step, the step's ratio to
-    ``first``'s, and the demo's training steps at that rate."""
+def row(m: dict) -> str:
+    """One markdown row: the side, the frame size, rendering, the cache, ms per step, and the demo's training
+    steps at that rate. (No ratio between sides: each is best run in a process of its own, alternately, since
+    the spread between runs is as large as the difference.)"""
     cells = [m["side"], f"{m['side'] * 3 // 2}x{m['side'] * 9 // 8}", f"{m['render']:.1f} s", f"{m['cache']:.1f} s",
-             f"{m['step'] * 1e3:.1f}", f"{m['step'] / first['step']:.3f}", f"{m['step'] * m['steps']:.0f} s"]
+             f"{m['step'] * 1e3:.1f}", f"{m['step'] * m['steps']:.0f} s"]
     return "| " + " | ".join(str(c) for c in cells) + " |"
 
 
@@ -89,15 +91,11 @@ def main(argv=None) -> int:
 
     torch.set_num_threads(a.threads)
     print(f"{a.threads} torch threads, {a.epochs} epochs timed per side\n")
-    print("| crop side | frames | rendering (fresh) | crop cache | cached ms/step | step / first | the demo's "
-          "steps |")
-    print("|---:|:---|---:|---:|---:|---:|---:|")
-    first = None
+    print("| crop side | frames | rendering (fresh) | crop cache | cached ms/step | the demo's 10,200 steps |")
+    print("|---:|:---|---:|---:|---:|---:|")
     for s in a.sides:
         with tempfile.TemporaryDirectory() as tmp:
-            m = measure(s, a.epochs, Path(tmp))
-        first = first or m
-        print(row(m, first), flush=True)
+            print(row(measure(s, a.epochs, Path(tmp))), flush=True)
     return 0
 
 

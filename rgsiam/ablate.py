@@ -305,11 +305,14 @@ def _refuse_replacing(results: dict, json_path: Path, items: list, replace: bool
 def record_scene_checks(results: dict, json_path: Path, preset: str, tables: Sequence[str],
                         scenes: Sequence[str], root, progress: bool, overrides: dict | None = None) -> None:
     """Similarity rows (when its table is asked for), the mean-pose baseline and one aliased pair per scene, for
-    the scenes not yet checked at this preset's size on the scene the runs trained on (``overrides``'
-    ``scene_params``, as every run of the suite got them)."""
-    size = Config.preset(preset).scene_size
-    params = dict((overrides or {}).get("scene_params") or {})
-    stale = lambda row: row is None or row.get("size") != size or row.get("scene_params", {}) != params  # noqa: E731
+    the scenes not yet checked on the scene the runs trained on: the preset's ``scene_size`` and
+    ``scene_params``, or those of ``overrides``, as every run of the suite got them."""
+    scene = {k: v for k, v in (overrides or {}).items() if k in ("scene_size", "scene_params")}
+    cfg = Config.preset(preset, **scene)
+    size, params = cfg.scene_size, dict(cfg.scene_params or {})
+
+    def stale(row: dict | None) -> bool:
+        return row is None or row.get("size") != size or row.get("scene_params", {}) != params
     if "similarity" in tables:
         done = results.setdefault("similarity", {})
         todo = [k for k in scenes if stale(done.get(k))]

@@ -29,7 +29,7 @@ import torch
 from .arguments import _positive
 from .build import build_loss, build_model, build_optimizer
 from .config import PRESETS, Config, check_output_file
-from .runtime import cpu_info, usable_cores, resolve_amp, resolve_channels_last, resolve_device, to_device
+from .runtime import cpu_info, resolve_amp, resolve_channels_last, resolve_device, to_device, usable_cores
 from .train import TrainStep
 
 ROOT = Path(__file__).resolve().parents[1]

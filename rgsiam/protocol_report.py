@@ -62,7 +62,7 @@ def _seeds(results: dict) -> list[int]:
     """Every seed that some run of ``results`` was recorded at (the ``seed<N>`` of its run id,
     :func:`rgsiam.suite.run_id`), in order: a protocol may run any number of seeds."""
     tails = (rid.rpartition("/seed")[2] for rid in results.get("runs", {}))
-    return sorted({int(t) for t in tails if t.isdigit()})
+    return sorted({int(t) for t in tails if t.isascii() and t.isdigit()})
 
 
 def paired(results: dict, kind: str, num: Run, den: Run, split: str = "test",
@@ -176,7 +176,7 @@ def selection_markdown(selection: dict, chosen: dict, scenes: Sequence[str]) -> 
 def _history_paths(out: Path, kind: str, run: Run) -> list[Path]:
     """The run's histories ``out/histories/<kind>/<slug>/seed<N>.json`` of every seed present, by seed."""
     folder = (out / "histories" / f"{run_id(kind, run, 0)}.json").parent
-    found = [(int(p.stem[4:]), p) for p in folder.glob("seed*.json") if p.stem[4:].isdigit()]
+    found = [(int(p.stem[4:]), p) for p in folder.glob("seed*.json") if p.stem[4:].isascii() and p.stem[4:].isdigit()]
     return [p for _, p in sorted(found)]
 
 

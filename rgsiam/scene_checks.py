@@ -21,7 +21,8 @@ __all__ = ["mean_pose_rows", "ALIAS_MIN_DISTANCE", "aliased_pair", "aliasing_fig
 
 
 def _scene(kind: str, size: str, scene_params: dict | None):
-    """The synthetic scene a run with ``Config.scene_params=scene_params`` trains on (:func:`rgsiam.build`)."""
+    """The synthetic scene a run of scene ``kind`` and ``scene_size`` ``size`` with ``Config.scene_params=scene_params``
+    trains on (as :func:`rgsiam.build.synthetic_scene` builds it from the Config)."""
     from .data import SyntheticScene
 
     return SyntheticScene(kind=kind, size=size, **(scene_params or {}))
@@ -87,11 +88,12 @@ def aliased_pair(kind: str, size: str = "cpu", root=None, stride: int | None = N
         raise ValueError(f"stride {stride} leaves no two frames of one sequence in the subsample: choose a stride "
                          "below the sequences' length")
     nxt = torch.linalg.vector_norm(g[1:] - g[:-1], dim=-1)[same]
-    return _tagged({"scene": kind, "size": size, "stride": stride, "min_distance": min_distance,
-            "i": idx[a], "j": idx[b], "gist_distance": float(d_gist[a, b]),
-            "position_distance": float(d_pos[a, b]), "rotation_distance": float(rotation_error_deg(q[a], q[b])),
-            "next_median_gist": float(nxt.median()), "all_median_gist": float(d_gist[far].median()),
-            "paths": [Path(train.paths[idx[a]]).as_posix(), Path(train.paths[idx[b]]).as_posix()]}, scene_params)
+    row = {"scene": kind, "size": size, "stride": stride, "min_distance": min_distance,
+           "i": idx[a], "j": idx[b], "gist_distance": float(d_gist[a, b]),
+           "position_distance": float(d_pos[a, b]), "rotation_distance": float(rotation_error_deg(q[a], q[b])),
+           "next_median_gist": float(nxt.median()), "all_median_gist": float(d_gist[far].median()),
+           "paths": [Path(train.paths[idx[a]]).as_posix(), Path(train.paths[idx[b]]).as_posix()]}
+    return _tagged(row, scene_params)
 
 
 def aliasing_figure(rec: dict, root=None):

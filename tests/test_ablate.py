@@ -236,14 +236,22 @@ def test_scene_checks_are_of_the_scene_the_runs_trained_on(tmp_path, monkeypatch
         seen.append(("aliasing", kind, scene_params))
         return {"size": size, **({"scene_params": scene_params} if scene_params else {})}
 
+    def fake_similarity(scenes, size, root, scene_params=None, **kw):
+        seen.append(("similarity", tuple(scenes), scene_params))
+        return [{"scene": k, "size": size, **({"scene_params": scene_params} if scene_params else {})} for k in scenes]
+
     monkeypatch.setattr(ablate, "mean_pose_rows", fake_rows)
     monkeypatch.setattr(ablate, "aliased_pair", fake_alias)
+    monkeypatch.setattr(ablate, "similarity_rows", fake_similarity)
     results, path = {}, tmp_path / "ablation.json"
-    small = {"frames": 20}
-    ablate.record_scene_checks(results, path, "tiny", ["loss"], ["indoor"], None, False, {"scene_params": small})
-    assert seen == [("baseline", ("indoor",), small), ("aliasing", "indoor", small)]
-    ablate.record_scene_checks(results, path, "tiny", ["loss"], ["indoor"], None, False, {"scene_params": small})
-    assert len(seen) == 2  # done for this scene
-    ablate.record_scene_checks(results, path, "tiny", ["loss"], ["indoor"], None, False, {"max_steps": 1})
-    assert seen[2:] == [("baseline", ("indoor",), {}), ("aliasing", "indoor", {})]  # the preset's scene again
-    assert "scene_params" not in results["baseline"]["indoor"]
+    small, tables = {"frames": 20}, ["loss", "similarity"]
+    ablate.record_scene_checks(results, path, "tiny", tables, ["indoor"], None, False, {"scene_params": small})
+    assert seen == [("similarity", ("indoor",), small), ("baseline", ("indoor",), small),
+                    ("aliasing", "indoor", small)]
+    ablate.record_scene_checks(results, path, "tiny", tables, ["indoor"], None, False, {"scene_params": small})
+    assert len(seen) == 3  # done for this scene
+    ablate.record_scene_checks(results, path, "tiny", tables, ["indoor"], None, False, {"max_steps": 1})
+    assert [c[2] for c in seen[3:]] == [{}, {}, {}]  # the preset's scene again, each check
+    assert all("scene_params" not in results[k]["indoor"] for k in ("similarity", "baseline", "aliasing"))
+    ablate.record_scene_checks(results, path, "tiny", tables, ["indoor"], None, False, {"scene_size": "cpu"})
+    assert len(seen) == 9 and results["baseline"]["indoor"]["size"] == "cpu"  # --set scene_size: that scene

@@ -25,21 +25,21 @@ def test_side_48_keeps_the_demo_proportions_and_the_rest_of_its_scene():
     assert cfg.scene_params["sequences"] == 16 and cfg.freeze_blocks == 2 and cfg.stem_crops == 8
 
 
-@pytest.mark.parametrize("side", [0, -8, 44, 48.0, True])
-def test_scaled_refuses_sides_that_are_not_positive_multiples_of_8(side):
-    with pytest.raises(ValueError, match="multiple of 8"):
+@pytest.mark.parametrize("side", [0, -8, 24, 44, 48.0, True])
+def test_scaled_refuses_sides_that_are_not_multiples_of_8_from_32(side):
+    with pytest.raises(ValueError, match="multiple of 8 and at least 32"):
         _module().scaled(side)
 
 
-def test_row_gives_the_step_ratio_and_the_demo_steps():
+def test_row_gives_the_step_and_the_demo_steps_at_its_rate():
     m = _module()
-    first = {"side": 64, "render": 54.04, "cache": 16.1, "step": 0.0363, "steps": 10200}
-    small = {"side": 48, "render": 30.0, "cache": 9.96, "step": 0.0248, "steps": 10200}
-    assert m.row(first, first) == "| 64 | 96x72 | 54.0 s | 16.1 s | 36.3 | 1.000 | 370 s |"
-    # 0.0248 / 0.0363 = 0.683; 10,200 x 0.0248 s = 253 s
-    assert m.row(small, first) == "| 48 | 72x54 | 30.0 s | 10.0 s | 24.8 | 0.683 | 253 s |"
+    assert m.row({"side": 64, "render": 54.04, "cache": 16.1, "step": 0.0363, "steps": 10200}) == (
+        "| 64 | 96x72 | 54.0 s | 16.1 s | 36.3 | 370 s |")
+    # 10,200 x 0.0248 s = 253 s
+    assert m.row({"side": 48, "render": 30.0, "cache": 9.96, "step": 0.0248, "steps": 10200}) == (
+        "| 48 | 72x54 | 30.0 s | 10.0 s | 24.8 | 253 s |")
 
 
-@pytest.mark.parametrize("argv", [["--sides", "44"], ["--sides", "0"], ["--epochs", "0"], ["--threads", "0"]])
+@pytest.mark.parametrize("argv", [["--sides", "44"], ["--sides", "64", "24"], ["--epochs", "0"], ["--threads", "0"]])
 def test_command_line_refuses_bad_counts(monkeypatch, argv):
     assert_refused(monkeypatch, _module(), argv)

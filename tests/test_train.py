@@ -439,13 +439,13 @@ def test_cpu_info_reads_model_and_flags():
 
 def test_usable_cores_counts_the_affinity_mask_not_the_machine(monkeypatch):
     """A container or ``taskset`` may give a process fewer cores than the machine has (``os.cpu_count``)."""
-    from rgsiam import bench
+    from rgsiam import ablate
     from rgsiam.data import synthetic
 
     monkeypatch.setattr(os, "cpu_count", lambda: 64)
     monkeypatch.setattr(os, "sched_getaffinity", lambda pid: {0, 3}, raising=False)
     assert runtime.usable_cores() == 2 and synthetic._usable_cores() == 2
-    assert bench.usable_cores is runtime.usable_cores  # what bench's and ablate's records call "cores"
+    assert ablate.machine_meta()["cores"] == 2  # what a results file records of the machine
     monkeypatch.delattr(os, "sched_getaffinity", raising=False)  # macOS, Windows
     assert runtime.usable_cores() == 64
 
