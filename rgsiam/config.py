@@ -90,7 +90,8 @@ def parse_terms(terms: str) -> tuple[str, ...]:
 
 @dataclass
 class Config:
-    """One training run, in six groups of fields (``docs/design.md`` explains each), and ``preset``: the name
+    """One training run, in six groups of fields (below; ``docs/design.md``, Presets and Schedule, gives the
+    presets' values and why), and ``preset``: the name
     of the preset it was built from ("custom" when built field by field; a checkpoint's config is refused for a
     resume under another preset).
 

@@ -1,8 +1,9 @@
 """The demo's run (``python -m rgsiam demo``): which configuration it trains, and why each setting is there.
 
 Every setting beyond the ``cpu`` preset was chosen on the indoor validation sequence, by the protocol
-(:data:`DEMO_CHOSEN`) or by the rule of ``benchmarks/demo_levers.md`` (:data:`DEMO_LEVERS`); the test split chose
-nothing. ``rgsiam.cli`` runs it and prints the table.
+(:data:`DEMO_CHOSEN`) or by the rule of ``benchmarks/demo_levers.md`` (:data:`DEMO_LEVERS`), except the size the
+scene is rendered at (:data:`DEMO_SCENE`, a cost choice); the test split chose nothing. ``rgsiam.cli`` runs it and
+prints the table.
 """
 
 from __future__ import annotations

@@ -85,10 +85,14 @@ def resolve_amp(amp: str, device: torch.device) -> bool:
 
     ``"auto"`` is on for a CUDA GPU with native bf16 (Ampere and later; older GPUs emulate it, slower than
     float32) and for a CPU with AVX512-BF16/AMX; off on other CPUs (emulated bf16 is slower) and on MPS.
+    ``"bf16"`` on a CUDA GPU that cannot run bf16 at all, not even emulated, raises a one-line ``ValueError``
+    here (the trainer asks when it places the model), rather than autocast's traceback inside the first step.
     """
     if amp == "off":
         return False
     if amp == "bf16":
+        if device.type == "cuda" and not torch.cuda.is_bf16_supported(including_emulation=True):
+            raise ValueError(f"--amp bf16 requested but {device} cannot run bfloat16; use --amp off (or auto)")
         return True
     if device.type == "cuda":
         return torch.cuda.is_bf16_supported(including_emulation=False)

@@ -24,7 +24,7 @@ epoch already seen: on the CPU with ``num_workers=0`` the resumed run reproduces
 Only ``rgsiam.config.RUNTIME_FIELDS`` (epochs, device, ...) may change on resume. Under ``torchrun`` (WORLD_SIZE
 > 1) the network *and the loss* (so s_x, s_q too) are wrapped in DistributedDataParallel, each rank gets its
 share of every epoch (``batch_size`` is per process), and only rank 0 evaluates, logs and writes files
-(``docs/design.md``: layout and conventions). Every other rank reseeds before each step from (seed, rank, step)
+(``docs/design.md``, Schedule). Every other rank reseeds before each step from (seed, rank, step)
 (``rgsiam.rng.reseed_rank``), so the ranks draw different crops and dropout masks, and a resume with
 ``num_workers=0`` redraws them.
 """

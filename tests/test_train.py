@@ -456,7 +456,11 @@ def test_auto_bf16_on_cuda_needs_native_support(monkeypatch, native, emulated, w
     monkeypatch.setattr(torch.cuda, "is_bf16_supported",
                         lambda including_emulation=True: native or (emulated and including_emulation))
     assert train.resolve_amp("auto", torch.device("cuda")) is want
-    assert train.resolve_amp("bf16", torch.device("cuda")) is True
+    if native or emulated:
+        assert train.resolve_amp("bf16", torch.device("cuda")) is True  # emulated: slow, but asked for
+    else:  # autocast would fail inside the first step with a RuntimeError and a traceback
+        with pytest.raises(ValueError, match="cannot run bfloat16; use --amp off"):
+            train.resolve_amp("bf16", torch.device("cuda"))
 
 
 def test_loss_parts_are_floats_logged_before_the_step():
