@@ -94,8 +94,8 @@ def _add_train(sub) -> None:
                         "weights for the compact CNN (on in every preset)")
     t.add_argument("--amp", choices=["auto", "bf16", "off"], help="bf16 autocast (auto: where it pays)")
     t.add_argument("--device", help="auto (CUDA, MPS, CPU), cpu, cuda, cuda:1, mps")
-    t.add_argument("--set", nargs="+", metavar="KEY=VALUE", help="any other Config field, e.g. alpha=100 "
-                   "image_size=72 weight_decay=0 (JSON values)")
+    t.add_argument("--set", nargs="+", action="extend", metavar="KEY=VALUE", help="any other Config field, e.g. "
+                   "alpha=100 image_size=72 weight_decay=0 (JSON values; --set may be given more than once)")
     t.add_argument("--out", help="run folder (default runs/<data>-<scene>-<preset>-<terms>-<metric>-<pairs>-seed<N>)")
     t.add_argument("--resume", action="store_true", help="continue the run in --out from its last.pt")
     t.add_argument("--no-progress", action="store_true")
@@ -144,7 +144,8 @@ def _add_bench(sub) -> None:
                    "repository's results/bench.md, wherever the command runs)")
     b.add_argument("--repeats", type=_positive, default=10)
     b.add_argument("--device", help="auto, cpu, cuda, mps")
-    b.add_argument("--quick", action="store_true", help="a few repeats, for a smoke test")
+    b.add_argument("--quick", action="store_true", help="a smoke test, not a measurement: 2 repeats (--repeats is "
+                   "ignored), no paper model, no --also default and, unless --threads, the current thread count only")
     b.add_argument("--no-paper", action="store_true", help="skip the paper's model (resnet50 at 224 px, about a "
                    "minute on a CPU), on which the 1.10 step-ratio bound is checked")
     b.add_argument("--sweep", action="store_true", help="also time variants of the cpu preset (narrower heads, "
@@ -152,21 +153,22 @@ def _add_bench(sub) -> None:
     b.add_argument("--threads", type=_positive, nargs="+", help="torch thread counts for the compact presets' step "
                    "comparison (default: the current count and 1)")
     b.add_argument("--also", nargs="*", choices=list(PRESETS), help="more presets for the step comparison "
-                   "(default: the other of cpu/tiny)")
+                   "(default: the other of cpu/tiny; none with --quick)")
 
 
 def _add_ablate(sub) -> None:
     from .ablate import TABLES
 
     ab = _add(sub, "ablate", "the paper's ablations on the synthetic indoor and outdoor scenes -> <out>/ablation.{json,md} "
-              "(--protocol with the default --out: the committed results/)")
+              "(--protocol with the default --out, run from the repository's root: the committed results/)")
     ab.add_argument("--preset", choices=["cpu", "tiny"], default="cpu")
     ab.add_argument("--seeds", type=_positive, default=3)
     ab.add_argument("--scenes", nargs="+", choices=["indoor", "outdoor"], default=["indoor", "outdoor"])
     ab.add_argument("--tables", nargs="+", choices=list(TABLES), default=list(TABLES),
                     help="which tables to run (default all)")
     ab.add_argument("--out", default="results", help="folder for ablation.json, ablation.md and figures (default "
-                    "results/, the protocol's: a plain suite is refused there unless --replace)")
+                    "results/ under the current folder: in the repository's root the protocol's, where a plain "
+                    "suite is refused unless --replace)")
     ab.add_argument("--runs", help="folder for the per-run checkpoints (resumable; default runs/ablation, "
                     "runs/protocol with --protocol)")
     ab.add_argument("--root")
@@ -176,8 +178,9 @@ def _add_ablate(sub) -> None:
     ab.add_argument("--shard", help="i/n: run only jobs i, i+n, ... (start n processes, i = 0..n-1, to use n "
                     "cores; they share ablation.json)")
     ab.add_argument("--only", nargs="+", help="run ids (indoor/G-next/seed1) or run keys (G|-|next) to run")
-    ab.add_argument("--set", nargs="+", metavar="KEY=VALUE", help="Config overrides for every run of the suite "
-                    "(e.g. --set alpha=100 lr=3e-4), to study one setting; use a separate --out and --runs")
+    ab.add_argument("--set", nargs="+", action="extend", metavar="KEY=VALUE", help="Config overrides for every "
+                    "run of the suite (e.g. --set alpha=100 lr=3e-4), to study one setting; use a separate --out "
+                    "and --runs")
     ab.add_argument("--threads", type=_positive, help="torch threads for this process (1 per shard is fastest)")
     ab.add_argument("--replace", action="store_true",
                     help="retrain the runs that --out records with other settings and replace their records, and "

@@ -397,7 +397,7 @@ def _machine(a, cfg: Config, device, step: dict, load_start) -> dict:
 def main(argv=None) -> int:
     """Time, write ``--out`` and print it; exit status 1 when the paper's model was timed above the bound."""
     a = _parser().parse_args(argv)
-    out = check_output_file(a.out, "--out")  # before minutes of timing
+    out = check_output_file(a.out, "--out", ".md")  # before minutes of timing
     reps = 2 if a.quick else a.repeats
     load_start = _load_average()
     cfg = Config.preset(a.preset, **({"device": a.device} if a.device else {}))

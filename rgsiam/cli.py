@@ -151,6 +151,8 @@ def config_from_args(a) -> Config:
             over[key] = v
     if getattr(a, "pretrained", None) is not None:
         over["pretrained"] = a.pretrained
+    if over.get("pretrained") is False and over.get("weights_path") is not None:  # it loaded the file regardless
+        raise ValueError("--no-pretrained asks for random weights and --weights for that file's: give one of them")
     sets = _settings(getattr(a, "set", None) or [])
     both = sorted(set(sets) & set(over))
     if both:
@@ -278,7 +280,7 @@ def cmd_evaluate(a) -> int:
     device = resolve_device(a.device or "auto")
     path = _checkpoint_path(a)
     if a.json:
-        check_output_file(a.json, "--json")  # before the evaluation, not after it
+        check_output_file(a.json, "--json", ".json")  # before the evaluation, not after it
     model, cfg, state = load_checkpoint(path, map_location=device)
     if a.root:
         cfg = cfg.replace(root=a.root)
@@ -347,19 +349,21 @@ def cmd_bench(a) -> int:
 
 def _settings(items) -> dict:
     """``["alpha=100", "lr=3e-4", "amp=off"]`` -> ``{"alpha": 100, "lr": 0.0003, "amp": "off"}`` (JSON values,
-    else strings); keys must be Config fields."""
+    else strings); keys must be Config fields, each given once (a repeated key would silently keep one value)."""
     import dataclasses
 
-    fields = {f.name for f in dataclasses.fields(Config)}
+    fields = {f.name for f in dataclasses.fields(Config)} - {"preset"}
     out = {}
     for item in items:
         key, eq, value = item.partition("=")
         if not eq or not key:
             raise ValueError(f"--set takes KEY=VALUE, got {item!r}")
-        if key not in fields:
-            raise ValueError(f"--set {key}: not a Config field (fields: {', '.join(sorted(fields))})")
+        if key in out:
+            raise ValueError(f"--set {key} given twice ({key}={json.dumps(out[key])} and {item}); give it once")
         if key == "preset":
             raise ValueError("--set preset: choose the preset with --preset (--set would rename it without its values)")
+        if key not in fields:
+            raise ValueError(f"--set {key}: not a Config field (fields: {', '.join(sorted(fields))})")
         try:
             out[key] = json.loads(value)
         except json.JSONDecodeError:
@@ -388,6 +392,9 @@ def cmd_ablate(a) -> int:
     if a.epochs:
         over["epochs"] = a.epochs
     if a.device:
+        from .runtime import resolve_device
+
+        resolve_device(a.device)  # refused here, before the scenes are rendered, as train and demo refuse it
         over["device"] = a.device
     sets = _settings(a.set or [])
     taken = sorted(set(sets) & set(_SUITE_FIELDS))
@@ -420,15 +427,18 @@ def cmd_ablate(a) -> int:
     if a.protocol:
         from .protocol import run_protocol
 
-        run_protocol(preset=a.preset, scenes=a.scenes, out=a.out, runs_dir=a.runs or "runs/protocol", root=a.root,
-                     progress=not a.no_progress, shard=shard, overrides=over, replace=a.replace, prepare=render)
-        return 0
-    from .report import suite_command
+        res = run_protocol(preset=a.preset, scenes=a.scenes, out=a.out, runs_dir=a.runs or "runs/protocol",
+                           root=a.root, progress=not a.no_progress, shard=shard, overrides=over, replace=a.replace,
+                           prepare=render)
+    else:
+        from .report import suite_command
 
-    command = None if a.only else suite_command(a.preset, a.seeds, a.scenes, a.tables, over, shard[1], out=a.out)
-    run_suite(preset=a.preset, seeds=a.seeds, scenes=a.scenes, tables=a.tables, out=a.out,
-              runs_dir=a.runs or "runs/ablation", root=a.root, progress=not a.no_progress, overrides=over,
-              shard=shard, only=a.only, replace=a.replace, command=command, prepare=render)
+        command = None if a.only else suite_command(a.preset, a.seeds, a.scenes, a.tables, over, shard[1], out=a.out)
+        res = run_suite(preset=a.preset, seeds=a.seeds, scenes=a.scenes, tables=a.tables, out=a.out,
+                        runs_dir=a.runs or "runs/ablation", root=a.root, progress=not a.no_progress, overrides=over,
+                        shard=shard, only=a.only, replace=a.replace, command=command, prepare=render)
+    print(f"{Path(a.out) / 'ablation.md'} written: {len(res.get('runs', {}))} runs recorded in "
+          f"{Path(a.out) / 'ablation.json'}", flush=True)
     return 0
 
 

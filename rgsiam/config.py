@@ -363,13 +363,16 @@ def check_output_folder(path, option: str, shown=None) -> Path:
     return path
 
 
-def check_output_file(path, option: str) -> Path:
+def check_output_file(path, option: str, suffix: str | None = None) -> Path:
     """``path`` as a file a command may write later, checked before its long work: its folder is created; a
     folder, a file in the way of its folder, or a place this user cannot write is refused in one line naming
-    ``option`` (e.g. ``"--out"``)."""
+    ``option`` (e.g. ``"--out"``), and so is a name not ending in ``suffix`` when one is given (a report
+    written over ``last.pt`` by a slip of the keyboard would destroy the run's checkpoint)."""
     path = Path(path)
     if path.is_dir():
         raise IsADirectoryError(f"{option} {path} is a folder; give a file name in it")
+    if suffix is not None and path.suffix.lower() != suffix:
+        raise ValueError(f"{option} {path}: the file it writes must end in {suffix}")
     check_output_folder(path.parent, option, shown=path)
     path.parent.mkdir(parents=True, exist_ok=True)
     if not os.access(path.parent, os.W_OK) or (path.exists() and not os.access(path, os.W_OK)):

@@ -164,8 +164,10 @@ def _load_weights_file(net: nn.Module, path: Path, name: str) -> None:
     ``state_dict`` key, ``module.`` prefixes (a DDP-saved model) stripped first and the classifier's ``fc.*``
     entries then ignored. ``FileNotFoundError`` for a missing file, ``ValueError`` for one that is not a state dict
     of weights or does not fit ``net``."""
+    if path.is_dir():
+        raise IsADirectoryError(f"weights_path (--weights) {path} is a folder; give the weights file in it")
     if not path.is_file():
-        raise FileNotFoundError(f"weights_path {path} does not exist")
+        raise FileNotFoundError(f"weights_path (--weights) {path} does not exist")
     try:
         state = torch.load(path, map_location="cpu", weights_only=True)
     except (pickle.UnpicklingError, RuntimeError, EOFError) as e:  # a whole pickled model, or not a torch file

@@ -57,6 +57,7 @@ def test_every_subcommand_reaches_its_function(argv, monkeypatch):
     (["train", "--data", "7scenes", "--scene", "chess", "--root", "/tmp", "--set", 'scene_params={"frames": 3}'],
      "scene_params shapes a rendered synthetic scene"),
     (["train", "--preset", "tiny", "--device", "cuda:7"], "requested but"),
+    (["train", "--preset", "tiny", "--no-pretrained", "--weights", "w.pt"], "--no-pretrained asks for random weights"),
     (["demo", "--preset", "tiny", "--device", "cuda:7"], "requested but"),
 ])
 def test_bad_arguments_give_one_line_and_exit_2(argv, message, capsys):
@@ -232,7 +233,7 @@ def test_bench_quick_writes_markdown(tmp_path, capsys):
     assert [r.split("|")[3].strip() for r in rows] == ["1"]
 
 
-def test_ablate_shard_only_set_threads(tmp_path, monkeypatch):
+def test_ablate_shard_only_set_threads(tmp_path, monkeypatch, capsys):
     """The ablate flags reach run_suite: one shard of the listed runs, with the --set overrides, on 1 thread."""
     import torch
 
@@ -255,6 +256,9 @@ def test_ablate_shard_only_set_threads(tmp_path, monkeypatch):
     data = json.loads((tmp_path / "r" / "ablation.json").read_text())
     assert sorted(data["runs"]) == ["indoor/GC-next/seed0", "indoor/GC-next/seed1"]
     assert data["meta"]["overrides"] == {"max_steps": 1, "alpha": 100, "lr": 3e-4}
+    # it says what it wrote (it used to print nothing on success)
+    assert capsys.readouterr().out.strip() == (f"{tmp_path / 'r' / 'ablation.md'} written: 2 runs recorded in "
+                                               f"{tmp_path / 'r' / 'ablation.json'}")
 
 
 def test_a_missing_device_is_refused_before_the_scene_is_rendered(tmp_path, monkeypatch, capsys):
@@ -264,7 +268,8 @@ def test_a_missing_device_is_refused_before_the_scene_is_rendered(tmp_path, monk
     monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
     rendered = []
     monkeypatch.setattr(SyntheticScene, "ensure", lambda self, *a, **k: rendered.append(self) or tmp_path)
-    for argv in (["train", "--preset", "tiny", "--out", str(tmp_path / "t")], ["demo", "--preset", "tiny"]):
+    for argv in (["train", "--preset", "tiny", "--out", str(tmp_path / "t")], ["demo", "--preset", "tiny"],
+                 ["ablate", "--preset", "tiny", "--out", str(tmp_path / "a"), "--runs", str(tmp_path / "r")]):
         assert main(argv + ["--device", "cuda", "--root", str(tmp_path), "--no-progress"]) == 2
         assert "CUDA is not available" in capsys.readouterr().err and rendered == []
 
@@ -470,6 +475,8 @@ def test_train_reports_splits_and_evaluate_says_which_checkpoint(tmp_path, capsy
                  str(tmp_path / "new" / "m.json")]) == 0  # a new folder is made
     assert json.loads((tmp_path / "new" / "m.json").read_text())["split"] == "test"
     capsys.readouterr()
+    assert main(["evaluate", "--checkpoint", str(out), "--no-progress", "--json", str(out / "last.pt")]) == 2
+    assert "--json" in capsys.readouterr().err and (out / "last.pt").stat().st_size > 1000  # not overwritten
     assert main(["evaluate", "--checkpoint", str(out), "--no-progress", "--json", str(tmp_path)]) == 2
     err = capsys.readouterr().err
     assert "--json" in err and "is a folder" in err and len(err.strip().splitlines()) == 1
@@ -598,6 +605,14 @@ def test_train_set_reaches_config_fields_and_each_field_is_given_once(capsys):
     assert main(["train", "--preset", "tiny", "--set", "not_a_field=1"]) == 2
     err = capsys.readouterr().err.strip()
     assert err.startswith("rgsiam train: error: --set not_a_field: not a Config field (fields: alpha, amp,")
+    assert "preset" not in err.partition("(fields:")[2]  # --set refuses it: not offered
+    # --set given twice adds up (argparse kept only the last one, silently dropping lr=0.005)
+    c = cfg("--set", "lr=0.005", "--set", "max_steps=2")
+    assert (c.lr, c.max_steps) == (0.005, 2)
+    for argv in (["--set", "max_steps=2", "max_steps=3"], ["--set", "max_steps=2", "--set", "max_steps=3"]):
+        assert main(["train", "--preset", "tiny", *argv]) == 2
+        assert capsys.readouterr().err.strip() == ("rgsiam train: error: --set max_steps given twice (max_steps=2 and "
+                                                   "max_steps=3); give it once")
 
 
 def test_set_refuses_the_preset_and_fields_given_twice(capsys):
@@ -639,6 +654,9 @@ def test_bench_refuses_a_bad_out_before_timing(tmp_path, monkeypatch, capsys):
     blocker.write_text("")
     assert main(["bench", "--preset", "tiny", "--quick", "--out", str(blocker / "bench.md")]) == 2
     assert "rgsiam bench: error:" in capsys.readouterr().err
+    (tmp_path / "last.pt").write_text("a checkpoint")  # a slip of the keyboard must not overwrite a run
+    assert main(["bench", "--preset", "tiny", "--quick", "--out", str(tmp_path / "last.pt")]) == 2
+    assert "must end in .md" in capsys.readouterr().err and (tmp_path / "last.pt").read_text() == "a checkpoint"
 
 
 def test_bench_header_describes_the_timed_row_and_the_command_reruns_it(tmp_path, monkeypatch, capsys):
@@ -670,7 +688,7 @@ def test_ablate_checks_its_folders_and_drops_repeated_scenes_and_tables(tmp_path
         err = capsys.readouterr().err.strip()
         assert err.startswith(f"rgsiam ablate: error: {flag}") and "is a file" in err and len(err.splitlines()) == 1
     seen = {}
-    monkeypatch.setattr(A, "run_suite", lambda **kw: seen.update(kw))
+    monkeypatch.setattr(A, "run_suite", lambda **kw: seen.update(kw) or {"runs": {}})
     assert main(["ablate", "--preset", "tiny", "--scenes", "indoor", "indoor", "--tables", "loss", "loss", "metric",
                  "--out", str(tmp_path / "o"), "--no-progress"]) == 0
     assert seen["scenes"] == ["indoor"] and seen["tables"] == ["loss", "metric"]

@@ -160,6 +160,11 @@ def test_check_output_file_refuses_before_long_work(tmp_path, monkeypatch):
     assert (tmp_path / "a" / "b").is_dir()
     with pytest.raises(IsADirectoryError, match="--out .* is a folder"):
         check_output_file(tmp_path / "a", "--out")
+    (tmp_path / "last.pt").write_text("a checkpoint")
+    with pytest.raises(ValueError, match="last.pt: the file it writes must end in .json"):
+        check_output_file(tmp_path / "last.pt", "--json", ".json")
+    assert (tmp_path / "last.pt").read_text() == "a checkpoint"
+    assert check_output_file(tmp_path / "R.MD", "--out", ".md") == tmp_path / "R.MD"
     (tmp_path / "f").write_text("")
     with pytest.raises(NotADirectoryError, match="f is a file, not a folder"):
         check_output_file(tmp_path / "f" / "r.md", "--json")

@@ -576,3 +576,15 @@ def test_progress_shows_a_bar_over_the_sequences_and_writes_the_same_bytes(tmp_p
     err = capsys.readouterr().err
     assert f"render {scene.name}" in err and "3/3" in err and "sequence" in err
     assert _digest(shown) == _digest(quiet)
+
+
+def test_a_scene_root_that_is_a_file_is_named_in_one_line(tmp_path, monkeypatch):
+    """``--root`` (or RGSIAM_DATA) pointing at a file: mkdir's bare "[Errno 17] File exists" named no option."""
+    (tmp_path / "last.pt").write_text("a checkpoint")
+    for root in (tmp_path / "last.pt", tmp_path / "last.pt" / "deeper"):
+        with pytest.raises(NotADirectoryError, match=r"scene root .* \(--root, or RGSIAM_DATA\): .*last.pt is a file"):
+            SyntheticScene("indoor", "tiny").ensure(root)
+    monkeypatch.setenv("RGSIAM_DATA", str(tmp_path / "last.pt"))
+    with pytest.raises(NotADirectoryError, match="is a file, not a folder"):
+        SyntheticScene("indoor", "tiny").ensure()
+    assert (tmp_path / "last.pt").read_text() == "a checkpoint"

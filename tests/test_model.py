@@ -116,8 +116,10 @@ def test_weights_path_loads_local_state_dict(tmp_path):
     assert torch.equal(m.backbone.conv1.weight, src.conv1.weight)
     with pytest.raises(ValueError, match="does not fit"):
         SiameseNet("resnet50", weights_path=path)
-    with pytest.raises(FileNotFoundError):
+    with pytest.raises(FileNotFoundError, match=r"\(--weights\) .*missing.pth does not exist"):
         SiameseNet("resnet18", weights_path=tmp_path / "missing.pth")
+    with pytest.raises(IsADirectoryError, match="is a folder; give the weights file in it"):  # not "does not exist"
+        SiameseNet("resnet18", weights_path=tmp_path)
 
 
 def test_a_float64_network_stays_float64_and_passes_gradcheck():

@@ -249,6 +249,10 @@ class SyntheticScene:
         path = root / self.name
         if self.is_valid(path):
             return path
+        blocking = next((p for p in (root, *root.parents) if p.exists()), None)
+        if blocking is not None and not blocking.is_dir():  # else mkdir's "[Errno 17] File exists" names no option
+            raise NotADirectoryError(f"the scene root {root} (--root, or RGSIAM_DATA): {blocking} is a file, not a "
+                                     "folder")
         root.mkdir(parents=True, exist_ok=True)
         lock = None
         try:
