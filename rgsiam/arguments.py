@@ -29,6 +29,16 @@ def _positive(v: str) -> int:
     return n
 
 
+def _nonnegative(v: str) -> int:
+    try:
+        n = int(v)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number >= 0, got {v!r}") from None
+    if n < 0:
+        raise argparse.ArgumentTypeError(f"expected a whole number >= 0, got {v!r}")
+    return n
+
+
 def _add(sub, name: str, help_: str) -> argparse.ArgumentParser:
     return sub.add_parser(name, help=help_, description=help_)
 
@@ -69,7 +79,7 @@ def _add_train(sub) -> None:
     t.add_argument("--pairs", choices=["next", "random"], help="reference image selection")
     t.add_argument("--epochs", type=_positive)
     t.add_argument("--max-steps", dest="max_steps", type=_positive, help="stop after this many optimiser steps")
-    t.add_argument("--eval-every", dest="eval_every", type=int,
+    t.add_argument("--eval-every", dest="eval_every", type=_nonnegative,
                    help="epochs between validation evaluations (0: at the end only)")
     t.add_argument("--val-sequences", dest="val_sequences", type=int, nargs="*", metavar="SEQ",
                    help="training sequences held out for validation (default: the dataset's, e.g. 5 for the cpu "
@@ -86,7 +96,7 @@ def _add_train(sub) -> None:
     t.add_argument("--lr", type=float)
     t.add_argument("--batch-size", dest="batch_size", type=_positive, help="pairs per step (per process)")
     t.add_argument("--seed", type=int)
-    t.add_argument("--num-workers", dest="num_workers", type=int)
+    t.add_argument("--num-workers", dest="num_workers", type=_nonnegative)
     t.add_argument("--weights", dest="weights_path", help="a local backbone state dict to start from: ImageNet "
                    "weights for a ResNet (torchvision), or a `pretrain` output for the compact CNN")
     t.add_argument("--pretrained", dest="pretrained", action=argparse.BooleanOptionalAction, default=None,

@@ -43,7 +43,7 @@ from pathlib import Path
 import torch
 from torch import Tensor, nn
 
-from .arguments import _positive
+from .arguments import _nonnegative, _positive
 from .checkpoint import atomic_torch_save
 from .config import atomic_write_text, check_output_file, check_output_folder
 from .features import crop_images, resized_bank
@@ -252,12 +252,12 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
     p.add_argument("--force", action="store_true",
                    help=f"overwrite an existing --out (needed to replace the shipped {SHIPPED_OUT.name})")
     p.add_argument("--threads", type=_positive, default=None, help="torch threads (1 gives bit-identical weights)")
-    p.add_argument("--steps", type=int, default=1500)
+    p.add_argument("--steps", type=_positive, default=1500)
     p.add_argument("--batch-size", type=int, default=64)
     p.add_argument("--lr", type=float, default=1e-3)
     p.add_argument("--objective", choices=OBJECTIVES, default="pose")
-    p.add_argument("--indoor", type=int, default=6, help="indoor family members")
-    p.add_argument("--outdoor", type=int, default=2, help="outdoor family members")
+    p.add_argument("--indoor", type=_nonnegative, default=6, help="indoor family members")
+    p.add_argument("--outdoor", type=_nonnegative, default=2, help="outdoor family members")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--root", default=None, help="where family scenes are rendered (default: the synthetic root)")
     p.add_argument("--no-progress", action="store_true")

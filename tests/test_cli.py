@@ -58,6 +58,9 @@ def test_every_subcommand_reaches_its_function(argv, monkeypatch):
      "scene_params shapes a rendered synthetic scene"),
     (["train", "--preset", "tiny", "--device", "cuda:7"], "requested but"),
     (["train", "--preset", "tiny", "--no-pretrained", "--weights", "w.pt"], "--no-pretrained asks for random weights"),
+    (["train", "--preset", "tiny", "--eval-every", "-1"], "--eval-every: expected a whole number >= 0, got '-1'"),
+    (["pretrain", "--indoor", "-1"], "--indoor: expected a whole number >= 0"),
+    (["pretrain", "--steps", "0"], "--steps: expected a positive integer, got '0'"),
     (["demo", "--preset", "tiny", "--device", "cuda:7"], "requested but"),
 ])
 def test_bad_arguments_give_one_line_and_exit_2(argv, message, capsys):
