@@ -71,6 +71,30 @@ def _check_run_folder(out: Path, cfg: Config, resume: bool) -> None:
             check_compatible(Config.from_dict(stored), cfg, out / "last.pt")
 
 
+# What a rerun of the demo may change and still count as the same demo (where and how it computes).
+_PLACEMENT = ("device", "root", "num_workers", "amp", "channels_last")
+
+
+def _check_demo_rerun(run_dir: Path, cfg: Config) -> None:
+    """A demo run without ``--resume`` trains afresh into ``run_dir``: refused when the run there was trained with
+    other settings (``--epochs``, ``--quick`` into the same ``--out``, ...), which a slip would otherwise replace;
+    a run of the same settings is simply retrained."""
+    path = run_dir / "last.pt"
+    if not path.is_file():
+        return
+    from .checkpoint import read_checkpoint
+
+    stored = read_checkpoint(path).get("config")
+    if not isinstance(stored, dict):
+        raise ValueError(f"{path} is not a demo run of rgsiam: pass --out for another folder, or delete it")
+    mine, theirs = cfg.to_dict(), Config.from_dict(stored).to_dict()
+    diff = [k for k in mine if k not in _PLACEMENT and mine[k] != theirs.get(k)]
+    if diff:
+        shown = "; ".join(f"{k}: {theirs.get(k)!r} there, {mine[k]!r} here" for k in diff[:4])
+        raise ValueError(f"{run_dir} holds a demo run of other settings ({shown}): pass --out for a new folder, "
+                         "or delete it")
+
+
 def cmd_demo(a) -> int:
     """``demo``: train the demo's full model (:func:`demo_config`), print its table beside the mean pose and its
     train / val / test medians, write the figures and ``table.md`` into ``--out``."""
@@ -85,6 +109,8 @@ def cmd_demo(a) -> int:
     variant = "-quick" if a.quick else "" if a.preset == "cpu" else f"-{a.preset}"
     out = Path(a.out) if a.out else Path("runs") / f"demo{variant}"
     _check_run_folder(out / "run", cfg, a.resume)
+    if not a.resume:
+        _check_demo_rerun(out / "run", cfg)
     print(f"rgsiam demo: training {cfg.backbone} at {cfg.image_size}px on the synthetic {cfg.scene} scene "
           f"({cfg.scene_size}), terms {cfg.terms}, {cfg.epochs} epochs -> {out}")
     _render_first(cfg, progress=not a.no_progress)

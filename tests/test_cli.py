@@ -110,6 +110,15 @@ def test_demo_tiny_prints_table_and_writes_figures(tmp_path, capsys):
     assert "| Scene | G+C+R+M (ours) | mean-pose baseline |" in out and "done in" in out
     for name in ("trajectory.png", "error_cdf.png", "training_curves.png", "table.md"):
         assert (tmp_path / name).is_file(), name
+    # the same demo again retrains it; other settings would replace a run by a slip, and are refused first
+    before = (tmp_path / "run" / "last.pt").read_bytes()
+    assert main(["demo", "--preset", "tiny", "--epochs", "2", "--out", str(tmp_path), "--no-progress"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == (f"rgsiam demo: error: {tmp_path / 'run'} holds a demo run of other settings (epochs: 1 there, 2 "
+                   "here): pass --out for a new folder, or delete it")
+    assert (tmp_path / "run" / "last.pt").read_bytes() == before
+    assert main(["demo", "--preset", "tiny", "--epochs", "1", "--out", str(tmp_path), "--no-progress",
+                 "--device", "cpu"]) == 0  # where it computes is not a setting of the demo
 
 
 @pytest.mark.parametrize("flags, shown", [([], True), (["--no-progress"], False)])
