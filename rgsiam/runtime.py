@@ -31,8 +31,8 @@ def resolve_device(name: str = "auto") -> torch.device:
         return torch.device("mps") if _mps_available() else torch.device("cpu")
     try:
         dev = torch.device(name)
-    except RuntimeError as e:
-        raise ValueError(f"unknown device {name!r} ({e})") from None
+    except RuntimeError:  # torch's message lists every device type it knows, most of them not ours
+        raise ValueError(f"unknown device {name!r}: rgsiam runs on auto, cpu, cuda, cuda:N or mps") from None
     if dev.type not in ("cpu", "cuda", "mps") or (dev.type == "cpu" and dev.index not in (None, 0)):
         raise ValueError(f"device {name!r}: rgsiam runs on cpu, cuda[:N] or mps")
     if dev.type == "cuda" and not torch.cuda.is_available():

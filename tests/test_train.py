@@ -397,8 +397,9 @@ def test_auto_device_is_cuda_then_mps_then_cpu(monkeypatch, cuda, mps, want):
         else:
             with pytest.raises(ValueError, match="not available"):
                 train.resolve_device(name)
-    with pytest.raises(ValueError, match="unknown device"):
+    with pytest.raises(ValueError, match="unknown device") as e:
         train.resolve_device("tpu")
+    assert str(e.value) == "unknown device 'tpu': rgsiam runs on auto, cpu, cuda, cuda:N or mps"  # not torch's list
     if cuda:  # two GPUs: a third is refused here, not later inside torch with a traceback
         with pytest.raises(ValueError, match=r"has 2 CUDA device\(s\): cuda:0 to cuda:1"):
             train.resolve_device("cuda:2")
