@@ -61,9 +61,10 @@ def _add_demo(sub) -> None:
 
 def _add_generate(sub) -> None:
     g = _add(sub, "generate", "render a synthetic scene (7-Scenes layout indoor, Cambridge layout outdoor)")
-    g.add_argument("--scene", choices=["indoor", "outdoor", "all"], default="all")
-    g.add_argument("--size", choices=["tiny", "cpu"], default="cpu")
-    g.add_argument("--seed", type=int, default=0)
+    g.add_argument("--scene", choices=["indoor", "outdoor", "all"], default="all", help="which scene (default all)")
+    g.add_argument("--size", choices=["tiny", "cpu"], default="cpu", help="scene size (default cpu: minutes to "
+                   "render; tiny: seconds)")
+    g.add_argument("--seed", type=int, default=0, help="the scene's seed (default 0, the scenes the presets use)")
     g.add_argument("--root", help="output folder (default: rgsiam.data.default_root())")
 
 
@@ -139,10 +140,13 @@ def _add_pretrain(sub) -> None:
 def _add_similarity(sub) -> None:
     s = _add(sub, "similarity", "paired-image similarity: average GIST distance of Next and Random pairs per scene "
                                 "(tab:dataset_details)")
-    s.add_argument("--scenes", nargs="+", choices=["indoor", "outdoor"], default=["indoor", "outdoor"])
-    s.add_argument("--size", choices=["tiny", "cpu"], default="cpu")
-    s.add_argument("--seed", type=int, default=0, help="seed of the Random pairs (the scenes are the standard ones)")
-    s.add_argument("--root")
+    s.add_argument("--scenes", nargs="+", choices=["indoor", "outdoor"], default=["indoor", "outdoor"],
+                   help="default both")
+    s.add_argument("--size", choices=["tiny", "cpu"], default="cpu", help="scene size (default cpu, rendered if "
+                   "missing: minutes; tiny: seconds)")
+    s.add_argument("--seed", type=_nonnegative, default=0, help="seed of the Random pairs (default 0; the scenes "
+                   "are the standard ones)")
+    s.add_argument("--root", help="where the scenes are (default: rgsiam.data.default_root())")
     s.add_argument("--no-progress", action="store_true")
 
 
