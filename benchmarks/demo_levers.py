@@ -317,7 +317,8 @@ def paired_markdown(rows: list[dict], base: dict | None = None, head: str | None
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--name", help="the run's name (its JSON file)")
-    ap.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE", help="Config overrides, e.g. pool=2")
+    ap.add_argument("--set", nargs="*", action="extend", default=[], metavar="KEY=VALUE",
+                    help="Config overrides, e.g. pool=2 (--set may be given more than once; each key once)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--out", default=str(OUT))
@@ -342,7 +343,12 @@ def main(argv=None) -> int:
     bad = [s for s in a.set if "=" not in s]
     if bad:
         ap.error(f"--set takes KEY=VALUE, got {bad}")
-    overrides = {k: _value(v) for k, v in (s.split("=", 1) for s in a.set)}
+    pairs = [s.split("=", 1) for s in a.set]
+    keys = [k for k, _ in pairs]
+    twice = sorted({k for k in keys if keys.count(k) > 1})
+    if twice:
+        ap.error(f"--set {', '.join(twice)} given twice; give each key once")
+    overrides = {k: _value(v) for k, v in pairs}
     try:
         lever_config(overrides, a.seed)
     except ValueError as e:

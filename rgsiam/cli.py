@@ -84,15 +84,20 @@ def _check_demo_rerun(run_dir: Path, cfg: Config) -> None:
         return
     from .checkpoint import read_checkpoint
 
-    stored = read_checkpoint(path).get("config")
-    if not isinstance(stored, dict):
-        raise ValueError(f"{path} is not a demo run of rgsiam: pass --out for another folder, or delete it")
-    mine, theirs = cfg.to_dict(), Config.from_dict(stored).to_dict()
+    remedy = "pass --out for a new folder, or delete it"
+    try:
+        stored = read_checkpoint(path).get("config")
+        theirs = Config.from_dict(stored).to_dict() if isinstance(stored, dict) else None
+    except Exception as e:  # a damaged file, another program's, or a config this version refuses
+        raise ValueError(f"{path} cannot be read as an rgsiam run ({type(e).__name__}: {e}); {remedy}") from None
+    if theirs is None:
+        raise ValueError(f"{path} holds no run configuration; {remedy}")
+    mine = cfg.to_dict()
     diff = [k for k in mine if k not in _PLACEMENT and mine[k] != theirs.get(k)]
     if diff:
         shown = "; ".join(f"{k}: {theirs.get(k)!r} there, {mine[k]!r} here" for k in diff[:4])
-        raise ValueError(f"{run_dir} holds a demo run of other settings ({shown}): pass --out for a new folder, "
-                         "or delete it")
+        more = f"; and {len(diff) - 4} more" if len(diff) > 4 else ""
+        raise ValueError(f"{run_dir} holds a run of other settings ({shown}{more}): {remedy}")
 
 
 def cmd_demo(a) -> int:
@@ -177,13 +182,14 @@ def config_from_args(a) -> Config:
             over[key] = v
     if getattr(a, "pretrained", None) is not None:
         over["pretrained"] = a.pretrained
-    if over.get("pretrained") is False and over.get("weights_path") is not None:  # it loaded the file regardless
-        raise ValueError("--no-pretrained asks for random weights and --weights for that file's: give one of them")
     sets = _settings(getattr(a, "set", None) or [])
     both = sorted(set(sets) & set(over))
     if both:
         raise ValueError(f"--set {', '.join(both)}: given by its own flag as well; give it once")
     over.update(sets)
+    if over.get("pretrained") is False and over.get("weights_path") is not None:  # it loaded the file regardless
+        raise ValueError("--no-pretrained (pretrained=false) asks for random weights and --weights (weights_path) "
+                         "for that file's: give one of them")
     data = over.get("data", PRESETS[a.preset]["data"])
     if data != "synthetic" and "scene" not in over:  # even where the preset names one: say which scene you mean
         raise ValueError(f"--scene is required with --data {data}: name the scene to train on (e.g. chess, "
@@ -379,13 +385,14 @@ def _settings(items) -> dict:
     import dataclasses
 
     fields = {f.name for f in dataclasses.fields(Config)} - {"preset"}
-    out = {}
+    out, given = {}, {}
     for item in items:
         key, eq, value = item.partition("=")
         if not eq or not key:
             raise ValueError(f"--set takes KEY=VALUE, got {item!r}")
         if key in out:
-            raise ValueError(f"--set {key} given twice ({key}={json.dumps(out[key])} and {item}); give it once")
+            raise ValueError(f"--set {key} given twice ({given[key]} and {item}); give it once")
+        given[key] = item
         if key == "preset":
             raise ValueError("--set preset: choose the preset with --preset (--set would rename it without its values)")
         if key not in fields:

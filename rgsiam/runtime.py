@@ -80,6 +80,14 @@ def cpu_has_native_bf16() -> bool:
         return False
 
 
+def _cuda_bf16(device: torch.device, including_emulation: bool) -> bool:
+    """Whether the GPU ``device`` (not the current one, on a machine of mixed GPUs) runs bf16."""
+    if device.index is None:
+        return torch.cuda.is_bf16_supported(including_emulation=including_emulation)
+    with torch.cuda.device(device):
+        return torch.cuda.is_bf16_supported(including_emulation=including_emulation)
+
+
 def resolve_amp(amp: str, device: torch.device) -> bool:
     """Whether to train under bf16 autocast: ``"bf16"`` yes, ``"off"`` no, ``"auto"`` where bf16 is native.
 
@@ -91,11 +99,11 @@ def resolve_amp(amp: str, device: torch.device) -> bool:
     if amp == "off":
         return False
     if amp == "bf16":
-        if device.type == "cuda" and not torch.cuda.is_bf16_supported(including_emulation=True):
+        if device.type == "cuda" and not _cuda_bf16(device, including_emulation=True):
             raise ValueError(f"--amp bf16 requested but {device} cannot run bfloat16; use --amp off (or auto)")
         return True
     if device.type == "cuda":
-        return torch.cuda.is_bf16_supported(including_emulation=False)
+        return _cuda_bf16(device, including_emulation=False)
     if device.type == "cpu":
         return cpu_has_native_bf16()
     return False

@@ -57,7 +57,8 @@ def test_every_subcommand_reaches_its_function(argv, monkeypatch):
     (["train", "--data", "7scenes", "--scene", "chess", "--root", "/tmp", "--set", 'scene_params={"frames": 3}'],
      "scene_params shapes a rendered synthetic scene"),
     (["train", "--preset", "tiny", "--device", "cuda:7"], "requested but"),
-    (["train", "--preset", "tiny", "--no-pretrained", "--weights", "w.pt"], "--no-pretrained asks for random weights"),
+    (["train", "--preset", "tiny", "--no-pretrained", "--weights", "w.pt"], "--no-pretrained (pretrained=false) asks"),
+    (["train", "--preset", "tiny", "--weights", "w.pt", "--set", "pretrained=false"], "asks for random weights"),
     (["train", "--preset", "tiny", "--eval-every", "-1"], "--eval-every: expected a whole number >= 0, got '-1'"),
     (["pretrain", "--indoor", "-1"], "--indoor: expected a whole number >= 0"),
     (["pretrain", "--steps", "0"], "--steps: expected a positive integer, got '0'"),
@@ -114,11 +115,16 @@ def test_demo_tiny_prints_table_and_writes_figures(tmp_path, capsys):
     before = (tmp_path / "run" / "last.pt").read_bytes()
     assert main(["demo", "--preset", "tiny", "--epochs", "2", "--out", str(tmp_path), "--no-progress"]) == 2
     err = capsys.readouterr().err.strip()
-    assert err == (f"rgsiam demo: error: {tmp_path / 'run'} holds a demo run of other settings (epochs: 1 there, 2 "
+    assert err == (f"rgsiam demo: error: {tmp_path / 'run'} holds a run of other settings (epochs: 1 there, 2 "
                    "here): pass --out for a new folder, or delete it")
     assert (tmp_path / "run" / "last.pt").read_bytes() == before
     assert main(["demo", "--preset", "tiny", "--epochs", "1", "--out", str(tmp_path), "--no-progress",
                  "--device", "cpu"]) == 0  # where it computes is not a setting of the demo
+    capsys.readouterr()
+    (tmp_path / "run" / "last.pt").write_text("not a checkpoint")  # a damaged file: named, with the way out
+    assert main(["demo", "--preset", "tiny", "--epochs", "1", "--out", str(tmp_path), "--no-progress"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "last.pt cannot be read as an rgsiam run" in err and err.endswith("pass --out for a new folder, or delete it")
 
 
 @pytest.mark.parametrize("flags, shown", [([], True), (["--no-progress"], False)])
@@ -625,6 +631,8 @@ def test_train_set_reaches_config_fields_and_each_field_is_given_once(capsys):
         assert main(["train", "--preset", "tiny", *argv]) == 2
         assert capsys.readouterr().err.strip() == ("rgsiam train: error: --set max_steps given twice (max_steps=2 and "
                                                    "max_steps=3); give it once")
+    assert main(["train", "--preset", "tiny", "--set", "amp=off", "amp=bf16"]) == 2  # as written, both
+    assert "(amp=off and amp=bf16)" in capsys.readouterr().err
 
 
 def test_set_refuses_the_preset_and_fields_given_twice(capsys):

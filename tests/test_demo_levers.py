@@ -295,3 +295,16 @@ def test_the_quick_demo_is_the_committed_r12_lr_runs():
         assert demo_config("cpu", quick=True, seed=seed, lr=2e-3).to_dict() == before
     with pytest.raises(ValueError, match="--quick shortens the cpu demo"):
         demo_config("tiny", quick=True)
+
+
+def test_set_given_twice_adds_up_and_a_key_twice_is_refused(monkeypatch, tmp_path, capsys):
+    """argparse kept only the last --set: a run would have been recorded without its first overrides."""
+    mod = _module()
+    seen = []
+    monkeypatch.setattr(mod, "run", lambda name, over, seed, threads, out: seen.append(over) or
+                        {"name": name, "train": {}, "val": {}, "test": {}, "train_seconds": 0})
+    assert mod.main(["--name", "x", "--out", str(tmp_path), "--set", "pool=2", "--set", "jitter=0.2"]) == 0
+    assert seen == [{"pool": 2, "jitter": 0.2}]
+    with pytest.raises(SystemExit) as e:
+        mod.main(["--name", "y", "--out", str(tmp_path), "--set", "pool=2", "--set", "pool=3"])
+    assert e.value.code == 2 and "--set pool given twice" in capsys.readouterr().err and len(seen) == 1
