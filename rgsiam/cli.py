@@ -425,9 +425,6 @@ def cmd_ablate(a) -> int:
     if a.epochs:
         over["epochs"] = a.epochs
     if a.device:
-        from .runtime import resolve_device
-
-        resolve_device(a.device)  # refused here, before the scenes are rendered, as train and demo refuse it
         over["device"] = a.device
     sets = _settings(a.set or [])
     taken = sorted(set(sets) & set(_SUITE_FIELDS))
@@ -438,6 +435,10 @@ def cmd_ablate(a) -> int:
     if both:
         raise ValueError(f"--set {', '.join(both)}: given by its own flag as well; give it once")
     over.update(sets)
+    if "device" in over:  # refused here, before the scenes are rendered, as train and demo refuse it
+        from .runtime import resolve_device
+
+        resolve_device(over["device"])
     shard = (0, 1)
     if a.shard:
         try:

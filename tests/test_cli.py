@@ -286,10 +286,12 @@ def test_a_missing_device_is_refused_before_the_scene_is_rendered(tmp_path, monk
     monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
     rendered = []
     monkeypatch.setattr(SyntheticScene, "ensure", lambda self, *a, **k: rendered.append(self) or tmp_path)
-    for argv in (["train", "--preset", "tiny", "--out", str(tmp_path / "t")], ["demo", "--preset", "tiny"],
-                 ["ablate", "--preset", "tiny", "--out", str(tmp_path / "a"), "--runs", str(tmp_path / "r")]):
+    ablate = ["ablate", "--preset", "tiny", "--out", str(tmp_path / "a"), "--runs", str(tmp_path / "r")]
+    for argv in (["train", "--preset", "tiny", "--out", str(tmp_path / "t")], ["demo", "--preset", "tiny"], ablate):
         assert main(argv + ["--device", "cuda", "--root", str(tmp_path), "--no-progress"]) == 2
         assert "CUDA is not available" in capsys.readouterr().err and rendered == []
+    assert main(ablate + ["--set", "device=cuda", "--root", str(tmp_path), "--no-progress"]) == 2  # by --set too
+    assert "CUDA is not available" in capsys.readouterr().err and rendered == []
 
 
 def test_a_refused_ablate_renders_nothing(tmp_path, monkeypatch, capsys):
