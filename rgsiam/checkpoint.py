@@ -118,6 +118,8 @@ def load_checkpoint(path, map_location="cpu", expect: Config | None = None):
     cfg = Config.from_dict(ckpt["config"])
     if expect is not None:
         check_compatible(cfg, expect, path)
+    if not isinstance(ckpt.get("model"), dict):  # else a KeyError traceback from the line below
+        raise CheckpointError(f"{path} holds no model weights (no 'model' state dict): not a checkpoint fit wrote")
     model = build_model(cfg.replace(pretrained=False, weights_path=None))
     try:
         model.load_state_dict(ckpt["model"])

@@ -252,13 +252,15 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
     p.add_argument("--force", action="store_true",
                    help=f"overwrite an existing --out (needed to replace the shipped {SHIPPED_OUT.name})")
     p.add_argument("--threads", type=_positive, default=None, help="torch threads (1 gives bit-identical weights)")
-    p.add_argument("--steps", type=_positive, default=1500)
-    p.add_argument("--batch-size", type=int, default=64)
-    p.add_argument("--lr", type=float, default=1e-3)
-    p.add_argument("--objective", choices=OBJECTIVES, default="pose")
-    p.add_argument("--indoor", type=_nonnegative, default=6, help="indoor family members")
-    p.add_argument("--outdoor", type=_nonnegative, default=2, help="outdoor family members")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--steps", type=_positive, default=1500, help="optimiser steps (default 1500, the shipped "
+                   "weights' recipe)")
+    p.add_argument("--batch-size", type=int, default=64, help="images a step (default 64; half as many pairs "
+                   "with --objective relative)")
+    p.add_argument("--lr", type=float, default=1e-3, help="Adam's starting lr, cosine to 0 (default 1e-3)")
+    p.add_argument("--objective", choices=OBJECTIVES, default="pose", help="what the backbone learns (default pose)")
+    p.add_argument("--indoor", type=_nonnegative, default=6, help="indoor family members (default 6)")
+    p.add_argument("--outdoor", type=_nonnegative, default=2, help="outdoor family members (default 2)")
+    p.add_argument("--seed", type=int, default=0, help="the run's seed (default 0)")
     p.add_argument("--root", default=None, help="where family scenes are rendered (default: the synthetic root)")
     p.add_argument("--no-progress", action="store_true")
     return p

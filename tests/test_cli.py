@@ -812,6 +812,12 @@ def test_evaluate_names_a_file_that_is_no_checkpoint(tmp_path, capsys):
     torch.save({"format": CHECKPOINT_FORMAT, "model": {}}, tmp_path / "noconfig.pt")
     assert main(["evaluate", "--checkpoint", str(tmp_path / "noconfig.pt")]) == 2
     assert "has no stored configuration" in capsys.readouterr().err
+    from rgsiam.config import Config
+
+    torch.save({"format": CHECKPOINT_FORMAT, "config": Config.preset("tiny").to_dict()}, tmp_path / "noweights.pt")
+    assert main(["evaluate", "--checkpoint", str(tmp_path / "noweights.pt")]) == 2  # had been a KeyError traceback
+    err = capsys.readouterr().err
+    assert "holds no model weights" in err and "Traceback" not in err and len(err.strip().splitlines()) == 1
 
 
 def test_devices_other_than_cpu_cuda_mps_are_refused_in_one_line():
