@@ -58,11 +58,16 @@ def _value(rec: dict, split: str, what: str = "median_pos"):
     return None if part is None else part[what]
 
 
+def _seed_number(tail: str) -> int | None:
+    """The N of a run id's (or history file's) ``seed<N>``, given the text after ``seed``; None for other text."""
+    return int(tail) if tail.isascii() and tail.isdigit() else None
+
+
 def _seeds(results: dict) -> list[int]:
     """Every seed that some run of ``results`` was recorded at (the ``seed<N>`` of its run id,
     :func:`rgsiam.suite.run_id`), in order: a protocol may run any number of seeds."""
-    tails = (rid.rpartition("/seed")[2] for rid in results.get("runs", {}))
-    return sorted({int(t) for t in tails if t.isascii() and t.isdigit()})
+    seeds = (_seed_number(rid.rpartition("/seed")[2]) for rid in results.get("runs", {}))
+    return sorted({s for s in seeds if s is not None})
 
 
 def paired(results: dict, kind: str, num: Run, den: Run, split: str = "test",
@@ -176,8 +181,8 @@ def selection_markdown(selection: dict, chosen: dict, scenes: Sequence[str]) -> 
 def _history_paths(out: Path, kind: str, run: Run) -> list[Path]:
     """The run's histories ``out/histories/<kind>/<slug>/seed<N>.json`` of every seed present, by seed."""
     folder = (out / "histories" / f"{run_id(kind, run, 0)}.json").parent
-    found = [(int(p.stem[4:]), p) for p in folder.glob("seed*.json") if p.stem[4:].isascii() and p.stem[4:].isdigit()]
-    return [p for _, p in sorted(found)]
+    found = [(_seed_number(p.stem[4:]), p) for p in folder.glob("seed*.json")]
+    return [p for s, p in sorted((s, p) for s, p in found if s is not None)]
 
 
 def curves_figure(out: Path, kind: str):
