@@ -52,7 +52,7 @@ def _add_demo(sub) -> None:
     d.add_argument("--out", help="folder for the run (in its run/), table.md and figures (default runs/demo; "
                    "runs/demo-tiny and runs/demo-quick for the shorter variants, which never replace the full demo)")
     d.add_argument("--root", help="where synthetic scenes live (default: rgsiam.data.default_root())")
-    d.add_argument("--device", default="auto", help="auto (CUDA, MPS, CPU), cpu, cuda, cuda:1, mps")
+    d.add_argument("--device", default="auto", help="auto (default: CUDA, MPS, CPU), cpu, cuda, cuda:1, mps")
     d.add_argument("--resume", action="store_true", help="continue an interrupted demo run")
     d.add_argument("--no-progress", action="store_true", help="no progress bar")
 
@@ -76,7 +76,7 @@ def _add_train(sub) -> None:
     t.add_argument("--terms", help="loss terms, e.g. G, G+C, G+C+R, G+M, G+R, G+C+R+M (default: the preset's)")
     t.add_argument("--metric", choices=list(METRICS), help="the M term: MDLoss, Siamese or triplet")
     t.add_argument("--pairs", choices=["next", "random"], help="reference image selection")
-    t.add_argument("--epochs", type=_positive)
+    t.add_argument("--epochs", type=_positive, help="passes over the training pairs (default: the preset's)")
     t.add_argument("--max-steps", dest="max_steps", type=_positive, help="stop after this many optimiser steps")
     t.add_argument("--eval-every", dest="eval_every", type=_nonnegative,
                    help="epochs between validation evaluations (0: at the end only)")
@@ -92,10 +92,11 @@ def _add_train(sub) -> None:
                    "pooling, the paper's; 2: a 2x2 grid of cell means)")
     t.add_argument("--jitter", type=float, help="photometric jitter of the training crops (brightness, contrast, "
                    "saturation factors in [1-j, 1+j]; 0: none)")
-    t.add_argument("--lr", type=float)
+    t.add_argument("--lr", type=float, help="Adam's learning rate (default: the preset's)")
     t.add_argument("--batch-size", dest="batch_size", type=_positive, help="pairs per step (per process)")
-    t.add_argument("--seed", type=int)
-    t.add_argument("--num-workers", dest="num_workers", type=_nonnegative)
+    t.add_argument("--seed", type=_nonnegative, help="the run's seed: initialisation, pairs, crops, epoch order (default 0)")
+    t.add_argument("--num-workers", dest="num_workers", type=_nonnegative,
+                   help="data loader processes (default: the preset's; 0 loads in this process)")
     t.add_argument("--weights", dest="weights_path", help="a local backbone state dict to start from: ImageNet "
                    "weights for a ResNet (torchvision), or a `pretrain` output for the compact CNN")
     t.add_argument("--pretrained", dest="pretrained", action=argparse.BooleanOptionalAction, default=None,
@@ -107,7 +108,7 @@ def _add_train(sub) -> None:
                    "alpha=100 image_size=72 weight_decay=0 (JSON values; --set may be given more than once)")
     t.add_argument("--out", help="run folder (default runs/<data>-<scene>-<preset>-<terms>-<metric>-<pairs>-seed<N>)")
     t.add_argument("--resume", action="store_true", help="continue the run in --out from its last.pt")
-    t.add_argument("--no-progress", action="store_true")
+    t.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
 def _add_evaluate(sub) -> None:
@@ -124,7 +125,7 @@ def _add_evaluate(sub) -> None:
     e.add_argument("--json", help="also write the summary to this file")
     e.add_argument("--no-lookalike", action="store_true", help="on the test split, skip the median over the "
                    "look-alike frames (GIST of every training and test image: seconds to a minute)")
-    e.add_argument("--no-progress", action="store_true")
+    e.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
 def _add_pretrain(sub) -> None:
@@ -145,16 +146,17 @@ def _add_similarity(sub) -> None:
     s.add_argument("--seed", type=_nonnegative, default=0, help="seed of the Random pairs (default 0; the scenes "
                    "are the standard ones)")
     s.add_argument("--root", help="where the scenes are (default: rgsiam.data.default_root())")
-    s.add_argument("--no-progress", action="store_true")
+    s.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
 def _add_bench(sub) -> None:
     b = _add(sub, "bench", "Siamese training step vs plain backbone step, loader throughput, inference latency "
                            "-> results/bench.md")
-    b.add_argument("--preset", choices=list(PRESETS), default="cpu")
+    b.add_argument("--preset", choices=list(PRESETS), default="cpu", help="the preset whose step is timed "
+                   "(default cpu)")
     b.add_argument("--out", default=str(_REPO / "results" / "bench.md"), help="report file (default: the "
                    "repository's results/bench.md, wherever the command runs)")
-    b.add_argument("--repeats", type=_positive, default=10)
+    b.add_argument("--repeats", type=_positive, default=10, help="timed repeats of each measurement (default 10)")
     b.add_argument("--device", help="auto, cpu, cuda, mps")
     b.add_argument("--quick", action="store_true", help="a smoke test, not a measurement: 2 repeats (--repeats is "
                    "ignored), no paper model, no --also default and, unless --threads, the current thread count only")
@@ -173,9 +175,11 @@ def _add_ablate(sub) -> None:
 
     ab = _add(sub, "ablate", "the paper's ablations on the synthetic indoor and outdoor scenes -> <out>/ablation.{json,md} "
               "(--protocol with the default --out, run from the repository's root: the committed results/)")
-    ab.add_argument("--preset", choices=["cpu", "tiny"], default="cpu")
-    ab.add_argument("--seeds", type=_positive, default=3)
-    ab.add_argument("--scenes", nargs="+", choices=["indoor", "outdoor"], default=["indoor", "outdoor"])
+    ab.add_argument("--preset", choices=["cpu", "tiny"], default="cpu",
+                    help="cpu (default; results/protocol.md's suite) or tiny (a smoke test)")
+    ab.add_argument("--seeds", type=_positive, default=3, help="seeds per configuration (default 3: seeds 0..N-1)")
+    ab.add_argument("--scenes", nargs="+", choices=["indoor", "outdoor"], default=["indoor", "outdoor"],
+                    help="which synthetic scenes (default both)")
     ab.add_argument("--tables", nargs="+", choices=list(TABLES), default=list(TABLES),
                     help="which tables to run (default all)")
     ab.add_argument("--out", default="results", help="folder for ablation.json, ablation.md and figures (default "
@@ -183,17 +187,19 @@ def _add_ablate(sub) -> None:
                     "suite is refused unless --replace)")
     ab.add_argument("--runs", help="folder for the per-run checkpoints (resumable; default runs/ablation, "
                     "runs/protocol with --protocol)")
-    ab.add_argument("--root")
-    ab.add_argument("--epochs", type=_positive)
-    ab.add_argument("--max-steps", dest="max_steps", type=_positive)
-    ab.add_argument("--device")
+    ab.add_argument("--root", help="where synthetic scenes live (default: rgsiam.data.default_root())")
+    ab.add_argument("--epochs", type=_positive, help="override every run's epochs (default: the preset's)")
+    ab.add_argument("--max-steps", dest="max_steps", type=_positive, help="stop every run after this many optimiser "
+                    "steps (default: no cap)")
+    ab.add_argument("--device", help="auto (default: CUDA, MPS, CPU), cpu, cuda, cuda:1, mps")
     ab.add_argument("--shard", help="i/n: run only jobs i, i+n, ... (start n processes, i = 0..n-1, to use n "
                     "cores; they share ablation.json)")
     ab.add_argument("--only", nargs="+", help="run ids (indoor/G-next/seed1) or run keys (G|-|next) to run")
     ab.add_argument("--set", nargs="+", action="extend", metavar="KEY=VALUE", help="Config overrides for every "
                     "run of the suite (e.g. --set alpha=100 lr=3e-4), to study one setting; use a separate --out "
                     "and --runs")
-    ab.add_argument("--threads", type=_positive, help="torch threads for this process (1 per shard is fastest)")
+    ab.add_argument("--threads", type=_positive, help="torch threads for this process (default: torch's; 1 per "
+                    "shard is fastest)")
     ab.add_argument("--replace", action="store_true",
                     help="retrain the runs that --out records with other settings and replace their records, and "
                     "let a plain suite write into the protocol's folder or the protocol into a plain suite's "
@@ -203,7 +209,7 @@ def _add_ablate(sub) -> None:
                     help="run results/protocol.md: choose lr, initialisation and alpha on validation (stages A, B; "
                     "selection.json), then the tables with 5 / 3 seeds (stage C; --seeds, --tables and --only are "
                     "ignored; default --runs runs/protocol)")
-    ab.add_argument("--no-progress", action="store_true")
+    ab.add_argument("--no-progress", action="store_true", help="no progress bars")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -22,6 +22,23 @@ def test_module_help_lists_every_subcommand():
         assert c in r.stdout
 
 
+def test_every_option_of_every_subcommand_says_what_it_does():
+    """``--help`` explains each flag: none is listed bare, and each default other than "unset" is named."""
+    import argparse
+
+    from rgsiam.arguments import build_parser
+
+    sub = next(a for a in build_parser()._actions if isinstance(a, argparse._SubParsersAction))
+    assert sorted(sub.choices) == sorted(COMMANDS)
+    bare = [f"{name} {act.option_strings[0]}" for name, p in sub.choices.items() for act in p._actions
+            if not isinstance(act, argparse._HelpAction) and not act.help]
+    assert bare == []
+    unnamed = [f"{name} {act.option_strings[0]}={act.default!r}" for name, p in sub.choices.items()
+               for act in p._actions if act.default not in (None, False, argparse.SUPPRESS)
+               and "default" not in act.help]
+    assert unnamed == []
+
+
 @pytest.mark.parametrize("argv", [["demo"], ["generate"], ["train"], ["evaluate", "--checkpoint", "x.pt"],
                                   ["pretrain"], ["similarity"], ["bench"], ["ablate"]])
 def test_every_subcommand_reaches_its_function(argv, monkeypatch):
