@@ -309,7 +309,8 @@ def record_scene_checks(results: dict, json_path: Path, preset: str, tables: Seq
     ``scene_params``, or those of ``overrides``, as every run of the suite got them."""
     scene = {k: v for k, v in (overrides or {}).items() if k in ("scene_size", "scene_params")}
     cfg = Config.preset(preset, **scene)
-    size, params = cfg.scene_size, dict(cfg.scene_params or {})
+    size = cfg.scene_size
+    params = json.loads(json.dumps(dict(cfg.scene_params or {})))  # as ablation.json holds it: tuples are lists
 
     def stale(row: dict | None) -> bool:
         return row is None or row.get("size") != size or row.get("scene_params", {}) != params

@@ -107,7 +107,7 @@ def check_root(cfg: Config) -> None:
                                 "(see data/README.md)")
     from pathlib import Path
 
-    if not Path(cfg.root).is_dir():
+    if not Path(cfg.root).expanduser().is_dir():  # as the loaders read it
         raise FileNotFoundError(f"--root {cfg.root} is not a folder (see data/README.md for the layout)")
 
 

@@ -255,3 +255,9 @@ def test_scene_checks_are_of_the_scene_the_runs_trained_on(tmp_path, monkeypatch
     assert all("scene_params" not in results[k]["indoor"] for k in ("similarity", "baseline", "aliasing"))
     ablate.record_scene_checks(results, path, "tiny", tables, ["indoor"], None, False, {"scene_size": "cpu"})
     assert len(seen) == 9 and results["baseline"]["indoor"]["size"] == "cpu"  # --set scene_size: that scene
+    room = {"room": (5.0, 4.0, 2.5)}  # a tuple, as the Python API may give it, is a list once read back
+    ablate.record_scene_checks(results, path, "tiny", tables, ["indoor"], None, False, {"scene_params": room})
+    assert len(seen) == 12
+    results = json.loads(json.dumps(results))
+    ablate.record_scene_checks(results, path, "tiny", tables, ["indoor"], None, False, {"scene_params": room})
+    assert len(seen) == 12  # done for this scene, also after the JSON round trip

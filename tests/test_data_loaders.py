@@ -333,3 +333,56 @@ def test_cambridge_bad_files(cambridge):
     with pytest.raises(FileNotFoundError, match="seq3/frame00007.png"):
         ds[2]
     assert math.isclose(float(ds.q[1].norm()), 1.0, rel_tol=1e-6)
+
+
+def test_cambridge_warns_of_an_absurd_position_and_max_position_drops_it(cambridge):
+    root, _ = cambridge
+    path = root / "ShopFacade/dataset_train.txt"
+    lines = path.read_text().splitlines()
+    lines[4] = lines[4].replace("10.000000", "3117382400.0", 1)  # a failed SfM position, as peers found one
+    path.write_text("\n".join(lines) + "\n")
+    with pytest.warns(UserWarning, match=r"dataset_train.txt: 1 row\(s\) with \|XYZ\| > 10000 m, first line 5 "
+                                         r"\(3.12e\+09 m\).*max_position=10000"):
+        kept = Cambridge(root, "ShopFacade", "train")
+    assert len(kept) == 3 and kept.x[1, 0] > 1e9  # kept as published
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # the test split has none; max_position drops the row quietly
+        assert len(Cambridge(root, "ShopFacade", "test")) == 2
+        assert Cambridge(root, "ShopFacade", "train", max_position=1e4).paths == [kept.paths[0], kept.paths[2]]
+
+
+def test_a_root_that_is_a_file_is_named_as_a_file(seven):
+    root, _ = seven
+    with pytest.raises(FileNotFoundError, match=r"TrainSplit.txt is a file, not a folder"):
+        SevenScenes(root / "chess" / "TrainSplit.txt", "chess", "train")
+
+
+def test_naming_a_test_sequence_for_validation_warns_of_nothing_else(seven):
+    """The error names sequence 2 as a test sequence; reading the test split to say so raises no count warning."""
+    import warnings
+
+    from rgsiam.data import holdout_sequences
+
+    root, _ = seven
+    train = SevenScenes(root, "chess", "train")  # 5 of the official 4000 frames: its own warning, filtered here
+    with warnings.catch_warnings(record=True) as seen:
+        warnings.simplefilter("always")
+        with pytest.raises(ValueError, match=r"\[2\] is a test sequence"):
+            holdout_sequences(train, [2])
+    assert [str(w.message) for w in seen] == []
+
+
+def test_a_root_under_home_is_found_as_the_loaders_find_it(seven, monkeypatch):
+    """``--root=~/data`` (bash leaves ``~`` after ``=``) passes the trainer's check, as the loaders expand it."""
+    from rgsiam.build import check_root
+    from rgsiam.config import Config
+
+    root, _ = seven
+    monkeypatch.setenv("HOME", str(root.parent))
+    cfg = Config.preset("tiny", data="7scenes", scene="chess", root=f"~/{root.name}")
+    check_root(cfg)
+    assert len(SevenScenes(cfg.root, "chess", "train")) == 5
+    with pytest.raises(FileNotFoundError, match="is not a folder"):
+        check_root(cfg.replace(root="~/nothing-here"))

@@ -1,5 +1,6 @@
 """Validation split: whole training sequences held out, official train/test untouched, no pair crosses."""
 
+import numpy as np
 import pytest
 import torch
 
@@ -76,8 +77,10 @@ def test_clear_errors(scene):
         holdout_sequences(train, [2, 7])
     with pytest.raises(ValueError, match="at least one"):
         holdout_sequences(train, [])
-    with pytest.raises(ValueError, match="sequence numbers"):
-        holdout_sequences(train, ["last"])
+    for wrong in (["last"], "12", [4.7], [True], 4):  # "12" would hold out 1 and 2, 4.7 sequence 4, True 1
+        with pytest.raises(ValueError, match="sequence numbers"):
+            holdout_sequences(train, wrong)
+    assert holdout_sequences(train, np.array([4]))[1].seq == [4] * len(holdout_sequences(train, [4])[1])
     with pytest.raises(ValueError, match="nothing to train on"):
         holdout_sequences(train, [1, 2, 4])
     with pytest.raises(ValueError, match="official 'train' split.*'test'"):

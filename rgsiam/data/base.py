@@ -31,7 +31,8 @@ def check_dir(path: Path, what: str) -> Path:
         if path.parent.is_dir():
             found = sorted(p.name for p in path.parent.iterdir() if p.is_dir() and not p.name.startswith("."))
             extra = f"; folders in {path.parent}: {found[:20]}"
-        raise FileNotFoundError(f"{what} {path} does not exist{extra} ({README_HINT})")
+        state = "is a file, not a folder" if path.exists() else "does not exist"
+        raise FileNotFoundError(f"{what} {path} {state}{extra} ({README_HINT})")
     return path
 
 

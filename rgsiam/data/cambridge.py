@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import math
 import re
+import warnings
 from pathlib import Path
 
 import torch
@@ -25,6 +26,7 @@ SCENES = {"KingsCollege": (1220, 343), "OldHospital": (895, 182), "ShopFacade": 
           "StMarysChurch": (1487, 530), "GreatCourt": (1532, 760), "Street": (3015, 2923)}
 HEADER = ("Visual Landmark Dataset V1", "ImageFile, Camera Position [X Y Z W P Q R]", "")
 _DIGITS = re.compile(r"(\d+)")
+ABSURD_POSITION = 1e4  # metres: |XYZ| beyond it is a failed SfM position, the threshold of the usual clean-up
 
 
 def read_rows(path: Path) -> list[tuple[str, list[float], int]]:
@@ -76,6 +78,17 @@ def _unnumbered_folders(scene_dir: Path) -> dict[str, int]:
     return {h: start + i for i, h in enumerate(sorted(h for h, d in numbers.items() if not d))}
 
 
+def _warn_absurd(rows: list[tuple[str, list[float], int]], path: Path) -> None:
+    """Warn, naming the first line, when rows have ``|XYZ| > ABSURD_POSITION``: they are kept (the official
+    split, as published), but one such label dominates a GlobalLoss batch and a mean-pose baseline."""
+    far = [(ln, math.sqrt(sum(v * v for v in vals[:3]))) for _, vals, ln in rows
+           if math.sqrt(sum(v * v for v in vals[:3])) > ABSURD_POSITION]
+    if far:
+        warnings.warn(f"{path}: {len(far)} row(s) with |XYZ| > {ABSURD_POSITION:.0f} m, first line {far[0][0]} "
+                      f"({far[0][1]:.3g} m), a failed SfM position; kept as published. Cambridge(..., "
+                      f"max_position={ABSURD_POSITION:.0f}) drops them", stacklevel=3)
+
+
 class Cambridge(PoseDataset):
     """One Cambridge Landmarks scene split. ``root`` holds the scene folders (``<root>/KingsCollege/...``),
     ``split`` is ``"train"`` or ``"test"``.
@@ -87,7 +100,8 @@ class Cambridge(PoseDataset):
     the number in the first path component (``seq2`` -> 2; folders without a number, such as Street's
     ``img_east``, are numbered in the sorted order of their names over both split files, after the numbered
     ones), ``.frame`` the number in the file name. ``max_position`` optionally drops rows whose ``|XYZ|``
-    exceeds it (a common clean-up of absurd SfM positions; ``None`` keeps every row).
+    exceeds it (a common clean-up of absurd SfM positions); ``None`` keeps every row and warns when one has
+    ``|XYZ| > ABSURD_POSITION``.
     """
 
     def __init__(self, root, scene: str, split: str, transform=None, cache=False, max_position=None):
@@ -106,6 +120,8 @@ class Cambridge(PoseDataset):
                                  f"{shared[0]}: they would be trained on and tested on")
         if max_position is not None:
             rows = [r for r in rows if math.sqrt(sum(v * v for v in r[1][:3])) <= max_position]
+        else:
+            _warn_absurd(rows, split_file)
         if not rows:
             raise ValueError(f"{split_file}: the split matches no frames (no image rows)")
         self.paths = [r[0] for r in rows]

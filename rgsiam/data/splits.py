@@ -24,6 +24,8 @@ no image is read until an item is asked for)::
 
 from __future__ import annotations
 
+import numbers
+import warnings
 from collections.abc import Iterable
 
 from torch.utils.data import Dataset
@@ -107,10 +109,22 @@ def _check_train_split(base) -> None:
 def _test_sequences(base) -> list[int]:
     """The test split's sequence numbers, read (poses only, no image) for an error message; [] when unknown."""
     try:
-        test = type(base)(base.scene_dir.parent, base.scene, "test")
+        with warnings.catch_warnings():  # a short test split's count warning would stand beside the error
+            warnings.simplefilter("ignore")
+            test = type(base)(base.scene_dir.parent, base.scene, "test")
         return sorted(set(test.seq))
     except Exception:  # only used to word an error: a scene without a readable test split gives no hint
         return []
+
+
+def _sequence_numbers(sequences) -> list[int]:
+    """``sequences`` as a list of ints; ``ValueError`` for anything but integers (``"12"``, ``[4.7]`` or ``[True]``
+    would otherwise hold out sequences nobody named)."""
+    bad = isinstance(sequences, (str, bytes)) or not isinstance(sequences, Iterable)
+    items = [] if bad else list(sequences)
+    if bad or not all(isinstance(s, numbers.Integral) and not isinstance(s, bool) for s in items):
+        raise ValueError(f"sequences must be sequence numbers such as [5], got {sequences!r}")
+    return [int(s) for s in items]
 
 
 def holdout_sequences(base, sequences: Iterable[int]) -> tuple[SequenceSubset, SequenceSubset]:
@@ -132,10 +146,7 @@ def holdout_sequences(base, sequences: Iterable[int]) -> tuple[SequenceSubset, S
     """
     _check_train_split(base)
     have = _sequences(base)
-    try:
-        wanted = sorted(set(int(s) for s in sequences))
-    except (TypeError, ValueError):
-        raise ValueError(f"sequences must be sequence numbers such as [5], got {sequences!r}") from None
+    wanted = sorted(set(_sequence_numbers(sequences)))
     if not wanted:
         raise ValueError("holdout_sequences needs at least one validation sequence")
     bad = [s for s in wanted if s not in have]
