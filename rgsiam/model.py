@@ -1,4 +1,4 @@
-"""The relative geometry-aware Siamese network (paper section "Network Architecture", fig. NetworkStructure).
+"""The relative geometry-aware Siamese network (paper section "Network Architecture", fig. ``fig:NetworkStructure``).
 
 Read top-down, as in the paper:
 

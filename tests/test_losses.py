@@ -23,6 +23,8 @@ def test_global_loss_by_hand():
     Lx, Lq = L.global_loss(x_pred, q_pred, x, q)
     assert Lx.item() == pytest.approx(2.5)
     assert Lq.item() == pytest.approx(math.sqrt((1 - S) ** 2 + S**2) / 2, rel=1e-6)
+    # L_Gq is literal (eq. global_ort_loss), not sign-invariant: -q is the same rotation, yet 2 away
+    assert L.global_loss(x, -q, x, q)[1].item() == pytest.approx(2.0)
 
 
 def test_learned_weighting_by_hand():
@@ -315,6 +317,10 @@ def test_metric_choice_and_needs_negative():
     si = L.RGSiamLoss("G+M", metric="siamese", margin=100.0).double()(out, b)[1]["L_metric"]
     tr = L.RGSiamLoss("G+M", metric="triplet", margin=1.0).double()(out, b)[1]["L_metric"]
     assert md == pytest.approx(L.metric_distance_loss(out.cur.feat, out.ref.feat, b["x"], b["q"], b["x_ref"], b["q_ref"]).item())
+    at3 = L.RGSiamLoss("G+M", metric="md", alpha=3.0).double()(out, b)[1]["L_metric"]  # its alpha reaches MDLoss
+    assert at3 == pytest.approx(L.metric_distance_loss(out.cur.feat, out.ref.feat, b["x"], b["q"], b["x_ref"],
+                                                       b["q_ref"], alpha=3.0).item())
+    assert abs(float(at3) - float(md)) > 1e-3
     assert si == pytest.approx(L.contrastive_loss(out.cur.feat, out.ref.feat, 100.0).item())
     assert tr == pytest.approx(L.triplet_loss(out.cur.feat, out.ref.feat, out.neg.feat, 1.0).item())
     assert L.RGSiamLoss("G+M", metric="triplet").needs_negative
