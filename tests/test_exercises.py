@@ -127,6 +127,8 @@ WRONG = [  # (id, answer, a word the hint must contain)
     ("04.1", 2 * 512 * 1024 + 1024 + 1024 * 7 + 7, "hidden layer"), ("04.3", 10, "three streams"),
     ("05.1", math.sqrt(5.25), "common"), ("05.2", 14.0, "neither doubled"),
     ("05.3", True, "rotated axis"),
+    # the right answer rounded too early: told so, not sent back to the concept
+    ("01.1", 104.0, "one decimal"), ("03.1", 0.77, "three decimals"), ("03.2", (-0.6, -1.6), "three decimals"),
 ]
 
 

@@ -289,6 +289,8 @@ def test_07_values_hint_the_likely_mistakes(capsys):
     _wrong(capsys, "07.4", 0.1 + 10 * th / 2, "not the half angle")  # close to the right 5.276, but not it
     _wrong(capsys, "07.4", 0.1 + 20 * math.sin(th / 2), "*half*")
     _wrong(capsys, "07.4", 20 * math.sin(th / 4), "d_x")
+    _wrong(capsys, "07.4", 5.3, "within 2 %", "three significant digits")  # the right 5.276 rounded too early
+    assert _line(capsys, "07.4", 5.28) == (True, "correct")
 
 
 # ----------------------------------------------------------------------------------------------------------
@@ -316,6 +318,9 @@ def test_08_values_and_choice_hint_the_likely_mistakes(capsys):
     assert "9.79" not in line and "9.8e" not in line, line  # the method, not the answer
     assert _line(capsys, "08.2", 9.79e-5) == (True, "correct")  # three significant digits
     assert _line(capsys, "08.2", 9.7e-5)[0] is False
+    _wrong(capsys, "08.2", 9.7e-5, "within 2 %")
+    assert _line(capsys, "08.1", 12.2) == (True, "correct")  # e^2.5 = 12.18 to three significant digits
+    _wrong(capsys, "08.1", 12.0, "within 2 %")
     _wrong(capsys, "08.4", "random crop", "augmentation")
 
 

@@ -40,6 +40,16 @@ def _close(a: float, b: float, tol: float) -> bool:
     return abs(a - b) <= tol
 
 
+def _near_miss(value: Optional[float], ref: float, precision: str) -> Optional[str]:
+    """The hint for an answer within 2 % of ``ref`` that the check's tolerance refuses: most likely the right
+    answer rounded too early, not a wrong idea, so it says so instead of re-explaining the concept. Checks call it
+    after their hints for known wrong answers. ``precision``: what the exercise asks for ("three decimals")."""
+    if value is not None and abs(value - ref) <= 0.02 * abs(ref):
+        return (f"close: within 2 % of the answer, but the check wants {precision}: keep every digit of the "
+                "intermediate values and round only at the end")
+    return None
+
+
 def _rand_quats(n: int, seed: int):
     """``n`` random unit quaternions (float64) with w >= 0, plus edge cases: identity, an antipodal pair, a 180°
     rotation (w = 0) and a near-identical pair."""

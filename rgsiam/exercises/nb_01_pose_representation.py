@@ -5,11 +5,11 @@ from __future__ import annotations
 from typing import Any, Optional
 
 from .core import register
-from .helpers import _close, _gradcheck, _number, _rand_quats, _tensor_like
+from .helpers import _close, _gradcheck, _near_miss, _number, _rand_quats, _tensor_like
 
 
 @register("01.1", "01_pose_representation", "value",
-          "Angle (degrees) of the rotation qmul(qz90, qx60): 60° about x, then 90° about z.")
+          "Angle (degrees, one decimal) of the rotation qmul(qz90, qx60): 60° about x, then 90° about z.")
 def _check_01_1(answer: Any) -> Optional[str]:
     import math
 
@@ -32,7 +32,8 @@ def _check_01_1(answer: Any) -> Optional[str]:
         return "that is 360° minus the angle: take the angle in [0°, 180°], 2 acos(|w|)"
     if _close(a, math.radians(ref), 1e-3):
         return "that is in radians: give the angle in degrees"
-    return "not this angle: the angle of a unit quaternion is 2 acos(|w|), w the scalar part of the product"
+    return _near_miss(a, ref, "one decimal") or ("not this angle: the angle of a unit quaternion is 2 acos(|w|), w "
+                                                 "the scalar part of the product")
 
 
 @register("01.2", "01_pose_representation", "value",

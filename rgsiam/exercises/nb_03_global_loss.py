@@ -5,11 +5,11 @@ from __future__ import annotations
 from typing import Any, Optional
 
 from .core import register
-from .helpers import _as_tuple, _close, _gradcheck, _number, _numbers, _rand_quats, _tensor_like
+from .helpers import _as_tuple, _close, _gradcheck, _near_miss, _number, _numbers, _rand_quats, _tensor_like
 
 
 @register("03.1", "03_global_loss", "value",
-          "L_Gq for a unit prediction rotated by 90° from the truth (with <q, q_hat> >= 0).")
+          "L_Gq for a unit prediction rotated by 90° from the truth (with <q, q_hat> >= 0), to three decimals.")
 def _check_03_1(answer: Any) -> Optional[str]:
     import math
 
@@ -32,12 +32,14 @@ def _check_03_1(answer: Any) -> Optional[str]:
         return "L_Gq is a Euclidean distance between quaternions, ||q - q_hat||, not an angle (nor half of one)"
     if _close(a, 90.0, 1e-3) or _close(a, 45.0, 1e-3):
         return "L_Gq is a distance between two unit 4-vectors, at most 2, not an angle in degrees"
-    return ("L_Gq = ||q - q_hat|| with q_hat = q * (rotation by 90°): write both for rotations about one axis "
-            "and take the length of the difference")
+    return _near_miss(a, ref, "three decimals") or (
+        "L_Gq = ||q - q_hat|| with q_hat = q * (rotation by 90°): write both for rotations about one axis and take "
+        "the length of the difference")
 
 
 @register("03.2", "03_global_loss", "value",
-          "The minimum of L exp(-s) + s for L = 0.2, and where it is: answer (minimum value, argmin s).")
+          "The minimum of L exp(-s) + s for L = 0.2, and where it is: answer (minimum value, argmin s), each to three "
+          "decimals.")
 def _check_03_2(answer: Any) -> Optional[str]:
 
     import torch
@@ -52,7 +54,8 @@ def _check_03_2(answer: Any) -> Optional[str]:
         return ("the minimum is not at s = L (nor is its value L): set the derivative of L exp(-s) + s with respect "
                 "to s to zero, solve for s, and put that s back into the sum")
     if abs(grad.item()) < 1e-2:
-        return "the argmin is right; now evaluate L exp(-s) + s at it for the minimum value"
+        return _near_miss(value, f.item(), "both numbers to three decimals") or (
+            "the argmin is right; now evaluate L exp(-s) + s at it for the minimum value")
     return "set the derivative 1 - L exp(-s) to zero and put that s back into f"
 
 

@@ -7,7 +7,7 @@ from typing import Any, Optional
 from .core import register
 from .helpers import (
     _late_close, _late_first_match, _late_gen, _late_grad_hint, _late_gradcheck, _late_number,
-    _late_scalar, _late_unit_quats,
+    _late_scalar, _late_unit_quats, _near_miss,
 )
 
 
@@ -175,7 +175,7 @@ def _check_07_3(answer: Any) -> Optional[str]:
 
 @register("07.4", "07_metric_distance_loss", "value",
           "The MDLoss margin d_x + alpha d_q (alpha = 10) of a pair taken 0.1 m apart whose orientations differ "
-          "by a 60 degree rotation")
+          "by a 60 degree rotation, to three significant digits")
 def _check_07_4(answer: Any) -> Optional[str]:
     import math
 
@@ -201,5 +201,6 @@ def _check_07_4(answer: Any) -> Optional[str]:
          "a unit quaternion holds cos and sin of *half* the rotation angle: write both quaternions for rotations "
          "about one axis and subtract"),
         (round(10 * 2 * math.sin(theta / 4), 3), "add the position part d_x = 0.1 m"),
-    ], rtol=2e-3) or ("margin = d_x + alpha d_q, d_q the distance between the two unit quaternions (section 1): "
-                      "write both for rotations about one axis and take the length of the difference")
+    ], rtol=2e-3) or _near_miss(v, want, "three significant digits") or (
+        "margin = d_x + alpha d_q, d_q the distance between the two unit quaternions (section 1): write both for "
+        "rotations about one axis and take the length of the difference")

@@ -6,12 +6,13 @@ from typing import Any, Optional
 
 from .core import register
 from .helpers import (
-    _late_close, _late_first_match, _late_gen, _late_gradcheck, _late_number, _late_scalar, _late_text,
+    _late_close, _late_first_match, _late_gen, _late_gradcheck, _late_number, _late_scalar, _late_text, _near_miss,
 )
 
 
 @register("08.1", "08_full_training", "value",
-          "With s_x = 0.5 and s_q = -2, by what factor does eq. final_loss weight L_q relative to L_x?")
+          "With s_x = 0.5 and s_q = -2, by what factor does eq. final_loss weight L_q relative to L_x? (three "
+          "significant digits)")
 def _check_08_1(answer: Any) -> Optional[str]:
     import math
 
@@ -27,7 +28,7 @@ def _check_08_1(answer: Any) -> Optional[str]:
     v = _late_number(answer)
     if v is None:
         return "give one number"
-    if _late_close(v, want):
+    if _late_close(v, want, rtol=5e-3):  # three significant digits are enough
         return None
     if _late_close(v, 1 / want):
         return "the inverse: L_q is multiplied by exp(-s_q), L_x by exp(-s_x); divide the first by the second"
@@ -37,11 +38,13 @@ def _check_08_1(answer: Any) -> Optional[str]:
         return "that is the weight of L_q alone; L_x has a weight too, exp(-s_x), which is not 1 here"
     if _late_close(v, math.exp(-s_q) * math.exp(-s_x)):
         return "that is the product of the two weights; the question asks for their ratio"
-    return "L_x is multiplied by exp(-s_x), L_q by exp(-s_q): take the ratio"
+    return _near_miss(v, want, "three significant digits") or (
+        "L_x is multiplied by exp(-s_x), L_q by exp(-s_q): take the ratio")
 
 
 @register("08.2", "08_full_training", "value",
-          "The cosine schedule from lr 4e-3 to 0 over 10,200 steps (the demo's): its lr at step 9,180, 90 % in?")
+          "The cosine schedule from lr 4e-3 to 0 over 10,200 steps (the demo's): its lr at step 9,180, 90 % in? (three "
+          "significant digits)")
 def _check_08_2(answer: Any) -> Optional[str]:
     import math
 
@@ -70,7 +73,8 @@ def _check_08_2(answer: Any) -> Optional[str]:
         # the start lr, and the cosine taken in degrees ((1 + cos 2.83 degrees) / 2 = 0.9994): one hint for both
         (lr0, "that is about the start lr; by step 9,180 the schedule has decayed it (if you computed the cosine, "
               "it takes radians: cos(pi k / T))"),
-    ], rtol=5e-3) or "lr_k = lr0 (1 + cos(pi k / T)) / 2 with k / T = 0.9 (rgsiam.build.build_scheduler)"
+    ], rtol=5e-3) or _near_miss(v, want, "three significant digits") or (
+        "lr_k = lr0 (1 + cos(pi k / T)) / 2 with k / T = 0.9 (rgsiam.build.build_scheduler)")
 
 
 @register("08.3", "08_full_training", "implement",
