@@ -342,6 +342,8 @@ def _l2(a, b):
     (lambda xp, qp, x, q: (_l2(x, xp).mean().detach(), _l2(q, G.qnormalize(qp)).mean().detach()), "gradcheck"),
     (lambda xp, qp, x, q: (_l2(x, xp), _l2(q, G.qnormalize(qp))), "shape"),
     (lambda xp, qp, x, q: _l2(x, xp).mean(), "tuple"),
+    (lambda xp, qp, x, q: (_l2(x, xp).mean(), torch.minimum(_l2(q, G.qnormalize(qp)), _l2(q, -G.qnormalize(qp))).mean()),
+     "sign-invariant"),
 ])
 def test_global_loss_rejects(capsys, fn, word):
     ok, line = _line(capsys, "03.4", fn)

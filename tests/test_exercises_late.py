@@ -138,6 +138,10 @@ def _rr_literal(xp, qp, x, q):  # the letter of eq. direc_rel_ort_loss: not sign
     return (x - xp).norm(dim=1).mean(), (q - G.qnormalize(qp)).norm(dim=1).mean()
 
 
+def _rr_hemisphere(xp, qp, x, q):  # the prediction flipped onto w >= 0: not sign-invariant across w = 0
+    return (x - xp).norm(dim=1).mean(), (q - G.qhemisphere(G.qnormalize(qp))).norm(dim=1).mean()
+
+
 def _rr_numpy(xp, qp, x, q):  # right values through numpy: no gradient
     lx, lq = L.relative_regression_loss(xp.detach(), qp.detach(), x, q)
     return torch.tensor(lx.item(), dtype=torch.float64), torch.tensor(lq.item(), dtype=torch.float64)
@@ -146,7 +150,7 @@ def _rr_numpy(xp, qp, x, q):  # right values through numpy: no gradient
 @pytest.mark.parametrize("fn, words", [
     (_rr_unnormalised, ["normalise"]), (_rr_sum, ["summed"]), (_rr_squared, ["square"]),
     (_rr_swapped, ["swapped"]), (_rr_zeros, ["0"]), (_rr_sqrt, ["sqrt"]), (_rr_numpy, ["gradient"]),
-    (_rr_literal, ["-q_rel"]),
+    (_rr_literal, ["-q_rel"]), (_rr_hemisphere, ["flipping", "-q_rel"]),
 ])
 def test_06_3_rejects_wrong_relative_regression_losses(capsys, fn, words):
     _wrong(capsys, "06.3", fn, *words)

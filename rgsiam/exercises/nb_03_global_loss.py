@@ -116,8 +116,12 @@ def _check_03_4(fn: Any) -> Optional[str]:
     if not torch.allclose(lq, ref[1], atol=1e-8):
         if torch.allclose(lq, (q - q_pred).norm(dim=-1).mean(), atol=1e-8):
             return "q_pred is compared without normalising: divide it by its length first"
-        if torch.allclose(lq, (q - q_pred / q_pred.norm(dim=-1, keepdim=True)).norm(dim=-1).sum(), atol=1e-8):
+        unit = q_pred / q_pred.norm(dim=-1, keepdim=True)
+        if torch.allclose(lq, (q - unit).norm(dim=-1).sum(), atol=1e-8):
             return "L_Gq is summed over the batch: take the mean"
+        if torch.allclose(lq, torch.minimum((q - unit).norm(dim=-1), (q + unit).norm(dim=-1)).mean(), atol=1e-8):
+            return ("that L_Gq is sign-invariant; GlobalLoss compares with q itself, as eq. global_ort_loss writes "
+                    "it (the labels sit on w >= 0, section 2): only the relative terms take the smaller distance")
         return "L_Gq is wrong: the mean of ||q - q_pred / ||q_pred|| ||"
     return _gradcheck(lambda a, b: torch.stack(fn(a, b, x[:4], q[:4])), (x_pred[:4], q_pred[:4]))
 

@@ -71,7 +71,7 @@ def _check_06_2(answer: Any) -> Optional[str]:
 def _check_06_3(fn: Any) -> Optional[str]:
     import torch
 
-    from ..geometry import qnormalize
+    from ..geometry import qhemisphere, qnormalize
     from ..losses import relative_regression_loss as ref_fn
 
     if not callable(fn):
@@ -108,6 +108,9 @@ def _check_06_3(fn: Any) -> Optional[str]:
                  "normalise the predicted quaternion first: the RPRU outputs a raw 4-vector, not a unit quaternion"),
                 (float(dq.sum()), "L_Rq is summed over the batch; the module averages it (mean over pairs)"),
                 (float(dq.pow(2).mean()), "L_Rq uses the L2 norm itself, not its square"),
+                (float((q_rel - qhemisphere(qnormalize(q_pred))).norm(dim=1).mean()),
+                 "flipping the prediction onto w >= 0 is not sign-invariance: two close rotations can lie on both "
+                 "sides of w = 0; take the smaller of the distances to q_rel and -q_rel for each pair"),
             ]) or "L_Rq differs from mean_n min(||q_rel -+ q_rel_pred/||q_rel_pred|| ||_2) on a random batch"
     g = _late_gen(2)
     x_rel, q_rel = torch.randn(4, 3, generator=g, dtype=torch.float64), _late_unit_quats(4, g)
