@@ -386,3 +386,32 @@ def test_a_root_under_home_is_found_as_the_loaders_find_it(seven, monkeypatch):
     assert len(SevenScenes(cfg.root, "chess", "train")) == 5
     with pytest.raises(FileNotFoundError, match="is not a folder"):
         check_root(cfg.replace(root="~/nothing-here"))
+
+
+def test_each_loader_names_the_other_layout(seven, cambridge):
+    (root7, _), (rootc, _) = seven, cambridge
+    with pytest.raises(FileNotFoundError, match="Cambridge Landmarks layout: use --data cambridge"):
+        SevenScenes(rootc, "ShopFacade", "train")
+    with pytest.raises(FileNotFoundError, match="7-Scenes layout: use --data 7scenes"):
+        Cambridge(root7, "chess", "train")
+
+
+def test_cambridge_warns_of_an_image_listed_twice(cambridge):
+    root, _ = cambridge
+    path = root / "ShopFacade/dataset_train.txt"
+    lines = path.read_text().splitlines()
+    path.write_text("\n".join(lines + [lines[3]]) + "\n")  # the first row again, as line 7
+    with pytest.warns(UserWarning, match=r"1 row\(s\) list an image already listed, first line 7 \(as line 4\)"):
+        assert len(Cambridge(root, "ShopFacade", "train")) == 4
+
+
+def test_sevenscenes_image_names_follow_the_pose_files(seven):
+    root, _ = seven
+    d = root / "chess/seq-03"
+    for p in sorted(d.iterdir()):  # frame-000000.* -> frame-00000.*: five digits
+        p.rename(d / p.name.replace("frame-0", "frame-", 1))
+    tr = SevenScenes(root, "chess", "train")
+    assert tr.paths[3:] == ["seq-03/frame-00000.color.png", "seq-03/frame-00001.color.png"]
+    assert tr[3]["image"].shape == (3, 6, 8)
+    with pytest.warns(UserWarning, match="chess//train: 5 frames, the official split has 4000"):
+        SevenScenes(root, "chess/", "train")  # the scene named with a trailing slash is still chess

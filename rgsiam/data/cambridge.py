@@ -78,6 +78,21 @@ def _unnumbered_folders(scene_dir: Path) -> dict[str, int]:
     return {h: start + i for i, h in enumerate(sorted(h for h, d in numbers.items() if not d))}
 
 
+def _warn_repeated(rows: list[tuple[str, list[float], int]], path: Path) -> None:
+    """Warn when an image is listed twice in one split file (an edited copy): it would count twice in every
+    median, and be trained on twice as often."""
+    first: dict[str, int] = {}
+    repeats = []  # (line, line of its first listing)
+    for image, _, ln in rows:
+        if image in first:
+            repeats.append((ln, first[image]))
+        else:
+            first[image] = ln
+    if repeats:
+        warnings.warn(f"{path}: {len(repeats)} row(s) list an image already listed, first line {repeats[0][0]} "
+                      f"(as line {repeats[0][1]}); each counts twice in the medians", stacklevel=3)
+
+
 def _warn_absurd(rows: list[tuple[str, list[float], int]], path: Path) -> None:
     """Warn, naming the first line, when rows have ``|XYZ| > ABSURD_POSITION``: they are kept (the official
     split, as published), but one such label dominates a GlobalLoss batch and a mean-pose baseline."""
@@ -111,7 +126,11 @@ class Cambridge(PoseDataset):
         self.scene_dir = check_dir(root / scene, "Cambridge Landmarks scene folder")
         self.scene, self.split = scene, split
         split_file = self.scene_dir / f"dataset_{split}.txt"
+        if not split_file.is_file() and (self.scene_dir / "TrainSplit.txt").is_file():
+            raise FileNotFoundError(f"split file {split_file} not found; {self.scene_dir} holds TrainSplit.txt, the "
+                                    "7-Scenes layout: use --data 7scenes (rgsiam.data.SevenScenes)")
         rows = read_rows(split_file)
+        _warn_repeated(rows, split_file)
         other = self.scene_dir / f"dataset_{'test' if split == 'train' else 'train'}.txt"
         if other.is_file():  # an edited copy; the official files share no image
             shared = sorted({r[0] for r in rows} & {r[0] for r in read_rows(other)})

@@ -120,6 +120,9 @@ class SevenScenes(PoseDataset):
         self.scene, self.split = scene, split
         split_file = self.scene_dir / ("TrainSplit.txt" if split == "train" else "TestSplit.txt")
         self.paths, self.seq, self.frame, mats = [], [], [], []
+        if not split_file.is_file() and (self.scene_dir / "dataset_train.txt").is_file():
+            raise FileNotFoundError(f"split file {split_file} not found; {self.scene_dir} holds dataset_train.txt, "
+                                    "the Cambridge Landmarks layout: use --data cambridge (rgsiam.data.Cambridge)")
         listed = read_split(split_file)
         _check_disjoint(split_file, listed)
         for n, ln in listed:
@@ -133,12 +136,12 @@ class SevenScenes(PoseDataset):
                 raise ValueError(f"{d} holds no frame-*.pose.txt files (an empty or half-extracted sequence?)")
             for f, p in files:
                 mats.append(read_pose(p))
-                self.paths.append(f"{d.name}/frame-{f:06d}.color.png")
+                self.paths.append(f"{d.name}/{p.name[:-len('.pose.txt')]}.color.png")  # as the pose file is named
                 self.seq.append(n)
                 self.frame.append(f)
         if not self.paths:
             raise ValueError(f"{split_file}: the split matches no frames (no frame-*.pose.txt in its sequences)")
-        expected = SCENES.get(scene, (None, None))[split == "test"]
+        expected = SCENES.get(Path(scene).name, (None, None))[split == "test"]  # "chess/" is chess too
         if expected is not None and len(self.paths) != expected:
             warnings.warn(f"7-Scenes {scene}/{split}: {len(self.paths)} frames, the official split has {expected} "
                           "(a sequence incomplete or missing?); results will not compare with published ones",
