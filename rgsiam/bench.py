@@ -213,8 +213,11 @@ def render(results: dict) -> str:
 def _render_machine(results: dict) -> list:
     m, lines = results["machine"], []
     lines += ["# Benchmarks", "",
-              f"Written by `{m['command']}` on {m['date']}.", "",
-              f"- machine: {m['cpu']}, {m['cores']} cores visible, torch threads {m['threads']}",
+              f"Written by `{m['command']}` on {m['date']}.", ""]
+    if m.get("quick"):
+        lines += ["**A smoke test, not a measurement** (`--quick`: 2 repeats of each step): its times and ratios "
+                  "can be off by any factor, above all on a loaded machine. Measure without `--quick`.", ""]
+    lines += [f"- machine: {m['cpu']}, {m['cores']} cores visible, torch threads {m['threads']}",
               f"- torch {m['torch']}, Python {m['python']}, {m['platform']}",
               f"- 1-minute load average {m['load_start']} at the start, {m['load_end']} at the end (the Siamese and "
               "plain steps alternate, so both see the same load, whatever else ran)",
@@ -389,6 +392,7 @@ def _machine(a, cfg: Config, device, step: dict, load_start) -> dict:
         "device": str(device), "amp": step["amp"], "channels_last": step["channels_last"],
         "backbone": step["backbone"], "image_size": step["image_size"], "batch_size": step["batch_size"],
         "num_workers": cfg.num_workers, "cache": cfg.cache, "load_start": load_start, "load_end": _load_average(),
+        "quick": bool(a.quick),
     }
 
 

@@ -258,6 +258,7 @@ def test_bench_quick_writes_markdown(tmp_path, capsys):
     text = out.read_text()
     assert "Siamese step" in text and "torch" in text and "latency" in text
     assert "did not time" in text and "extra (ms)" in text
+    assert "A smoke test, not a measurement" in text  # 2 repeats: its numbers mean nothing on a loaded machine
     # one row per thread count asked for
     assert main(["bench", "--preset", "tiny", "--quick", "--threads", "1", "2", "--out", str(out)]) == 0
     rows = [line for line in out.read_text().splitlines() if line.startswith("| tiny |")]
