@@ -14,7 +14,7 @@ import time
 from pathlib import Path
 
 from .arguments import build_parser, parse
-from .config import PRESETS, Config, check_output_file, check_output_folder
+from .config import PRESETS, Config, check_output_file, check_output_folder, parse_terms
 from .demo import DEMO_BASE, DEMO_CHOSEN, DEMO_LEVERS, DEMO_QUICK, DEMO_SCENE, demo_config  # noqa: F401 (re-exported)
 from .train import NonFiniteLossError
 from .weights import WeightsChecksumError, WeightsUnavailableError
@@ -190,6 +190,10 @@ def config_from_args(a) -> Config:
     if over.get("pretrained") is False and over.get("weights_path") is not None:  # it loaded the file regardless
         raise ValueError("--no-pretrained (pretrained=false) asks for random weights and --weights (weights_path) "
                          "for that file's: give one of them")
+    cfg_terms = over.get("terms") or Config.preset(a.preset).terms
+    if "metric" in over and "M" not in parse_terms(cfg_terms):  # it would be recorded, and act on nothing
+        raise ValueError(f"--metric {over['metric']} chooses the M term's loss, and --terms {cfg_terms} has no M: "
+                         "add it (e.g. --terms G+M) or leave --metric out")
     data = over.get("data", PRESETS[a.preset]["data"])
     if data != "synthetic" and "scene" not in over:  # even where the preset names one: say which scene you mean
         raise ValueError(f"--scene is required with --data {data}: name the scene to train on (e.g. chess, "

@@ -58,6 +58,8 @@ def test_every_subcommand_reaches_its_function(argv, monkeypatch):
     (["train", "--data", "7scenes", "--scene", "chess", "--root", "/no/such/folder"], "is not a folder"),
     (["train", "--preset", "tiny", "--scene", "chess"], "scene must be one of indoor, outdoor"),
     (["train", "--preset", "tiny", "--terms", "G+X"], "terms"),
+    (["train", "--preset", "tiny", "--terms", "G+C", "--metric", "triplet"], "--terms G+C has no M: add it"),
+    (["train", "--preset", "tiny", "--set", "terms=G", "metric=siamese"], "--terms G has no M"),
     (["evaluate", "--checkpoint", "/no/such.pt"], "no checkpoint at /no/such.pt"),
     (["evaluate", "--checkpoint", "/no/such.pt", "--best"], "--best takes a run folder"),
     (["train", "--preset", "tiny", "--val-sequences", "3", "--max-steps", "1"], "[3] is a test sequence"),
@@ -337,12 +339,11 @@ def test_the_paper_preset_on_synthetic_data_takes_a_synthetic_scene():
 
 
 def test_train_summary_shows_the_metric_only_with_m_and_only_on_rank_0(tmp_path, monkeypatch, capsys):
-    argv = ["train", "--preset", "tiny", "--max-steps", "1", "--eval-every", "0", "--no-progress", "--terms", "G+C",
-            "--metric", "triplet"]
+    argv = ["train", "--preset", "tiny", "--max-steps", "1", "--eval-every", "0", "--no-progress", "--terms", "G+C"]
     assert main(argv + ["--out", str(tmp_path / "a")]) == 0
     out = capsys.readouterr().out
-    assert "synthetic/indoor G+C (next): median" in out and "triplet" not in out, out
-    assert main(argv[:-4] + ["--out", str(tmp_path / "b")]) == 0
+    assert "synthetic/indoor G+C (next): median" in out and "md" not in out.split(": median")[0], out
+    assert main(argv[:-2] + ["--out", str(tmp_path / "b")]) == 0
     assert "G+C+R+M (md, next): median" in capsys.readouterr().out
     monkeypatch.setenv("RANK", "1")  # another rank of a torchrun job: rank 0 reports
     assert main(argv + ["--out", str(tmp_path / "c")]) == 0
