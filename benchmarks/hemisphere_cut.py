@@ -1,6 +1,6 @@
 """How many synthetic labels lie near ``w = 0``, where the literal ``L_Gq`` jumps (camera paths only).
 
-    python benchmarks/hemisphere_cut.py > benchmarks/hemisphere_cut.md     # seconds: no image is rendered
+    python benchmarks/hemisphere_cut.py     # the table of benchmarks/hemisphere_cut.md, in seconds: no rendering
 
 rgsiam's ground-truth quaternions are put on ``w >= 0`` (docs/design.md). GlobalLoss's orientation term
 ``L_Gq = ||q - q_pred / ||q_pred|| ||`` (eq. ``global_ort_loss``) stays literal, so a sequence whose rotation

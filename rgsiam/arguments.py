@@ -156,7 +156,8 @@ def _add_bench(sub) -> None:
                    "(default cpu)")
     b.add_argument("--out", default=str(_REPO / "results" / "bench.md"), help="report file (default: the "
                    "repository's results/bench.md, wherever the command runs)")
-    b.add_argument("--repeats", type=_positive, default=10, help="timed repeats of each measurement (default 10)")
+    b.add_argument("--repeats", type=_positive, default=10, help="timed repeats of each training step (default 10; "
+                   "the loader and latency rows have their own counts)")
     b.add_argument("--device", help="auto, cpu, cuda, mps")
     b.add_argument("--quick", action="store_true", help="a smoke test, not a measurement: 2 repeats (--repeats is "
                    "ignored), no paper model, no --also default and, unless --threads, the current thread count only")

@@ -10,7 +10,8 @@ Equation labels refer to the paper's LaTeX source. Conventions (docs/design.md):
   sign-invariant distance :func:`rgsiam.geometry.quat_distance`, ``min(||a - b||, ||a + b||)``, one definition for
   all three. ``L_Gq`` stays literal: its labels are continuous on ``w >= 0`` except at ``w = 0``, and the
   network learns that hemisphere; a sequence that turns through ``w = 0`` asks it to learn a jump of about 2
-  between nearly equal views (how many synthetic labels lie near the cut: benchmarks/hemisphere_cut.md). Reading ``L_Gx``/``L_Gq`` over both twins: see :class:`RGSiamLoss`.
+  between nearly equal views (how many synthetic labels lie near the cut: benchmarks/hemisphere_cut.md).
+  Reading ``L_Gx``/``L_Gq`` over both twins: see :class:`RGSiamLoss`.
 * Every per-sample L2 norm loss is averaged over the batch. The metric distance loss (eq.
   ``e:metric_distance_loss``) and the Siamese loss (eq. ``siamese``) keep the paper's ``1/(2N)`` sum; the
   triplet loss (eq. ``triplet``) is the paper's plain sum over the batch.

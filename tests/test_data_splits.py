@@ -81,6 +81,10 @@ def test_clear_errors(scene):
         with pytest.raises(ValueError, match="sequence numbers"):
             holdout_sequences(train, wrong)
     assert holdout_sequences(train, np.array([4]))[1].seq == [4] * len(holdout_sequences(train, [4])[1])
+    assert holdout_sequences(train, torch.tensor([4]))[1].seq == holdout_sequences(train, [4])[1].seq
+    for wrong in ([np.bool_(True)], torch.tensor([True]), [torch.tensor(4.0)]):
+        with pytest.raises(ValueError, match="sequence numbers"):
+            holdout_sequences(train, wrong)
     with pytest.raises(ValueError, match="nothing to train on"):
         holdout_sequences(train, [1, 2, 4])
     with pytest.raises(ValueError, match="official 'train' split.*'test'"):

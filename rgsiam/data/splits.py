@@ -24,7 +24,7 @@ no image is read until an item is asked for)::
 
 from __future__ import annotations
 
-import numbers
+import operator
 import warnings
 from collections.abc import Iterable
 
@@ -117,14 +117,21 @@ def _test_sequences(base) -> list[int]:
         return []
 
 
+_BOOL_DTYPES = {"bool", "torch.bool"}
+
+
 def _sequence_numbers(sequences) -> list[int]:
     """``sequences`` as a list of ints; ``ValueError`` for anything but integers (``"12"``, ``[4.7]`` or ``[True]``
     would otherwise hold out sequences nobody named)."""
     bad = isinstance(sequences, (str, bytes)) or not isinstance(sequences, Iterable)
     items = [] if bad else list(sequences)
-    if bad or not all(isinstance(s, numbers.Integral) and not isinstance(s, bool) for s in items):
+    try:  # operator.index: ints, numpy and 0-d torch integers; not floats, strings or (below) bools
+        numbers = [operator.index(s) for s in items]
+    except TypeError:
+        bad = True
+    if bad or any(isinstance(s, bool) or str(getattr(s, "dtype", "")) in _BOOL_DTYPES for s in items):
         raise ValueError(f"sequences must be sequence numbers such as [5], got {sequences!r}")
-    return [int(s) for s in items]
+    return numbers
 
 
 def holdout_sequences(base, sequences: Iterable[int]) -> tuple[SequenceSubset, SequenceSubset]:

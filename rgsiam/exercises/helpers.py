@@ -45,8 +45,8 @@ def _near_miss(value: Optional[float], ref: float, precision: str) -> Optional[s
     answer rounded too early, not a wrong idea, so it says so instead of re-explaining the concept. Checks call it
     after their hints for known wrong answers. ``precision``: what the exercise asks for ("three decimals")."""
     if value is not None and abs(value - ref) <= 0.02 * abs(ref):
-        return (f"close: within 2 % of the answer, but the check wants {precision}: keep every digit of the "
-                "intermediate values and round only at the end")
+        return (f"close: within 2 % of the answer, but not within the check's precision ({precision}, rounded "
+                "correctly): keep every digit of the intermediate values and round only at the end")
     return None
 
 
