@@ -150,8 +150,12 @@ def _add_similarity(sub) -> None:
 
 
 def _add_bench(sub) -> None:
-    b = _add(sub, "bench", "Siamese training step vs plain backbone step, loader throughput, inference latency "
-                           "-> results/bench.md")
+    add_bench_arguments(_add(sub, "bench", "Siamese training step vs plain backbone step, loader throughput, inference "
+                                           "latency -> results/bench.md"))
+
+
+def add_bench_arguments(b: argparse.ArgumentParser) -> None:
+    """The options of ``bench``, on ``b``: the ``rgsiam`` subcommand's parser and :mod:`rgsiam.bench`'s own."""
     b.add_argument("--preset", choices=list(PRESETS), default="cpu", help="the preset whose step is timed "
                    "(default cpu)")
     b.add_argument("--out", default=str(_REPO / "results" / "bench.md"), help="report file (default: the "

@@ -22,17 +22,15 @@ import os
 import platform
 import statistics
 import time
-from pathlib import Path
 
 import torch
 
-from .arguments import _positive
+from .arguments import add_bench_arguments
 from .build import build_loss, build_model, build_optimizer
-from .config import PRESETS, Config, check_output_file
+from .config import Config, check_output_file
 from .runtime import cpu_info, resolve_amp, resolve_channels_last, resolve_device, to_device, usable_cores
 from .train import TrainStep
 
-ROOT = Path(__file__).resolve().parents[1]
 
 
 def _batch(cfg: Config, device, cl: bool, n: int | None = None):
@@ -310,21 +308,7 @@ def _render_latency(results: dict) -> list:
 
 def _parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="rgsiam bench", description=__doc__.splitlines()[0])
-    ap.add_argument("--preset", choices=list(PRESETS), default="cpu")
-    ap.add_argument("--also", nargs="*", default=None, choices=list(PRESETS), help="more presets for the step "
-                    "comparison (default: the other of cpu/tiny)")
-    ap.add_argument("--no-paper", action="store_true", help="do not time the paper's model (resnet50, 224 px), "
-                    "on which the 1.10 bound is checked")
-    ap.add_argument("--sweep", action="store_true", help="also time variants of the cpu preset (narrower heads, "
-                    "larger images, resnet18): what sets the ratio")
-    ap.add_argument("--out", default=str(ROOT / "results" / "bench.md"))
-    ap.add_argument("--repeats", type=_positive, default=10)
-    ap.add_argument("--device", default=None)
-    ap.add_argument("--quick", action="store_true", help="few repeats and no paper model (a smoke test, not a "
-                    "measurement)")
-    ap.add_argument("--threads", type=_positive, nargs="+", default=None,
-                    help="torch thread counts for the step comparison of the compact presets (default: the current "
-                    "count and 1, the ablation suite's one thread per process; the paper preset uses the current)")
+    add_bench_arguments(ap)  # the same options, help and defaults as ``python -m rgsiam bench``
     return ap
 
 

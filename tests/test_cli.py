@@ -765,7 +765,9 @@ def test_bench_refuses_an_unwritable_out_and_defaults_to_the_repository(tmp_path
     assert main(["bench", "--preset", "tiny", "--quick", "--out", str(tmp_path / "b.md")]) == 2
     assert "cannot write there" in capsys.readouterr().err
     default = Path(build_parser().parse_args(["bench"]).out)
-    assert default.is_absolute() and default == Path(mod.ROOT) / "results" / "bench.md"
+    repo = Path(mod.__file__).resolve().parents[1]
+    assert default.is_absolute() and default == repo / "results" / "bench.md"
+    assert Path(mod._parser().parse_args([]).out) == default  # python -m rgsiam.bench: the same options
 
 
 def test_bench_script_checks_its_arguments(capsys):
