@@ -189,3 +189,22 @@ def test_small_transforms():
     assert small_transforms(32, False)(u)[0].abs().max() < 1e-5
     with pytest.raises(ValueError):
         small_transforms(64, True, resize=32)
+
+
+def test_random_pairs_negatives_follow_each_epochs_references():
+    from rgsiam.data import PairDataset
+
+    class Base:
+        seq = [1] * 5 + [2] * 4 + [3] * 3
+        frame = list(range(5)) + list(range(4)) + list(range(3))
+        x, q = torch.zeros(12, 3), torch.tensor([[1.0, 0, 0, 0]]).repeat(12, 1)
+
+        def __len__(self):
+            return 12
+
+    b = Base()
+    pd = PairDataset(b, "random", seed=0, with_negative=True)
+    for epoch in range(4):
+        pd.set_epoch(epoch)
+        for i, (r, n) in enumerate(zip(pd.ref_index.tolist(), pd.neg_index.tolist())):
+            assert b.seq[n] == b.seq[r] and n != r and n != i, (epoch, i, r, n)

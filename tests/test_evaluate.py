@@ -358,3 +358,29 @@ def test_mean_pose_baseline_across_w_zero_and_empty_parts():
     empty = SimpleNamespace(x=torch.zeros(0, 3), q=torch.zeros(0, 4))
     with pytest.raises(ValueError, match="0 test frames"):
         mean_pose_baseline(train, empty)
+
+
+def _zq(deg):  # a rotation by deg about z, (4,)
+    return axis_angle_to_quat(torch.tensor([[0.0, 0.0, math.radians(deg)]]))[0]
+
+
+def test_mean_pose_baseline_rotation_is_a_median_not_a_mean():
+    from types import SimpleNamespace
+
+    train = SimpleNamespace(x=torch.zeros(2, 3), q=torch.stack([_zq(0), _zq(0)]))
+    test = SimpleNamespace(x=torch.zeros(3, 3), q=torch.stack([_zq(10), _zq(20), _zq(90)]))
+    assert ev.mean_pose_baseline(train, test)[1] == pytest.approx(20.0, abs=1e-3)  # errors 10, 20, 90; mean 40
+
+
+def test_a_frame_with_a_nan_position_is_infinitely_wrong_in_rotation_too():
+    s = ev.summarize([0.1, float("nan"), float("nan")], [1.0, 1.0, 1.0], nan="inf")
+    assert s["n_nan"] == 2 and math.isinf(s["median_rot"]) and math.isinf(s["mean_rot"])
+
+
+def test_the_average_row_is_the_mean_over_scenes_not_their_median():
+    rows = {"A": {"c": (0.1, 1.0)}, "B": {"c": (0.2, 2.0)}, "C": {"c": (0.9, 9.0)}}
+    assert ev.results_table(rows)[-1] == ["Average", "0.400m, 4.00°"]  # medians would give 0.200m, 2.00°
+    seeds = {"A": {"c": ([0.1, 0.2], [1.0, 2.0])}, "B": {"c": ([0.2, 0.4], [2.0, 4.0])},
+             "C": {"c": ([0.9, 1.2], [9.0, 12.0])}}
+    # per seed: pos (0.4, 0.6) -> 0.500 ± 0.141; rot (4, 6) -> 5.00 ± 1.41
+    assert ev.results_table(seeds)[-1] == ["Average", "0.500±0.141m, 5.00±1.41°"]

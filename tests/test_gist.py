@@ -197,3 +197,30 @@ def test_even_gabor_bank_has_dc_at_the_origin_and_the_fft_symmetry():
     assert torch.allclose(bank[0], want, atol=1e-6)  # scale 0, orientation 0, from fftfreq's own layout
     flip = torch.roll(bank[0].flip(0), 1, 0)  # ky -> -ky (mod n): orientation 0 is symmetric about fy = 0
     assert torch.allclose(bank[0], flip, atol=1e-7)
+
+
+def test_a_wide_image_is_centre_cropped_not_squashed_or_corner_cropped():
+    x = torch.rand(1, 1, 32, 48, generator=torch.Generator().manual_seed(0))
+    want = G.gist(x[..., 8:40].contiguous(), size=32, boundary=16)  # shorter side already 32: the centre square
+    got = G.gist(x, size=32, boundary=16)
+    assert torch.allclose(got, want, atol=1e-5)
+    assert not torch.allclose(got, G.gist(x[..., :32].contiguous(), size=32, boundary=16), atol=1e-3)
+
+
+def test_a_dark_imagenet_normalised_image_is_recognised():
+    x = 0.3 * torch.rand(1, 3, 32, 32, generator=torch.Generator().manual_seed(1))  # values in [0, 0.3]
+    mean, std = torch.tensor(IMAGENET_MEAN)[:, None, None], torch.tensor(IMAGENET_STD)[:, None, None]
+    xn = (x - mean) / std
+    assert float(xn.max()) < 1  # all values below 1: only the min shows it is normalised
+    assert torch.allclose(G.gist(xn, size=32, boundary=16), G.gist(x, size=32, boundary=16), atol=1e-4)
+
+
+def test_the_resize_is_antialiased():
+    import torch.nn.functional as F
+
+    x = torch.rand(1, 1, 64, 64, generator=torch.Generator().manual_seed(2))
+    aa = F.interpolate(x, size=(32, 32), mode="bilinear", align_corners=False, antialias=True)
+    plain = F.interpolate(x, size=(32, 32), mode="bilinear", align_corners=False, antialias=False)
+    got = G.gist(x, size=32, boundary=16)
+    assert torch.allclose(got, G.gist(aa, size=32, boundary=16), atol=1e-5)
+    assert not torch.allclose(got, G.gist(plain, size=32, boundary=16), atol=1e-3)

@@ -169,3 +169,13 @@ def test_lookalike_kind_and_mask_memo():
     assert a.tolist() == [True, False] and b.tolist() == [False, False]
     assert lookalike_mask("indoor", far, test, key=("test", "a")).tolist() == [True, False]  # the memo, by key
     assert lookalike_mask("indoor", far, test, key=None).tolist() == [False, False]
+
+
+def _zq(deg):  # a rotation by deg about z, (4,)
+    return axis_angle_to_quat(torch.tensor([[0.0, 0.0, math.radians(deg)]]))[0]
+
+
+def test_a_lookalike_frame_lies_strictly_farther_than_the_threshold():
+    fr = lookalike_frames(torch.eye(2), torch.eye(2), torch.tensor([[1.0, 0, 0], [1.5, 0, 0]]),
+                             torch.stack([_zq(0), _zq(0)]), torch.zeros(2, 3), torch.stack([_zq(0), _zq(0)]))
+    assert fr["pos"].tolist() == [1.0, 1.5] and fr["mask"].tolist() == [False, True]

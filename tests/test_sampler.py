@@ -48,3 +48,18 @@ def test_unchanged_for_world_1_and_n_at_least_world(n, world):
 
 def test_empty_dataset():
     assert list(EpochSampler(0, 0, 0, 1, 4)) == [] and len(EpochSampler(0, 0, 0, 1, 4)) == 0
+
+
+def test_epoch_streams_of_neighbouring_seeds_and_epochs_do_not_coincide():
+    from rgsiam.sampler import EpochSampler, epoch_generator
+    a = torch.randperm(50, generator=epoch_generator(0, 1))
+    b = torch.randperm(50, generator=epoch_generator(1, 0))
+    assert not torch.equal(a, b)
+    assert list(EpochSampler(50, seed=1, epoch=0)) != list(EpochSampler(50, seed=0, epoch=1))
+
+
+def test_len_counts_only_the_indices_left_after_skip():
+    from rgsiam.sampler import EpochSampler
+    for n, world, rank, skip, want in ((10, 1, 0, 4, 6), (10, 2, 1, 2, 3), (11, 2, 0, 6, 0), (3, 1, 0, 5, 0)):
+        s = EpochSampler(n, seed=1, epoch=2, rank=rank, world=world, skip=skip)
+        assert len(s) == len(list(s)) == want

@@ -723,3 +723,53 @@ def test_resuming_with_a_smaller_limit_says_the_run_is_past_it(tmp_path, capsys)
     assert r["metrics"]["steps"] == 6  # nothing is undone
     err = capsys.readouterr().err
     assert "already trained 6 steps (" in err and "past the 4 steps asked for: nothing more is trained" in err
+
+
+@pytest.mark.parametrize("amp", [False, True])
+def test_trainstep_runs_the_model_under_bf16_autocast_when_asked(amp):
+    from torch import nn
+
+    from rgsiam.step import TrainStep
+    seen = []
+
+    class Spy(nn.Module):
+        def forward(self, a, b, c=None):
+            seen.append((torch.is_autocast_enabled("cpu"), torch.get_autocast_dtype("cpu")))
+            return a
+
+    class Loss(nn.Module):
+        def forward(self, out, batch):
+            seen.append(("loss", torch.is_autocast_enabled("cpu")))
+            return torch.zeros(()), {}
+
+    TrainStep(Spy(), Loss(), "cpu", amp=amp)({"image": torch.zeros(1), "image_ref": torch.zeros(1)})
+    assert seen[0][0] is amp and (not amp or seen[0][1] == torch.bfloat16)
+
+
+def test_load_checkpoint_rebuilds_the_model_without_pretrained_weights(tmp_path, monkeypatch):
+    import rgsiam.checkpoint as C
+    from rgsiam.build import build_loss, build_model
+    from rgsiam.config import Config
+    cfg = Config.preset("tiny", device="cpu")
+    assert cfg.pretrained  # the tiny preset starts from shipped weights
+    model = build_model(cfg)
+    C.save_checkpoint(tmp_path / "c.pt", model, None, build_loss(cfg), cfg)
+    built = []
+    real = C.build_model
+    monkeypatch.setattr(C, "build_model", lambda c: built.append(c) or real(c))
+    C.load_checkpoint(tmp_path / "c.pt")
+    assert [(c.pretrained, c.weights_path) for c in built] == [(False, None)]
+
+
+def test_build_model_passes_pool_and_dropout():
+    from rgsiam.build import build_model
+    from rgsiam.config import Config
+    m = build_model(Config.preset("tiny", device="cpu", pool=2, dropout=0.3, pretrained=False))
+    assert m.feat_dim == 256 * 2 * 2 and m.backbone.pool.output_size == 2
+    assert m.gpru.drop.p == 0.3 and m.rpru.drop.p == 0.3
+
+
+def test_the_cosine_schedule_stays_at_zero_past_its_end():
+    from rgsiam.build import _cosine
+    assert _cosine(10, 10) == pytest.approx(0.0, abs=1e-15)
+    assert _cosine(15, 10) == pytest.approx(0.0, abs=1e-15) and _cosine(20, 10) == pytest.approx(0.0, abs=1e-15)
