@@ -287,7 +287,9 @@ def mean_pose_baseline(train, test) -> tuple[float, float]:
     x, q = torch.as_tensor(train.x).float(), torch.as_tensor(train.q).float()
     xt, qt = torch.as_tensor(test.x).float(), torch.as_tensor(test.q).float()
     xm, qm = x.mean(0).expand_as(xt), qnormalize(q.mean(0)).expand_as(qt)
-    return float(position_error(xm, xt).median()), float(rotation_error_deg(qm, qt).median())
+    # np.median, as summarize takes a model's: the mean of the two middle errors of an even count (torch's
+    # median would take the lower one)
+    return (float(np.median(position_error(xm, xt).numpy())), float(np.median(rotation_error_deg(qm, qt).numpy())))
 
 
 def format_pair(pos_m, rot_deg, pos_digits: int = 3, rot_digits: int = 2) -> str:

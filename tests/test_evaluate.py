@@ -384,3 +384,17 @@ def test_the_average_row_is_the_mean_over_scenes_not_their_median():
              "C": {"c": ([0.9, 1.2], [9.0, 12.0])}}
     # per seed: pos (0.4, 0.6) -> 0.500 ± 0.141; rot (4, 6) -> 5.00 ± 1.41
     assert ev.results_table(seeds)[-1] == ["Average", "0.500±0.141m, 5.00±1.41°"]
+
+
+def test_mean_pose_baseline_takes_its_medians_as_summarize_does():
+    """An even number of test frames: the median is the mean of the two middle errors (np.median), as a model's
+    medians are (``summarize``), not the lower one that torch's ``median`` returns."""
+    from types import SimpleNamespace
+
+    train = SimpleNamespace(x=torch.zeros(2, 3), q=torch.stack([_zq(0), _zq(0)]))
+    test = SimpleNamespace(x=torch.tensor([[1.0, 0, 0], [2.0, 0, 0], [3.0, 0, 0], [10.0, 0, 0]]),
+                           q=torch.stack([_zq(10), _zq(20), _zq(30), _zq(100)]))
+    pos, rot = ev.mean_pose_baseline(train, test)
+    assert pos == pytest.approx(2.5) and rot == pytest.approx(25.0, abs=1e-3)
+    s = ev.summarize([1.0, 2.0, 3.0, 10.0], [10.0, 20.0, 30.0, 100.0])
+    assert (s["median_pos"], s["median_rot"]) == (pytest.approx(pos), pytest.approx(rot, abs=1e-3))
