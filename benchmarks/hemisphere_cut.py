@@ -1,6 +1,6 @@
 """How many synthetic labels lie near ``w = 0``, where the literal ``L_Gq`` jumps (camera paths only).
 
-    python benchmarks/hemisphere_cut.py     # the table of benchmarks/hemisphere_cut.md, in seconds: no rendering
+    python benchmarks/hemisphere_cut.py    # the table of benchmarks/hemisphere_cut.md, in seconds, no rendering
 
 rgsiam's ground-truth quaternions are put on ``w >= 0`` (docs/design.md). GlobalLoss's orientation term
 ``L_Gq = ||q - q_pred / ||q_pred|| ||`` (eq. ``global_ort_loss``) stays literal, so a sequence whose rotation
@@ -28,7 +28,8 @@ def scenes() -> dict:
     from rgsiam.data import SyntheticScene
     from rgsiam.demo import DEMO_LEVERS
 
-    out = {f"{kind} {size}": SyntheticScene(kind, size) for size in ("tiny", "cpu") for kind in ("indoor", "outdoor")}
+    out = {f"{kind} {size}": SyntheticScene(kind, size)
+           for size in ("tiny", "cpu") for kind in ("indoor", "outdoor")}
     out["indoor cpu, the demo's 16 sequences"] = SyntheticScene("indoor", "cpu", **DEMO_LEVERS["scene_params"])
     return out
 

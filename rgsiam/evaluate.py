@@ -289,7 +289,7 @@ def mean_pose_baseline(train, test) -> tuple[float, float]:
     xm, qm = x.mean(0).expand_as(xt), qnormalize(q.mean(0)).expand_as(qt)
     # np.median, as summarize takes a model's: the mean of the two middle errors of an even count (torch's
     # median would take the lower one)
-    return (float(np.median(position_error(xm, xt).numpy())), float(np.median(rotation_error_deg(qm, qt).numpy())))
+    return float(np.median(position_error(xm, xt).numpy())), float(np.median(rotation_error_deg(qm, qt).numpy()))
 
 
 def format_pair(pos_m, rot_deg, pos_digits: int = 3, rot_digits: int = 2) -> str:

@@ -96,8 +96,7 @@ def _warn_repeated(rows: list[tuple[str, list[float], int]], path: Path) -> None
 def _warn_absurd(rows: list[tuple[str, list[float], int]], path: Path) -> None:
     """Warn, naming the first line, when rows have ``|XYZ| > ABSURD_POSITION``: they are kept (the official
     split, as published), but one such label dominates a GlobalLoss batch and a mean-pose baseline."""
-    far = [(ln, math.sqrt(sum(v * v for v in vals[:3]))) for _, vals, ln in rows
-           if math.sqrt(sum(v * v for v in vals[:3])) > ABSURD_POSITION]
+    far = [(ln, math.hypot(*vals[:3])) for _, vals, ln in rows if math.hypot(*vals[:3]) > ABSURD_POSITION]
     if far:
         warnings.warn(f"{path}: {len(far)} row(s) with |XYZ| > {ABSURD_POSITION:.0f} m, first line {far[0][0]} "
                       f"({far[0][1]:.3g} m), a failed SfM position; kept as published. Cambridge(..., "
@@ -138,7 +137,7 @@ class Cambridge(PoseDataset):
                 raise ValueError(f"{split_file} and {other.name} both list {len(shared)} image(s), first "
                                  f"{shared[0]}: they would be trained on and tested on")
         if max_position is not None:
-            rows = [r for r in rows if math.sqrt(sum(v * v for v in r[1][:3])) <= max_position]
+            rows = [r for r in rows if math.hypot(*r[1][:3]) <= max_position]
         else:
             _warn_absurd(rows, split_file)
         if not rows:
