@@ -250,6 +250,9 @@ def train_items(results: dict, json_path: Path, items: list, runs_dir: Path, pro
     from .train import fit
 
     _refuse_replacing(results, json_path, items, replace)
+    kept = sum(_is_recorded(results["runs"].get(rid), cfg) for rid, _, cfg in items)
+    if kept:
+        _note_kept(json_path, f"{kept} of {len(items)} runs")
     if prepare is not None:
         prepare()
     bar = None
@@ -288,6 +291,13 @@ def train_items(results: dict, json_path: Path, items: list, runs_dir: Path, pro
             bar.close()
 
 
+def _note_kept(json_path: Path, what: str) -> None:
+    """Say on stderr that ``what`` recorded in ``json_path`` is reused: records are matched by settings only, so
+    after a change to rgsiam's code they are still those of the old code."""
+    print(f"{json_path}: {what} recorded there with these settings kept, not recomputed (records are matched by "
+          "settings, not by the code that computed them: after changing rgsiam, give a fresh --out)", file=sys.stderr)
+
+
 def _refuse_replacing(results: dict, json_path: Path, items: list, replace: bool) -> None:
     """``ValueError`` for the first item recorded in ``results`` with other settings than its Config (unless
     ``replace``)."""
@@ -306,14 +316,22 @@ def record_scene_checks(results: dict, json_path: Path, preset: str, tables: Seq
                         scenes: Sequence[str], root, progress: bool, overrides: dict | None = None) -> None:
     """Similarity rows (when its table is asked for), the mean-pose baseline and one aliased pair per scene, for
     the scenes not yet checked on the scene the runs trained on: the preset's ``scene_size`` and
-    ``scene_params``, or those of ``overrides``, as every run of the suite got them."""
-    scene = {k: v for k, v in (overrides or {}).items() if k in ("scene_size", "scene_params")}
+    ``scene_params``, or those of ``overrides``, as every run of the suite got them. The baseline is the mean
+    pose of the runs' training part (their ``val_sequences`` held out), and is redone when those differ."""
+    scene = {k: v for k, v in (overrides or {}).items() if k in ("scene_size", "scene_params", "val_sequences")}
     cfg = Config.preset(preset, **scene)
     size = cfg.scene_size
     params = json.loads(json.dumps(dict(cfg.scene_params or {})))  # as ablation.json holds it: tuples are lists
+    val = None if cfg.val_sequences is None else list(cfg.val_sequences)
 
-    def stale(row: dict | None) -> bool:
-        return row is None or row.get("size") != size or row.get("scene_params", {}) != params
+    def stale(row: dict | None, part: str = "") -> bool:
+        return row is None or row.get("size") != size or row.get("scene_params", {}) != params or (
+            part == "baseline" and ("val_sequences" not in row or row["val_sequences"] != val))
+
+    kept = [f"{part} {kind}" for part in ("similarity", "baseline", "aliasing") for kind in scenes
+            if (part != "similarity" or "similarity" in tables) and not stale(results.get(part, {}).get(kind), part)]
+    if kept:
+        _note_kept(json_path, "the scene checks " + ", ".join(kept))
     if "similarity" in tables:
         done = results.setdefault("similarity", {})
         todo = [k for k in scenes if stale(done.get(k))]
@@ -322,8 +340,8 @@ def record_scene_checks(results: dict, json_path: Path, preset: str, tables: Seq
                 done[row["scene"]] = row
             save_results(results, json_path)
     base = results.setdefault("baseline", {})
-    for kind, row in mean_pose_rows([k for k in scenes if stale(base.get(k))], size=size, root=root,
-                                    scene_params=params).items():
+    for kind, row in mean_pose_rows([k for k in scenes if stale(base.get(k), "baseline")], size=size, root=root,
+                                    scene_params=params, val_sequences=val).items():
         base[kind] = row
     alias = results.setdefault("aliasing", {})
     for kind in scenes:

@@ -86,8 +86,12 @@ def _baseline_markdown(results: dict, scenes: Sequence[str], seeds: int) -> list
         rows.append([SCENES[kind][0], f"{b['median_pos']:.3f} m, {b['median_rot']:.2f}°", g_text, ratio])
     if not rows:
         return []
+    held = sorted({tuple(base[k]["held_out"]) for k in scenes if k in base and "held_out" in base[k]})
+    part = "the training set" if not held else "the frames the runs train on" + (
+        f" (validation sequence{'s' if len(held[0]) != 1 else ''} {', '.join(map(str, held[0]))} held out)"
+        if len(held) == 1 and held[0] else " (their validation sequences held out)" if any(held) else "")
     return ["## Is the scene hard enough? The mean-pose baseline", "",
-            "Median test errors of always answering the training set's mean pose, against the G-only model "
+            f"Median test errors of always answering the mean pose of {part}, against the G-only model "
             "(a ratio well below 1 means the global loss alone has learned something):", "",
             to_markdown([["Scene", "mean pose", "G only", "G / mean pose (position)"]] + rows), ""]
 

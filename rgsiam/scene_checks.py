@@ -35,18 +35,26 @@ def _tagged(row: dict, scene_params: dict | None) -> dict:
 
 
 def mean_pose_rows(scenes: Sequence[str] = ("indoor", "outdoor"), size: str = "cpu", root=None,
-                   scene_params: dict | None = None) -> dict:
-    """Per synthetic scene: median test errors of always answering the training set's mean pose
-    (rgsiam.evaluate.mean_pose_baseline), the number every trained configuration has to beat. ``scene_params``:
-    the runs' ``Config.scene_params``, so that the baseline is of the scene they trained on."""
+                   scene_params: dict | None = None, val_sequences: Sequence[int] | None = None) -> dict:
+    """Per synthetic scene: median test errors of always answering the mean pose of the frames the runs train on
+    (rgsiam.evaluate.mean_pose_baseline), the number every trained configuration has to beat. The mean is over
+    the training part, as the runs get it from ``rgsiam.build.build_splits``: the official train split without
+    the validation sequences ``val_sequences`` (``Config.val_sequences``: ``None`` = the scene's default, the
+    highest training sequence). ``scene_params``: the runs' ``Config.scene_params``, so that the baseline is of
+    the scene they trained on. Each row records the ``val_sequences`` asked for and the ``held_out`` ones."""
+    from .build import build_splits
+    from .config import Config
     from .evaluate import mean_pose_baseline
 
     rows = {}
     for kind in scenes:
-        scene = _scene(kind, size, scene_params)
-        scene.ensure(root)
-        pos, rot = mean_pose_baseline(scene.dataset("train", root=root), scene.dataset("test", root=root))
-        rows[kind] = _tagged({"size": size, "median_pos": pos, "median_rot": rot}, scene_params)
+        cfg = Config(data="synthetic", scene=kind, scene_size=size, scene_params=dict(scene_params or {}),
+                     root=None if root is None else str(root), val_sequences=val_sequences)
+        splits = build_splits(cfg)  # renders the scene when missing
+        pos, rot = mean_pose_baseline(splits.train, splits.test)
+        asked = None if cfg.val_sequences is None else list(cfg.val_sequences)
+        rows[kind] = _tagged({"size": size, "median_pos": pos, "median_rot": rot, "val_sequences": asked,
+                              "held_out": list(splits.val_sequences)}, scene_params)
     return rows
 
 

@@ -222,15 +222,37 @@ def test_a_run_folder_of_other_settings_is_trained_afresh(tmp_path, capsys):
     assert longer["median_pos"] == fit(cfg.replace(max_steps=4), progress=False)["metrics"]["median_pos"]
 
 
+def test_kept_records_are_named_on_stderr(tmp_path, capsys, monkeypatch):
+    """A suite that reuses records of the same settings says so, and that they are not redone for new code."""
+    cfg = suite.job_config("tiny", "indoor", Run("G"), 0, overrides={"max_steps": 1})
+    path = tmp_path / "ablation.json"
+    results = {"runs": {"indoor/G-next/seed0": {"config": cfg.to_dict()}}}
+    items = [("indoor/G-next/seed0", {}, cfg), ("indoor/G-next/seed1", {}, cfg.replace(seed=1))]
+    monkeypatch.setattr(ablate, "_is_recorded", lambda rec, c: rec is not None)  # train nothing
+    ablate.train_items(results, path, items[:1], tmp_path / "runs", False, "test")
+    err = capsys.readouterr().err
+    assert f"{path}: 1 of 1 runs recorded there with these settings kept, not recomputed" in err
+    assert "fresh --out" in err
+    results["baseline"] = {"indoor": {"size": "tiny", "val_sequences": None}}
+    results["aliasing"] = {"indoor": {"size": "tiny"}}
+    ablate.record_scene_checks(results, path, "tiny", ["loss"], ["indoor"], None, False)
+    assert "the scene checks baseline indoor, aliasing indoor recorded there" in capsys.readouterr().err
+    monkeypatch.setattr(ablate, "mean_pose_rows", lambda scenes, **kw: {k: {"size": "cpu"} for k in scenes})
+    monkeypatch.setattr(ablate, "aliased_pair", lambda kind, **kw: {"size": "cpu"})
+    ablate.record_scene_checks(results, path, "tiny", ["loss"], ["indoor"], None, False, {"scene_size": "cpu"})
+    assert "kept" not in capsys.readouterr().err  # rows of another scene are redone, not kept
+
+
 def test_scene_checks_are_of_the_scene_the_runs_trained_on(tmp_path, monkeypatch):
     """A suite run with ``--set scene_params=...`` trains on another scene than the preset's: its mean-pose
     baseline, aliased pair and similarity rows must be of that scene, and rows of another scene are redone."""
     seen = []
 
-    def fake_rows(scenes, size, root, scene_params=None, **kw):
+    def fake_rows(scenes, size, root, scene_params=None, val_sequences=None, **kw):
         if scenes:  # called with none left to do too
             seen.append(("baseline", tuple(scenes), scene_params))
-        return {k: {"size": size, **({"scene_params": scene_params} if scene_params else {})} for k in scenes}
+        return {k: {"size": size, "val_sequences": val_sequences,
+                    **({"scene_params": scene_params} if scene_params else {})} for k in scenes}
 
     def fake_alias(kind, size, root, scene_params=None, **kw):
         seen.append(("aliasing", kind, scene_params))
@@ -261,3 +283,25 @@ def test_scene_checks_are_of_the_scene_the_runs_trained_on(tmp_path, monkeypatch
     results = json.loads(json.dumps(results))
     ablate.record_scene_checks(results, path, "tiny", tables, ["indoor"], None, False, {"scene_params": room})
     assert len(seen) == 12  # done for this scene, also after the JSON round trip
+    # runs that hold out other validation sequences train on another part: only the baseline is redone
+    ablate.record_scene_checks(results, path, "tiny", tables, ["indoor"], None, False,
+                               {"scene_params": room, "val_sequences": []})
+    assert [c[0] for c in seen[12:]] == ["baseline"] and results["baseline"]["indoor"]["val_sequences"] == []
+    del results["baseline"]["indoor"]["val_sequences"]  # a row from before the baseline recorded it
+    ablate.record_scene_checks(results, path, "tiny", tables, ["indoor"], None, False, {"scene_params": room})
+    assert [c[0] for c in seen[13:]] == ["baseline"] and results["baseline"]["indoor"]["val_sequences"] is None
+
+
+def test_the_baseline_section_says_which_frames_the_mean_is_of():
+    from rgsiam import report
+
+    row = {"size": "cpu", "median_pos": 1.0, "median_rot": 50.0, "val_sequences": None, "held_out": [5]}
+    text = "\n".join(report._baseline_markdown({"baseline": {"indoor": row}, "runs": {}}, ["indoor"], 3))
+    assert "the mean pose of the frames the runs train on (validation sequence 5 held out)" in text
+    assert "| 1.000 m, 50.00° |" in text
+    every = {**row, "val_sequences": [], "held_out": []}
+    text = "\n".join(report._baseline_markdown({"baseline": {"indoor": every}, "runs": {}}, ["indoor"], 3))
+    assert "the mean pose of the frames the runs train on, against" in text
+    old = {k: v for k, v in row.items() if k not in ("val_sequences", "held_out")}  # a row from before
+    text = "\n".join(report._baseline_markdown({"baseline": {"indoor": old}, "runs": {}}, ["indoor"], 3))
+    assert "the mean pose of the training set, against" in text

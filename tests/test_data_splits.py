@@ -126,6 +126,7 @@ def test_build_splits_and_scene_checks_render_and_read_under_the_given_root(tmp_
 
     from rgsiam.build import build_splits
     from rgsiam.config import Config
+    from rgsiam.evaluate import mean_pose_baseline
     from rgsiam.scene_checks import mean_pose_rows
 
     default, given = tmp_path / "default", tmp_path / "given"
@@ -142,6 +143,14 @@ def test_build_splits_and_scene_checks_render_and_read_under_the_given_root(tmp_
     # the scene checks take the runs' scene_params: the same small scene, already under `given`
     rows = mean_pose_rows((cfg.scene,), size="tiny", root=given, scene_params=dict(FOUR))
     assert not default.exists() and set(rows) == {cfg.scene} and rows[cfg.scene]["scene_params"] == FOUR
+    # the baseline is the mean pose of the frames the runs train on: the validation sequence held out
+    row = rows[cfg.scene]
+    assert row["val_sequences"] is None and row["held_out"] == list(splits.val_sequences) and splits.val_sequences
+    assert (row["median_pos"], row["median_rot"]) == mean_pose_baseline(splits.train, splits.test)
+    assert (row["median_pos"], row["median_rot"]) != mean_pose_baseline(splits.train.base, splits.test)
+    every = mean_pose_rows((cfg.scene,), size="tiny", root=given, scene_params=dict(FOUR), val_sequences=())
+    assert every[cfg.scene]["held_out"] == [] and every[cfg.scene]["median_pos"] == mean_pose_baseline(
+        splits.train.base, splits.test)[0]
     assert sorted(p.name for p in given.iterdir() if not p.name.startswith(".")) == [scene_dir.name]
 
 

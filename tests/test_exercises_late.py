@@ -504,3 +504,30 @@ def test_checks_leave_the_global_random_state_alone(capsys):
         X.check(eid, answer)
     capsys.readouterr()
     assert torch.equal(torch.random.get_rng_state(), before)
+
+
+def test_equation_index_cells_are_the_code_cells_of_the_sections_named():
+    """Each "NN [i]" of the equation index is a code cell of notebook NN, and a "(k. title)" after it names the
+    section the cell is in: cells move when a notebook grows, and the index has to follow them."""
+    import json
+
+    nbs = {p.name[:2]: json.loads(p.read_text()) for p in (Path(__file__).resolve().parents[1] / "notebooks").glob("[0-9][0-9]_*.ipynb")}
+    index = README[README.index("## Equation index"):README.index("## Reading the paper critically")]
+    rows = [line for line in index.splitlines() if line.startswith("| `")]
+    for row in rows:
+        where, refs = row.rstrip(" |").rsplit("|", 1)[1], 0
+        nb = None
+        for m in re.finditer(r"(?:(\d\d) )?\[(\d+)\](?: \((\d+)\. ([^)]*)\))?", where):
+            nb = m.group(1) or nb
+            cells = nbs[nb]["cells"]
+            i = int(m.group(2))
+            assert i < len(cells) and cells[i]["cell_type"] == "code", (row, nb, i)
+            if m.group(3):  # the section heading above the cell
+                heads = [line for c in cells[:i] if c["cell_type"] == "markdown"
+                         for line in "".join(c["source"]).splitlines() if line.startswith("## ")]
+                assert heads and heads[-1].startswith(f"## {m.group(3)}. "), (row, heads[-1:])
+                words = m.group(4).split()[:2]
+                assert " ".join(words).lower() in heads[-1].lower(), (row, heads[-1])
+            refs += 1
+        assert refs, row  # every label is computed in some notebook cell
+    assert len(rows) > 20  # the parse found the table
