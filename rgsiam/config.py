@@ -106,7 +106,8 @@ class Config:
     ``num_workers`` > 0 each epoch's loader processes start empty, since they are not kept between epochs so that
     every epoch seeds its own, and the cache then pays only within an epoch), ``num_workers``.
     Model: ``backbone`` (one of :data:`BACKBONES`), ``pretrained``, ``weights_path`` (a local torchvision state
-    dict), ``freeze_blocks`` (the first k of the compact CNN's 4 blocks frozen: weights and BatchNorm
+    dict, loaded whatever ``pretrained`` says: it replaces the ImageNet or shipped weights; the CLI refuses
+    ``--no-pretrained`` beside ``--weights``), ``freeze_blocks`` (the first k of the compact CNN's 4 blocks frozen: weights and BatchNorm
     statistics, ``rgsiam.features.FrozenStem``), ``stem_crops`` (with ``freeze_blocks`` > 0: the frozen
     blocks' output is computed once for this many fixed random crops per training image and training draws
     among them, ``rgsiam.features.CropFeatureCache``; 0 = a fresh random crop through the frozen blocks every

@@ -6,7 +6,7 @@ import torch
 from torch import nn
 
 from rgsiam.geometry import qconj
-from rgsiam.model import BACKBONES, PairOut, PoseOut, SiameseNet, count_parameters
+from rgsiam.model import BACKBONES, CompactCNN, PairOut, PoseOut, SiameseNet, count_parameters
 
 FEAT = {"resnet50": 2048, "resnet34": 512, "resnet18": 512, "compact": 256}
 
@@ -120,6 +120,23 @@ def test_weights_path_loads_local_state_dict(tmp_path):
         SiameseNet("resnet18", weights_path=tmp_path / "missing.pth")
     with pytest.raises(IsADirectoryError, match="is a folder; give the weights file in it"):  # not "does not exist"
         SiameseNet("resnet18", weights_path=tmp_path)
+
+
+def test_a_config_with_weights_path_loads_the_file_whatever_pretrained_says(tmp_path):
+    """As Config documents: ``weights_path`` replaces the shipped weights, with ``pretrained`` True or False."""
+    from rgsiam.build import build_model
+    from rgsiam.config import Config
+    from rgsiam.weights import load_shipped
+
+    src = CompactCNN()
+    torch.nn.init.constant_(src.features[0].weight, 0.25)
+    path = tmp_path / "compact.pth"
+    torch.save(src.state_dict(), path)
+    for pretrained in (False, True):
+        m = build_model(Config.preset("tiny", pretrained=pretrained, weights_path=str(path)))
+        assert torch.equal(m.backbone.features[0].weight, src.features[0].weight), pretrained
+    shipped = build_model(Config.preset("tiny", pretrained=True)).backbone.features[0].weight
+    assert torch.equal(shipped, load_shipped("compact")["features.0.weight"])
 
 
 def test_a_float64_network_stays_float64_and_passes_gradcheck():
