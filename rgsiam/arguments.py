@@ -158,8 +158,8 @@ def add_bench_arguments(b: argparse.ArgumentParser) -> None:
     """The options of ``bench``, on ``b``: the ``rgsiam`` subcommand's parser and :mod:`rgsiam.bench`'s own."""
     b.add_argument("--preset", choices=list(PRESETS), default="cpu", help="the preset whose step is timed "
                    "(default cpu)")
-    b.add_argument("--out", default=str(_REPO / "results" / "bench.md"), help="report file (default: the "
-                   "repository's results/bench.md, wherever the command runs)")
+    b.add_argument("--out", help="report file (default: the repository's results/bench.md, wherever the command "
+                   "runs; with --quick its runs/bench-quick.md, so that a smoke test never replaces the measurement)")
     b.add_argument("--repeats", type=_positive, default=10, help="timed repeats of each training step (default 10; "
                    "the loader and latency rows have their own counts)")
     b.add_argument("--device", help="auto, cpu, cuda, mps")
@@ -173,6 +173,14 @@ def add_bench_arguments(b: argparse.ArgumentParser) -> None:
                    "comparison (default: the current count and 1)")
     b.add_argument("--also", nargs="*", choices=list(PRESETS), help="more presets for the step comparison "
                    "(default: the other of cpu/tiny; none with --quick)")
+
+
+def bench_out(a: argparse.Namespace) -> str:
+    """``bench``'s report file: ``--out``, else the repository's results/bench.md (runs/bench-quick.md for a
+    ``--quick`` smoke test)."""
+    if a.out:
+        return a.out
+    return str(_REPO / "runs" / "bench-quick.md") if a.quick else str(_REPO / "results" / "bench.md")
 
 
 def _add_ablate(sub) -> None:

@@ -25,7 +25,7 @@ import time
 
 import torch
 
-from .arguments import add_bench_arguments
+from .arguments import add_bench_arguments, bench_out
 from .build import build_loss, build_model, build_optimizer
 from .config import Config, check_output_file
 from .runtime import cpu_info, resolve_amp, resolve_channels_last, resolve_device, to_device, usable_cores
@@ -385,7 +385,7 @@ def _machine(a, cfg: Config, device, step: dict, load_start) -> dict:
 def main(argv=None) -> int:
     """Time, write ``--out`` and print it; exit status 1 when the paper's model was timed above the bound."""
     a = _parser().parse_args(argv)
-    out = check_output_file(a.out, "--out", ".md")  # before minutes of timing
+    out = check_output_file(bench_out(a), "--out", ".md")  # before minutes of timing
     reps = 2 if a.quick else a.repeats
     load_start = _load_average()
     cfg = Config.preset(a.preset, **({"device": a.device} if a.device else {}))

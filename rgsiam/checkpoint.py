@@ -87,7 +87,8 @@ def read_checkpoint(path, map_location="cpu") -> dict:
         refused = next((ln for ln in lines if "global" in ln.lower()), None)  # a class or function it won't load
         if refused is None:  # not a pickle that names a class: empty, truncated or another kind of file
             raise CheckpointError(f"{path} is not a readable torch checkpoint (empty, truncated or another kind "
-                                  f"of file; torch.load raised {type(e).__name__})") from None
+                                  f"of file; torch.load raised {type(e).__name__}): restore it, or move it away "
+                                  "and train afresh (another --out, or the same folder without it)") from None
         raise CheckpointError(f"cannot load {path} as a plain-weights checkpoint (weights_only=True refuses "
                               f"anything that could run code): {refused}") from None
     if not isinstance(ckpt, dict) or ckpt.get("format") != CHECKPOINT_FORMAT:

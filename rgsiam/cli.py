@@ -228,8 +228,10 @@ def cmd_train(a) -> int:
     resolve_device(cfg.device)  # a missing GPU is refused before minutes of rendering, not after
     out = Path(a.out) if a.out else _default_out(cfg)
     _check_run_folder(out, cfg, a.resume)
-    if (out / "last.pt").exists() and not a.resume:
-        raise ValueError(f"{out} already holds a run: pass --resume to continue it or --out for a new folder")
+    held = [n for n in ("last.pt", "best.pt", "metrics.json") if (out / n).exists()]
+    if held and not a.resume:  # a fresh start would replace them (fit clears best.pt and metrics.json)
+        raise ValueError(f"{out} already holds a run ({', '.join(held)}): pass --resume to continue it or --out "
+                         "for a new folder")
     if a.resume and not (out / "last.pt").exists():  # a requeued job's first start: say so, then start
         print(f"rgsiam train: --resume: {out} holds no last.pt yet, starting a new run there", file=sys.stderr)
     _render_first(cfg, progress=not a.no_progress)
@@ -243,7 +245,7 @@ def cmd_train(a) -> int:
     print(_splits_line(m) + (f" (validation sequences {m['val_sequences']})" if m["val"] is not None
                              else " (no validation split)"))
     print(f"run folder: {out} (last.pt: the final model; best.pt: the validation-selected one)"
-          if m["val"] is not None else f"run folder: {out} (last.pt: the final model)")
+          if m["val"] is not None and (out / "best.pt").is_file() else f"run folder: {out} (last.pt: the final model)")
     return 0
 
 
@@ -376,7 +378,7 @@ def cmd_bench(a) -> int:
     """``bench``: the speed benchmarks of :mod:`rgsiam.bench`."""
     from .bench import main as bench_main
 
-    return bench_main(["--preset", a.preset, "--out", a.out, "--repeats", str(a.repeats)]
+    return bench_main(["--preset", a.preset, "--repeats", str(a.repeats)] + (["--out", a.out] if a.out else [])
                     + (["--device", a.device] if a.device else []) + (["--quick"] if a.quick else [])
                     + (["--no-paper"] if a.no_paper else [])
                     + (["--sweep"] if a.sweep else []) + (["--threads", *map(str, a.threads)] if a.threads else [])
@@ -493,10 +495,16 @@ COMMANDS = {"demo": cmd_demo, "generate": cmd_generate, "train": cmd_train, "eva
             "pretrain": cmd_pretrain, "similarity": cmd_similarity, "bench": cmd_bench, "ablate": cmd_ablate}
 
 
+_PATH_OPTIONS = ("out", "runs", "root", "weights_path", "checkpoint")  # the options that name files or folders
+
+
 def main(argv=None) -> int:
     """Run ``python -m rgsiam`` with ``argv``; returns the exit status (2: an expected error, one line)."""
     a = parse(argv)
     a.argv = sys.argv[1:] if argv is None else list(argv)  # the command line, for pretrain's recipe
+    for name in _PATH_OPTIONS:  # "--out=~/x" and a quoted "~/x" reach us unexpanded by the shell
+        if isinstance(getattr(a, name, None), str):
+            setattr(a, name, os.path.expanduser(getattr(a, name)))
     from .data import synthetic
 
     before, synthetic.RENDER_PROCESSES = synthetic.RENDER_PROCESSES, "auto"  # scenes use every core here

@@ -155,7 +155,7 @@ def build_backbone(name: str = "resnet50", pretrained: bool = False,
         dim = net.fc.in_features
         net.fc = nn.Identity()
     if weights_path is not None:
-        _load_weights_file(net, Path(weights_path), name)
+        _load_weights_file(net, Path(weights_path).expanduser(), name)
     return net, dim
 
 

@@ -56,6 +56,9 @@ class Run:
     evaluation: dict | None = None  # the final full test-split rgsiam.evaluate.evaluate result (rank 0)
     rng_after_step: tuple | None = None  # RNG state right after the last completed step (for Ctrl-C)
     in_step: int = 0  # the step being run (0 between steps): a second Ctrl-C inside it leaves no state to save
+    # what config.json and the checkpoints record: cfg, or the checkpoint's own configuration when a resume asks
+    # for less than the run has already trained (nothing is trained, so nothing about the run changes)
+    recorded_cfg: Config | None = None
 
     @property
     def main(self) -> bool:

@@ -133,12 +133,14 @@ def _build(run: Run, resume: bool, progress: bool = False) -> None:
         raise ValueError("the training split is empty")
     run.steps_per_epoch = math.ceil(math.ceil(len(run.pairs) / run.world) / cfg.batch_size)
     if ckpt is not None:
+        _check_same_data(ckpt, run)
         run.model.load_state_dict(ckpt["model"])
         run.loss_fn.load_state_dict(ckpt["loss_fn"])
         for k in ("epoch", "step", "epoch_step", "best", "train_seconds", "history"):
             setattr(run, k, ckpt[k])
         run.final = ckpt.get("final")
-        _say_if_past_the_end(run)
+        if _say_if_past_the_end(run):
+            run.recorded_cfg = Config.from_dict(ckpt["config"])
     _place(run)
     run.stem = freeze(cfg, run.model)  # before the optimiser: it takes the trainable parameters only
     run.crop_cache = build_crop_cache(cfg, run.stem, run.splits.train, amp=run.amp,
@@ -156,7 +158,7 @@ def _build(run: Run, resume: bool, progress: bool = False) -> None:
     run.step_fn = _wrap(run)
     if run.main and run.out is not None:
         run.out.mkdir(parents=True, exist_ok=True)
-        cfg.to_json(run.out / "config.json")
+        (run.recorded_cfg or cfg).to_json(run.out / "config.json")
 
 
 def _check_world(ckpt: dict, run: Run) -> None:
@@ -171,18 +173,31 @@ def _check_world(ckpt: dict, run: Run) -> None:
                               "the pairs already trained on depend on the number of processes")
 
 
-def _say_if_past_the_end(run: Run) -> None:
-    """One stderr line when a resumed run has already trained beyond the (new) ``epochs`` or ``max_steps``."""
+def _check_same_data(ckpt: dict, run: Run) -> None:
+    """Refuse to resume on a training part of another size than the run was saved with (checkpoints written before
+    ``pairs`` was stored are not checked): a dataset folder that gained or lost frames would change the steps per
+    epoch and the learning-rate schedule, and the resumed run would no longer be the run it continues."""
+    saved = ckpt.get("pairs")
+    if saved is not None and saved != len(run.pairs):
+        raise CheckpointError(f"{run.last_path} was saved by a run that trained on {saved} training pairs; the "
+                              f"training part now gives {len(run.pairs)}: the data changed since (frames added or "
+                              "removed). Resume on the same data, or train afresh in another --out")
+
+
+def _say_if_past_the_end(run: Run) -> bool:
+    """Whether a resumed run has already trained beyond the (new) ``epochs`` or ``max_steps``; one stderr line
+    when it has."""
     cfg = run.cfg
     if cfg.max_steps is not None and run.step > cfg.max_steps:
         limit = f"{cfg.max_steps} steps"
     elif run.epoch > cfg.epochs:
         limit = f"{cfg.epochs} epochs"
     else:
-        return
+        return False
     if run.main:
         print(f"--resume: the run has already trained {run.step} steps ({run.epoch} epochs), past the {limit} asked "
-              "for: nothing more is trained", file=sys.stderr, flush=True)
+              "for: nothing more is trained, and the run folder keeps its own settings", file=sys.stderr, flush=True)
+    return True
 
 
 def _place(run: Run) -> None:
@@ -404,9 +419,9 @@ def _redo_best(run: Run) -> None:
 
 
 def _save(run: Run, path: Path, **extra) -> None:
-    save_checkpoint(path, run.model, run.optimizer, run.loss_fn, run.cfg, epoch=run.epoch, step=run.step,
-                    epoch_step=run.epoch_step, world=run.world, best=run.best, train_seconds=run.train_seconds,
-                    history=run.history, final=run.final,
+    save_checkpoint(path, run.model, run.optimizer, run.loss_fn, run.recorded_cfg or run.cfg, epoch=run.epoch,
+                    step=run.step, epoch_step=run.epoch_step, world=run.world, best=run.best,
+                    train_seconds=run.train_seconds, history=run.history, final=run.final, pairs=len(run.pairs),
                     scheduler=run.scheduler.state_dict() if run.scheduler is not None else None, **extra)
 
 

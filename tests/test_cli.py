@@ -11,6 +11,7 @@ import torch
 
 from rgsiam.cli import main
 from rgsiam.config import Config
+from rgsiam.model import CompactCNN
 
 COMMANDS = ["demo", "generate", "train", "evaluate", "pretrain", "similarity", "bench", "ablate"]
 
@@ -669,6 +670,39 @@ def test_train_resume_without_a_run_says_it_starts_one(tmp_path, capsys):
     assert "holds no last.pt yet, starting a new run" in capsys.readouterr().err and (out / "last.pt").is_file()
 
 
+@pytest.mark.parametrize("held", ["last.pt", "best.pt", "metrics.json"])
+def test_train_refuses_a_folder_that_holds_a_run(tmp_path, capsys, held):
+    """Without --resume a folder holding any of a run's files is refused, and the file is left as it was (a fresh
+    start clears best.pt and metrics.json, so a folder whose last.pt was deleted lost its best.pt silently)."""
+    (tmp_path / held).write_bytes(b"another run's file")
+    assert main(["train", "--preset", "tiny", "--max-steps", "1", "--out", str(tmp_path), "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert f"already holds a run ({held}): pass --resume to continue it or --out for a new folder" in err
+    assert (tmp_path / held).read_bytes() == b"another run's file"
+
+
+def test_bench_quick_writes_beside_the_measurement_not_over_it():
+    from rgsiam.arguments import _REPO, bench_out, build_parser
+
+    parse = build_parser().parse_args
+    assert Path(bench_out(parse(["bench"]))) == _REPO / "results" / "bench.md"
+    assert Path(bench_out(parse(["bench", "--quick"]))) == _REPO / "runs" / "bench-quick.md"  # git-ignored
+    assert bench_out(parse(["bench", "--quick", "--out", "x.md"])) == "x.md"
+    ignored = subprocess.run(["git", "check-ignore", "-q", "runs/bench-quick.md"], cwd=_REPO)
+    assert ignored.returncode == 0
+
+
+def test_path_options_expand_a_tilde_the_shell_left_alone(tmp_path, monkeypatch, capsys):
+    monkeypatch.setenv("HOME", str(tmp_path / "home"))
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "home").mkdir()
+    torch.save(CompactCNN().state_dict(), tmp_path / "home" / "w.pth")
+    assert main(["train", "--preset", "tiny", "--max-steps", "1", "--out=~/run", "--weights=~/w.pth",
+                 "--no-progress"]) == 0
+    assert (tmp_path / "home" / "run" / "last.pt").is_file() and not (tmp_path / "~").exists()
+    assert Config.from_json(tmp_path / "home" / "run" / "config.json").weights_path == str(tmp_path / "home" / "w.pth")
+
+
 def _fake_bench(monkeypatch):
     """bench.main with fake timings (no model runs): each step row says what it was timed with."""
     mod = _bench_module()
@@ -757,17 +791,17 @@ def test_bench_times_everything_at_the_thread_count_its_header_names(tmp_path, m
 def test_bench_refuses_an_unwritable_out_and_defaults_to_the_repository(tmp_path, monkeypatch, capsys):
     import os
 
-    from rgsiam.arguments import build_parser
+    from rgsiam.arguments import bench_out, build_parser
 
     mod = _bench_module()
     monkeypatch.setattr(mod, "bench_steps", lambda *a, **k: pytest.fail("timed before checking --out"))
     monkeypatch.setattr(os, "access", lambda path, mode: False)
     assert main(["bench", "--preset", "tiny", "--quick", "--out", str(tmp_path / "b.md")]) == 2
     assert "cannot write there" in capsys.readouterr().err
-    default = Path(build_parser().parse_args(["bench"]).out)
+    default = Path(bench_out(build_parser().parse_args(["bench"])))
     repo = Path(mod.__file__).resolve().parents[1]
     assert default.is_absolute() and default == repo / "results" / "bench.md"
-    assert Path(mod._parser().parse_args([]).out) == default  # python -m rgsiam.bench: the same options
+    assert Path(bench_out(mod._parser().parse_args([]))) == default  # python -m rgsiam.bench: the same options
 
 
 def test_bench_script_checks_its_arguments(capsys):

@@ -716,6 +716,17 @@ def test_all_finite_reads_the_host_value_and_asks_the_other_ranks(monkeypatch):
     assert distributed.all_finite(1.5, world=2)
 
 
+def test_resuming_on_changed_data_is_refused(tmp_path):
+    train.fit(tiny(max_steps=2, eval_every=0), out_dir=tmp_path, progress=False)
+    ckpt = train.read_checkpoint(tmp_path / "last.pt")
+    assert ckpt["pairs"] == 40  # the tiny scene's training part: 40 frames of sequence 1
+    ckpt["pairs"] = 46  # as if the dataset folder had gained six frames since
+    torch.save(ckpt, tmp_path / "last.pt")
+    with pytest.raises(train.CheckpointError, match=r"trained on 46 training pairs; the training part now gives 40: "
+                                                     r"the data changed"):
+        train.fit(tiny(max_steps=4, eval_every=0), out_dir=tmp_path, resume=True, progress=False)
+
+
 def test_resuming_with_a_smaller_limit_says_the_run_is_past_it(tmp_path, capsys):
     train.fit(tiny(max_steps=6, eval_every=0), out_dir=tmp_path, progress=False)
     capsys.readouterr()
@@ -723,6 +734,11 @@ def test_resuming_with_a_smaller_limit_says_the_run_is_past_it(tmp_path, capsys)
     assert r["metrics"]["steps"] == 6  # nothing is undone
     err = capsys.readouterr().err
     assert "already trained 6 steps (" in err and "past the 4 steps asked for: nothing more is trained" in err
+    # and the folder still says what the run was: a later plain resume or demo check reads its own settings
+    assert Config.from_json(tmp_path / "config.json").max_steps == 6
+    assert train.read_checkpoint(tmp_path / "last.pt")["config"]["max_steps"] == 6
+    again = train.fit(tiny(max_steps=6, eval_every=0), out_dir=tmp_path, resume=True, progress=False)
+    assert again["metrics"] == r["metrics"]
 
 
 @pytest.mark.parametrize("amp", [False, True])
