@@ -14,7 +14,10 @@ class DeferInterrupt:
 
     A training step (forward with its BatchNorm updates, backward, optimiser step, counters, log entry) is thus
     never cut in half, and ``last.pt`` resumes exactly. A second Ctrl-C interrupts at once (a hung collective
-    must still be stoppable). Outside the main thread, where Python cannot handle signals, this is a no-op.
+    must still be stoppable). A ``RuntimeError`` inside the block after a first Ctrl-C becomes the
+    ``KeyboardInterrupt`` too: under torchrun another rank stopped first and the step's collective failed, and the
+    run stops as interrupted, not with a traceback. Outside the main thread, where Python cannot handle signals,
+    this is a no-op.
     """
 
     def __enter__(self):
@@ -37,4 +40,8 @@ class DeferInterrupt:
             signal.signal(signal.SIGINT, self.old)
         if self.pending and exc_type is None:
             raise KeyboardInterrupt
+        if self.pending and exc_type is not None and issubclass(exc_type, RuntimeError):
+            # the step failed after the Ctrl-C: under torchrun the signal reaches every rank, and a rank that was
+            # between steps stops at once and leaves this step's collective ("Connection closed by peer")
+            raise KeyboardInterrupt from exc
         return False
