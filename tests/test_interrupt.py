@@ -9,13 +9,14 @@ from rgsiam.interrupt import DeferInterrupt
 
 
 def test_a_ctrl_c_inside_the_block_is_raised_when_it_ends():
+    before = signal.getsignal(signal.SIGINT)  # Python's default, or SIG_IGN under nohup
     done = []
     with pytest.raises(KeyboardInterrupt):
         with DeferInterrupt():
             os.kill(os.getpid(), signal.SIGINT)
             done.append("the rest of the step")
     assert done == ["the rest of the step"]
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # the handler is put back
+    assert signal.getsignal(signal.SIGINT) == (before or signal.default_int_handler)  # the handler is put back
 
 
 def test_a_collective_that_fails_after_a_ctrl_c_stops_as_interrupted():
