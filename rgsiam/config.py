@@ -107,8 +107,8 @@ class Config:
     every epoch seeds its own, and the cache then pays only within an epoch), ``num_workers``.
     Model: ``backbone`` (one of :data:`BACKBONES`), ``pretrained``, ``weights_path`` (a local torchvision state
     dict, loaded whatever ``pretrained`` says: it replaces the ImageNet or shipped weights; the CLI refuses
-    ``--no-pretrained`` beside ``--weights``), ``freeze_blocks`` (the first k of the compact CNN's 4 blocks frozen: weights and BatchNorm
-    statistics, ``rgsiam.features.FrozenStem``), ``stem_crops`` (with ``freeze_blocks`` > 0: the frozen
+    ``--no-pretrained`` beside ``--weights``), ``freeze_blocks`` (the first k of the compact CNN's 4 blocks
+    frozen: weights and BatchNorm statistics, ``rgsiam.features.FrozenStem``), ``stem_crops`` (with ``freeze_blocks`` > 0: the frozen
     blocks' output is computed once for this many fixed random crops per training image and training draws
     among them, ``rgsiam.features.CropFeatureCache``; 0 = a fresh random crop through the frozen blocks every
     step), ``pool`` (the compact CNN's pooling grid side, 1 = global average pooling:

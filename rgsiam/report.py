@@ -86,14 +86,26 @@ def _baseline_markdown(results: dict, scenes: Sequence[str], seeds: int) -> list
         rows.append([SCENES[kind][0], f"{b['median_pos']:.3f} m, {b['median_rot']:.2f}°", g_text, ratio])
     if not rows:
         return []
-    held = sorted({tuple(base[k]["held_out"]) for k in scenes if k in base and "held_out" in base[k]})
-    part = "the training set" if not held else "the frames the runs train on" + (
-        f" (validation sequence{'s' if len(held[0]) != 1 else ''} {', '.join(map(str, held[0]))} held out)"
-        if len(held) == 1 and held[0] else " (their validation sequences held out)" if any(held) else "")
     return ["## Is the scene hard enough? The mean-pose baseline", "",
-            f"Median test errors of always answering the mean pose of {part}, against the G-only model "
+            f"Median test errors of always answering the mean pose of {_baseline_frames(base, scenes)}, against "
+            "the G-only model "
             "(a ratio well below 1 means the global loss alone has learned something):", "",
             to_markdown([["Scene", "mean pose", "G only", "G / mean pose (position)"]] + rows), ""]
+
+
+def _baseline_frames(base: dict, scenes: Sequence[str]) -> str:
+    """Which frames the baseline rows averaged: the runs' training part (``held_out`` recorded, since the rows
+    record it) or, for older rows, the whole training set."""
+    held = {tuple(base[k]["held_out"]) for k in scenes if k in base and "held_out" in base[k]}
+    if not held:
+        return "the training set"
+    if len(held) > 1:
+        return "the frames the runs train on (their validation sequences held out)"
+    seqs = next(iter(held))
+    if not seqs:
+        return "the frames the runs train on"
+    return (f"the frames the runs train on (validation sequence{'s' if len(seqs) > 1 else ''} "
+            f"{', '.join(map(str, seqs))} held out)")
 
 
 def _aliasing_markdown(results: dict, scenes: Sequence[str]) -> list[str]:
