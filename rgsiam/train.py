@@ -231,6 +231,7 @@ def _train(run: Run, progress: bool) -> None:
     t_start = time.perf_counter() - run.train_seconds
     try:
         while run.epoch < run.cfg.epochs and not run.stop_reached():
+            before = (run.epoch, run.step)
             for batch in _epoch_loader(run):
                 with DeferInterrupt():  # a Ctrl-C during the step takes effect when the step is complete
                     run.in_step = run.step + 1
@@ -243,6 +244,10 @@ def _train(run: Run, progress: bool) -> None:
                     break
             if run.epoch_step >= run.steps_per_epoch:
                 _end_epoch(run)
+            if (run.epoch, run.step) == before and not run.stop_reached():  # a loop that would never end
+                raise RuntimeError(f"epoch {run.epoch} trained no step and did not end (step {run.step}, "
+                                   f"{run.epoch_step} of {run.steps_per_epoch} steps in the epoch): a bug in the "
+                                   "trainer's epoch bookkeeping")
     except KeyboardInterrupt:
         if run.in_step:  # a second Ctrl-C cut the step: its weights may be updated, its counters are not
             if run.main and run.out is not None:

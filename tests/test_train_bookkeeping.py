@@ -1,5 +1,6 @@
 """Behaviour found untested by a mutation review of rgsiam/train (each test fails on a planted mistake there)."""
 
+import pytest
 import torch
 
 import rgsiam.data as D
@@ -66,3 +67,12 @@ def test_the_final_validation_is_not_part_of_train_seconds(monkeypatch):
     r = fit(Config.preset("tiny", device="cpu", epochs=2, eval_every=1), progress=False)
     assert len(r["history"]["evals"]) == 2  # after epoch 1 (periodic) and the final one (in _finish)
     assert 1000 <= r["metrics"]["train_seconds"] < 2000  # only the periodic validation is in the training loop
+
+
+def test_an_epoch_that_trains_nothing_and_does_not_end_fails_instead_of_hanging(monkeypatch):
+    """A mistake in the epoch bookkeeping (say, an epoch ending only past its last step) must not loop forever."""
+    from rgsiam import train
+
+    monkeypatch.setattr(train, "_epoch_loader", lambda run: iter(()))  # no batch left, and the epoch not done
+    with pytest.raises(RuntimeError, match="epoch 0 trained no step and did not end"):
+        fit(Config.preset("tiny", device="cpu", epochs=2), progress=False)
