@@ -12,9 +12,10 @@ Read top-down, as in the paper:
 3. **RPRU**, the relative pose regression unit: the same structure on the concatenation ``[f, f_ref]`` (2D
    inputs); it predicts the relative pose of the pair directly and is what joins the twins.
 
-Both units are Xavier-initialised (paper, Setup). Testing uses one stream only: ``model(img)``. Under mixed
-precision only the backbone runs in bf16; both units always run in float32 (a pose in bf16 keeps 8 significant
-bits: 0.25 m steps 50 m from the origin).
+The ReLU in both units is a reading: the paper names no activation there (``docs/design.md``, Conventions). Both
+units are Xavier-initialised (paper, Setup). Testing uses one stream only: ``model(img)``. Under mixed precision
+only the backbone runs in bf16; both units always run in float32 (a pose in bf16 keeps 8 significant bits: 0.25 m
+steps 50 m from the origin).
 
 Because a pair is one batch, in training mode BatchNorm normalises the current and the reference images with
 statistics of both (the twins see the same batch statistics, as two calls on one module could not guarantee).

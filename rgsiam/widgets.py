@@ -6,7 +6,7 @@ drive it without a browser: ``box.controls`` (name -> widget), ``box.figure`` (t
 (the latest text), ``box.n_updates`` and ``box.update()``. Changing a control's ``value`` redraws at once.
 
 Saved notebooks open clean: an explorer displays (``_ipython_display_``, a raw display) as one output whose
-bundle holds the widget view and a static PNG of its initial figure (``box.static_png``), and no ``text/plain``. JupyterLab renders the live widget when
+bundle holds the widget view and a static PNG of its latest figure (``box.static_png``), and no ``text/plain``. JupyterLab renders the live widget when
 the kernel (or trusted saved widget state) has the model; an untrusted notebook, GitHub or nbviewer picks the
 PNG, the richest safe type, instead of the widget's raw ``VBox(children=...)`` text. Strict nbval skips both
 the widget-view and image/png types, so the cell's stored output and a fresh run compare equal.
@@ -30,7 +30,7 @@ __all__ = ["Explorer", "orientation_explorer", "margin_explorer", "pair_browser"
 
 
 class Explorer(W.VBox):
-    """A VBox displayed as the widget view plus a static PNG of its first figure (no text/plain)."""
+    """A VBox displayed as the widget view plus a static PNG of its latest figure (no text/plain)."""
 
     static_png: bytes = b""
 
@@ -62,8 +62,7 @@ def _explorer(controls: Mapping[str, W.Widget], render: Callable[..., tuple], ti
     def update(_change=None):
         fig, info = render(**{k: c.value for k, c in controls.items()})
         box.figure, box.info = fig, info
-        if not box.static_png:
-            box.static_png = _png(fig)
+        box.static_png = _png(fig)  # the latest figure: what a cell that ends in the box stores
         text.value = f"<pre>{info}</pre>"
         with out:
             out.clear_output(wait=True)

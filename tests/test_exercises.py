@@ -311,9 +311,17 @@ def test_a_float32_result_is_named_as_the_answers_dtype(capsys):
     assert not ok and "torch.float32 for float64 inputs" in line and "Double" not in line, line
 
 
-@pytest.mark.parametrize("answer", [(-0.609, -1.609), (-0.61, -1.61), (1 + math.log(0.2), math.log(0.2))])
+@pytest.mark.parametrize("answer", [(-0.609, -1.609), (-0.6094, -1.6094), (1 + math.log(0.2), math.log(0.2))])
 def test_minimum_of_the_learned_weight_accepts_three_decimals(capsys, answer):
     assert _line(capsys, "03.2", answer) == (True, "correct")
+
+
+def test_minimum_of_the_learned_weight_wants_three_decimals_in_order(capsys):
+    """Two decimals are a near miss (the statement asks for three); the right pair in the other order is named."""
+    ok, line = _line(capsys, "03.2", (-0.61, -1.61))
+    assert not ok and line.startswith("close:") and "three decimals" in line, line
+    assert _line(capsys, "03.2", (-1.609, -0.609)) == (
+        False, "the two numbers are in the other order: answer (minimum value, argmin s)")
 
 
 @pytest.mark.parametrize("eid, answer", [("02.4", (np.bool_(True), np.bool_(False))),

@@ -74,7 +74,9 @@ def test_trajectory_viewer():
 
 
 def test_explorer_displays_a_static_png_and_no_text_repr(monkeypatch):
-    """A saved notebook shows the explorer's first figure (a safe PNG), never the widget's VBox(...) text."""
+    """A saved notebook shows the explorer's figure as it is displayed (a safe PNG), never the widget's VBox(...)
+    text; a control changed from code before the box is displayed shows in that PNG (notebook 02's pair browser,
+    moved to pair 39 in the cell that displays it)."""
     import base64
 
     box = widgets.orientation_explorer()
@@ -87,5 +89,6 @@ def test_explorer_displays_a_static_png_and_no_text_repr(monkeypatch):
     monkeypatch.setattr(widgets, "display", lambda obj, raw=False: shown.append((obj, raw)))
     box._ipython_display_()  # what a cell ending in the explorer stores: the raw bundle, no text/plain
     assert shown == [(data, True)]
-    box.controls["yaw"].value = 0.0  # a redraw keeps the initial static figure
-    assert box.static_png == first
+    box.controls["yaw"].value = 0.0  # a redraw replaces the static figure with the new one
+    assert box.static_png.startswith(b"\x89PNG") and box.static_png != first
+    assert box.static_png == widgets._png(box.figure)

@@ -10,7 +10,7 @@ import textwrap
 from dataclasses import dataclass
 from typing import Any, Callable, Optional
 
-__all__ = ["Exercise", "EXERCISES", "register", "check", "is_blank"]
+__all__ = ["Exercise", "EXERCISES", "AnswerFormatError", "register", "check", "is_blank"]
 
 
 @dataclass(frozen=True)
@@ -21,6 +21,12 @@ class Exercise:
     kind: str            # "value" | "choice" | "implement"
     statement: str       # one line
     checker: Callable[[Any], Optional[str]]   # returns None if correct, else a one-line hint; may raise
+
+
+class AnswerFormatError(ValueError):
+    """An answer of the wrong form (type, length, shape or dtype), found by a check's own parsing: ``check``
+    prints its message as the hint, without the "your answer raised" that reports an error of the answer's own
+    code."""
 
 
 EXERCISES: dict[str, Exercise] = {}
@@ -109,6 +115,9 @@ def check(exercise_id: str, answer: Any) -> bool:
     except NotImplementedError as e:  # a bare `raise NotImplementedError` left in the body: not answered yet;
         # one with a message comes from something the answer called, and is reported like any other error
         print(_one_line(f"your answer raised NotImplementedError: {e}") if str(e) else "not answered yet")
+        return False
+    except AnswerFormatError as e:  # the check's parsing refused the answer's form: the message is the hint
+        print(_one_line(e))
         return False
     except Exception as e:  # noqa: BLE001 - a student's answer may fail in any way
         print(_one_line(f"your answer raised {type(e).__name__}: {e}"))

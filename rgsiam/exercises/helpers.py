@@ -10,29 +10,34 @@ from __future__ import annotations
 
 from typing import Any, Callable, Optional
 
-from .core import _one_line
+from .core import AnswerFormatError, _one_line
 
 # ---- notebooks 01-05 ----
 
 
 def _number(answer: Any) -> float:
-    """``answer`` as a float (a number, a 0-d tensor or array); ValueError with a one-line message otherwise."""
+    """``answer`` as a float (a number, a 0-d tensor or array); AnswerFormatError (a ValueError) with a one-line
+    message otherwise. A string is refused although ``float`` would read it: the answer is a number."""
     if isinstance(answer, bool):
-        raise ValueError("expected a number, got True/False")
+        raise AnswerFormatError("expected a number, got True/False")
+    if isinstance(answer, (str, bytes)):
+        raise AnswerFormatError(f"expected a number, got the string {answer!r:.40}: write the number without quotes")
     try:
         return float(answer)
     except (TypeError, ValueError):
-        raise ValueError(f"expected a number, got {type(answer).__name__} {answer!r:.40}") from None
+        raise AnswerFormatError(f"expected a number, got {type(answer).__name__} {answer!r:.40}") from None
 
 
 def _numbers(answer: Any, n: int) -> list[float]:
-    """``answer`` as ``n`` floats (a tuple, list, tensor or array of length ``n``)."""
+    """``answer`` as ``n`` floats (a tuple, list, tensor or array of length ``n``); AnswerFormatError otherwise."""
+    if isinstance(answer, (str, bytes)):
+        raise AnswerFormatError(f"expected {n} numbers, got the string {answer!r:.40}")
     try:
-        values = [float(v) for v in (answer.tolist() if hasattr(answer, "tolist") else answer)]
-    except (TypeError, ValueError):
-        raise ValueError(f"expected {n} numbers, got {type(answer).__name__} {answer!r:.40}") from None
+        values = [_number(v) for v in (answer.tolist() if hasattr(answer, "tolist") else answer)]
+    except (TypeError, AnswerFormatError):
+        raise AnswerFormatError(f"expected {n} numbers, got {type(answer).__name__} {answer!r:.40}") from None
     if len(values) != n:
-        raise ValueError(f"expected {n} numbers, got {len(values)}")
+        raise AnswerFormatError(f"expected {n} numbers, got {len(values)}")
     return values
 
 
@@ -66,22 +71,31 @@ def _rand_quats(n: int, seed: int):
 
 def _as_tuple(out: Any, n: int, what: str) -> tuple:
     if not isinstance(out, (tuple, list)) or len(out) != n:
-        raise ValueError(f"{what} must return a tuple of {n} tensors, got {type(out).__name__}")
+        raise AnswerFormatError(f"{what} must return a tuple of {n} tensors, got {type(out).__name__}")
     return tuple(out)
 
 
 def _tensor_like(out: Any, shape: tuple, what: str):
-    """``out`` if it is a float64 tensor of ``shape`` (the checks feed float64 inputs); ValueError naming the
+    """``out`` if it is a float64 tensor of ``shape`` (the checks feed float64 inputs); AnswerFormatError naming the
     problem otherwise, so that a float32 result is reported as the answer's, not as a dtype clash in the check."""
     import torch
 
     if not isinstance(out, torch.Tensor):
-        raise ValueError(f"{what} must return a torch.Tensor, got {type(out).__name__}")
+        raise AnswerFormatError(f"{what} must return a torch.Tensor, got {type(out).__name__}")
     if tuple(out.shape) != tuple(shape):
-        raise ValueError(f"{what} returned shape {tuple(out.shape)}, expected {tuple(shape)}")
+        raise AnswerFormatError(f"{what} returned shape {tuple(out.shape)}, expected {tuple(shape)}")
+    _float64(out, what)
+    return out
+
+
+def _float64(out: Any, what: str) -> None:
+    """AnswerFormatError unless ``out`` is float64: every check feeds float64 inputs, so a float32 result means
+    the answer created a tensor of the default dtype on the way."""
+    import torch
+
     if out.dtype != torch.float64:
-        raise ValueError(f"{what} returned {out.dtype} for float64 inputs: create new tensors with the inputs' "
-                         "dtype (torch.zeros_like(q), or dtype=q.dtype)")
+        raise AnswerFormatError(f"{what} returned {out.dtype} for float64 inputs: create new tensors with the "
+                                "inputs' dtype (torch.zeros_like(q), or dtype=q.dtype)")
     return out
 
 
@@ -139,14 +153,19 @@ def _late_text(answer: Any) -> Optional[str]:
 
 
 def _late_scalar(out: Any, name: str) -> Any:
-    """``out`` as a 0-dim float64 tensor; raise ValueError with a one-line reason otherwise."""
+    """``out`` as a 0-dim float64 tensor; AnswerFormatError with a one-line reason otherwise (a float32 result
+    included: the late checks feed float64 inputs, and a float32 value would fail their gradcheck for a reason
+    the hint would not name)."""
     import torch
 
     if not isinstance(out, torch.Tensor):
-        raise ValueError(f"{name} must return a torch tensor (keep the computation in torch), got {type(out).__name__}")
+        raise AnswerFormatError(f"{name} must return a torch tensor (keep the computation in torch), got "
+                                f"{type(out).__name__}")
     if out.numel() != 1:
-        raise ValueError(f"{name} must return a scalar (one number for the whole batch), got shape {tuple(out.shape)}")
-    return out.reshape(()).double()
+        raise AnswerFormatError(f"{name} must return a scalar (one number for the whole batch), got shape "
+                                f"{tuple(out.shape)}")
+    _float64(out, name)
+    return out.reshape(())
 
 
 def _late_gen(seed: int) -> Any:

@@ -39,6 +39,8 @@ def _check_01_1(answer: Any) -> Optional[str]:
 @register("01.2", "01_pose_representation", "value",
           "A paper reports a median orientation error of 4.3° computed with PoseNet's script (no factor 2): the true median?")
 def _check_01_2(answer: Any) -> Optional[str]:
+    import math
+
     ref = 2 * 4.3  # the script computes acos(|<q1, q2>|): half the rotation angle, so every error is halved
     a = _number(answer)
     if _close(a, ref, 0.05):
@@ -47,21 +49,30 @@ def _check_01_2(answer: Any) -> Optional[str]:
         return "the script already halves the angle (it omits the 2 of 2 acos|<q1, q2>|): undo it the other way"
     if _close(a, 4.3, 0.05):
         return "the script misses the factor 2 of 2 acos(|<q1, q2>|), so its number is not the true angle"
+    if _close(a, math.radians(ref), 1e-3):
+        return "that is in radians: give the angle in degrees, as the paper reports it"
     return "the script computes acos(|<q1, q2>|) instead of 2 acos(|<q1, q2>|); the median scales with it"
 
 
 @register("01.3", "01_pose_representation", "value",
           "At pitch 90°, the roll (degrees) that with yaw 0 gives the same camera as (yaw, pitch, roll) = (30°, 90°, 10°).")
 def _check_01_3(answer: Any) -> Optional[str]:
+    import math
+
     import torch
 
     from rgsiam import geometry as G
 
+    def same_camera(roll_deg: float) -> bool:
+        e = torch.deg2rad(torch.tensor([[0.0, 90.0, roll_deg], [30.0, 90.0, 10.0]], dtype=torch.float64))
+        R = G.euler_to_matrix(e)
+        return torch.allclose(R[0], R[1], atol=1e-6)
+
     a = _number(answer)
-    e = torch.deg2rad(torch.tensor([[0.0, 90.0, a], [30.0, 90.0, 10.0]], dtype=torch.float64))
-    R = G.euler_to_matrix(e)
-    if torch.allclose(R[0], R[1], atol=1e-6):
+    if same_camera(a):
         return None
+    if same_camera(math.degrees(a)):
+        return "that is in radians: give the roll in degrees"
     if _close(a, 40.0, 0.1):
         return "at pitch +90° yaw and roll do not simply add: check the sign with which each enters"
     if _close(a, 20.0, 0.1):
@@ -85,10 +96,10 @@ def _check_01_4(fn: Any) -> Optional[str]:
     b[-1] = -a[-1]                     # an antipodal pair
     a[0] = 0.0                         # a zero quaternion: the product is zero
     ref = G.qmul(a, b)
-    out = _tensor_like(fn(a, b), ref.shape, "hamilton(a, b)")
-    if torch.allclose(out, ref, atol=1e-9):
+    out = _tensor_like(fn(a.clone(), b.clone()), ref.shape, "hamilton(a, b)")  # clones: an in-place edit of the
+    if torch.allclose(out, ref, atol=1e-9):                                     # inputs stays the answer's own
         try:
-            single = fn(a[1], b[1])
+            single = fn(a[1].clone(), b[1].clone())
         except (IndexError, RuntimeError, ValueError):
             single = None
         if not isinstance(single, torch.Tensor) or not torch.allclose(single, ref[1], atol=1e-9):

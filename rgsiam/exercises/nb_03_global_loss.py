@@ -44,17 +44,26 @@ def _check_03_2(answer: Any) -> Optional[str]:
 
     import torch
 
+    def f_and_slope(s_value: float) -> tuple:
+        s = torch.tensor(s_value, dtype=torch.float64, requires_grad=True)
+        f = 0.2 * torch.exp(-s) + s
+        (grad,) = torch.autograd.grad(f, s)
+        return f.item(), grad.item()
+
     value, where = _numbers(answer, 2)
-    s = torch.tensor(where, dtype=torch.float64, requires_grad=True)
-    f = 0.2 * torch.exp(-s) + s
-    (grad,) = torch.autograd.grad(f, s)
-    if abs(grad.item()) < 1e-2 and _close(value, f.item(), 1e-3):  # three decimals are enough for both
+    f, slope = f_and_slope(where)
+    # three decimals, rounded correctly, put both within 4.4e-4 of the truth (the slope 1 - L exp(-s) is about
+    # s - argmin); two decimals, (-0.61, -1.61), are 5.7e-4 off
+    if abs(slope) < 5e-4 and _close(value, f, 5e-4):
         return None
+    f_swapped, slope_swapped = f_and_slope(value)
+    if abs(slope_swapped) < 5e-4 and _close(where, f_swapped, 5e-4):
+        return "the two numbers are in the other order: answer (minimum value, argmin s)"
     if _close(where, 0.2, 1e-3) or _close(value, 0.2, 1e-3):
         return ("the minimum is not at s = L (nor is its value L): set the derivative of L exp(-s) + s with respect "
                 "to s to zero, solve for s, and put that s back into the sum")
-    if abs(grad.item()) < 1e-2:
-        return _near_miss(value, f.item(), "both numbers to three decimals") or (
+    if abs(slope) < 1e-2:
+        return _near_miss(value, f, "both numbers to three decimals") or (
             "the argmin is right; now evaluate L exp(-s) + s at it for the minimum value")
     return "set the derivative 1 - L exp(-s) to zero and put that s back into f"
 

@@ -43,6 +43,9 @@ def _check_04_2(answer: Any) -> Optional[str]:
         return "the RPRU would still exist once: only the backbone and the GPRU are duplicated"
     if a == shared + count_parameters(m.backbone):
         return "the GPRU runs on each stream too: it would be duplicated as well"
+    if abs(a - ref) <= 0.02 * ref:
+        return ("close, but the check wants the exact count, a whole number: add up count_parameters of the parts "
+                "instead of rounding the table's millions")
     return "list which parts each stream would own and which would stay single, then add up the table's counts"
 
 

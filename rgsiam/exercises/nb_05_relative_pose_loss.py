@@ -49,7 +49,10 @@ def _check_05_2(answer: Any) -> Optional[str]:
         return None
     if _close(a, 14.0, 0.05) or _close(a, 3.5, 0.05):
         return "conj(q_ref) multiplies both q and q_hat the same way: the error is neither doubled nor halved"
-    return "q_rel_hat and q_rel differ by the same rotation as q_hat and q"
+    if _close(a, math.radians(ref.mean().item()), 1e-3):
+        return "that is in radians: give the angle in degrees"
+    return ("write q_hat = q e with e the 7° error rotation, form q_rel_hat = conj(q_ref) q_hat, and compare it "
+            "with q_rel = conj(q_ref) q")
 
 
 @register("05.3", "05_relative_pose_loss", "choice",
@@ -90,6 +93,9 @@ def _check_05_4(fn: Any) -> Optional[str]:
         return "the answer is a function: def relative_pose(x, q, x_ref, q_ref): ... returning (x_rel, q_rel)"
     q, q_ref = _rand_quats(7, 57), _rand_quats(7, 58)
     q_ref[-1] = -q[-1]  # antipodal pair: the product is -identity, which the hemisphere w >= 0 makes identity
+    # a pair 180° apart: the product has w = 0 exactly, where a hemisphere written with sign(w) would zero it
+    q_ref[-2] = q[-2]
+    q[-2] = G.qmul(q_ref[-2], torch.tensor([0.0, 0.0, -0.6, 0.8], dtype=torch.float64))
     g = torch.Generator().manual_seed(57)
     x, x_ref = torch.randn(len(q), 3, generator=g, dtype=torch.float64), torch.randn(len(q), 3, generator=g, dtype=torch.float64)
     rx, rq = G.relative_pose(x, q, x_ref, q_ref)
@@ -99,7 +105,11 @@ def _check_05_4(fn: Any) -> Optional[str]:
         if torch.allclose(ox, -rx, atol=1e-9):
             return "x_rel has the wrong sign: eq. e:rel_pos is x - x_ref"
         return "x_rel is wrong: eq. e:rel_pos is x - x_ref, in world coordinates"
-    if not torch.allclose(oq, rq, atol=1e-9):
+    at_180 = rq[..., :1] == 0  # w = 0: both signs lie on w >= 0, and the exercise asks no more than that
+    if not (torch.allclose(oq, rq, atol=1e-9) or torch.allclose(oq, torch.where(at_180, -rq, rq), atol=1e-9)):
+        if torch.allclose(oq, torch.where(at_180, torch.zeros_like(rq), rq), atol=1e-9):
+            return ("a rotation by exactly 180° (w = 0) came back as zero: torch.sign(0) is 0; flip where w < 0 "
+                    "instead (torch.where, or G.qhemisphere)")
         if torch.allclose(oq, G.qmul(G.qconj(q_ref), q), atol=1e-9):
             return "the right product, but put q_rel on the hemisphere w >= 0 (G.qhemisphere), like every label"
         wrong = ((G.qmul(q, G.qconj(q_ref)), "that is q * conj(q_ref): the order is wrong, eq. e:rel_ort conjugates "
@@ -175,6 +185,8 @@ def _check_05_5(fn: Any) -> Optional[str]:
             return "L_Cx is summed over the batch: take the mean"
         return "L_Cx is wrong: the mean of ||(x_pred - x_ref_pred) - x_rel||"
     if not torch.allclose(lq, ref[1], atol=1e-8):
+        if torch.allclose(lq, ref[1] * n, atol=1e-8):
+            return "L_Cq is summed over the batch: take the mean"
         hint = _rel_loss_hint(lq, qp, qrp, q_rel)
         if hint:
             return hint

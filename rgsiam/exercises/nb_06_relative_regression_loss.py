@@ -90,6 +90,7 @@ def _check_06_3(fn: Any) -> Optional[str]:
         lx, lq = _late_scalar(out[0], "L_Rx"), _late_scalar(out[1], "L_Rq")
         rx, rq = ref_fn(x_pred, q_pred, x_rel, q_rel)
         dx, dq = (x_rel - x_pred).norm(dim=1), (q_rel - qnormalize(q_pred)).norm(dim=1)
+        dq_min = torch.minimum(dq, (q_rel + qnormalize(q_pred)).norm(dim=1))  # the sign-invariant distance
         if abs(lx - rq) < 1e-9 and abs(lq - rx) < 1e-9:
             return "the two losses are swapped: return (L_Rx, L_Rq), position first"
         if not torch.allclose(lx, rx, rtol=1e-6, atol=1e-9):
@@ -106,8 +107,8 @@ def _check_06_3(fn: Any) -> Optional[str]:
                                    "-q_rel for each pair (pair 1 is predicted with the other sign)"),
                 (float((q_rel - q_pred).norm(dim=1).mean()),
                  "normalise the predicted quaternion first: the RPRU outputs a raw 4-vector, not a unit quaternion"),
-                (float(dq.sum()), "L_Rq is summed over the batch; the module averages it (mean over pairs)"),
-                (float(dq.pow(2).mean()), "L_Rq uses the L2 norm itself, not its square"),
+                (float(dq_min.sum()), "L_Rq is summed over the batch; the module averages it (mean over pairs)"),
+                (float(dq_min.pow(2).mean()), "L_Rq uses the L2 norm itself, not its square"),
                 (float((q_rel - qhemisphere(qnormalize(q_pred))).norm(dim=1).mean()),
                  "flipping the prediction onto w >= 0 is not sign-invariance: two close rotations can lie on both "
                  "sides of w = 0; take the smaller of the distances to q_rel and -q_rel for each pair"),

@@ -68,7 +68,6 @@ def _check_07_1(fn: Any) -> Optional[str]:
             (0.0, "your loss is 0, but some pairs have features closer than their margin d_x + alpha d_q"),
             (float(h.pow(2).mean()), "the paper divides the sum by 2N: the mean is twice too large"),
             (float(h.pow(2).sum()), "divide the sum of squared hinges by 2N"),
-            (float(h.pow(2).sum() / n), "divide by 2N, not by N"),
             (float(h.sum() / (2 * n)), "square the hinge: max(d_x + alpha d_q - d, 0)^2"),
             (float((m - d).pow(2).sum() / (2 * n)),
              "pairs whose features are already further apart than the margin must add 0: clamp at 0 first"),
@@ -155,9 +154,10 @@ def _check_07_3(answer: Any) -> Optional[str]:
 
     from ..losses import metric_distance_loss, triplet_loss
 
-    if not isinstance(answer, (tuple, list)) or len(answer) != 2:
+    values = answer.tolist() if hasattr(answer, "tolist") and not isinstance(answer, (tuple, list)) else answer
+    if not isinstance(values, (tuple, list)) or len(values) != 2:
         return "answer with a pair of numbers: (factor for the triplet loss, factor for MDLoss)"
-    t, m = _late_number(answer[0]), _late_number(answer[1])
+    t, m = _late_number(values[0]), _late_number(values[1])
     if t is None or m is None:
         return "both factors must be numbers"
     f, f_ref, x, q, x_ref, q_ref = _late_md_batch(3)

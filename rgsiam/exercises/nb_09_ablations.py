@@ -5,7 +5,7 @@ from __future__ import annotations
 from typing import Any, Optional
 
 from .core import register
-from .helpers import _late_close, _late_number, _late_text
+from .helpers import _late_close, _late_number, _late_text, _near_miss
 
 
 @register("09.1", "09_ablations", "value",
@@ -29,7 +29,8 @@ def _check_09_1(answer: Any) -> Optional[str]:
 
 
 @register("09.2", "09_ablations", "value",
-          "In the paper's tab:loss analysis:7Scene, the ratio G+C+R / G of the Average median position errors")
+          "In the paper's tab:loss analysis:7Scene, the ratio G+C+R / G of the Average median position errors, to "
+          "three decimals")
 def _check_09_2(answer: Any) -> Optional[str]:
     from ..evaluate import PAPER_RESULTS
 
@@ -46,7 +47,7 @@ def _check_09_2(answer: Any) -> Optional[str]:
         return "that is the orientation ratio; the question asks for position (metres)"
     if _late_close(v, t["Ours"]["Average"][0] / t["G"]["Average"][0], rtol=2e-3):
         return "that is the full model's ratio (Ours / G, with MDLoss); the question asks for G+C+R, without it"
-    return "read the Average row: G+C+R's position error divided by G's"
+    return _near_miss(v, want, "three decimals") or "read the Average row: G+C+R's position error divided by G's"
 
 
 @register("09.3", "09_ablations", "choice",
