@@ -1,0 +1,37 @@
+"""Small contracts (from a mutation review): Config takes resize == image_size, a weights file with extra tensors
+is refused, cpu:0 is the CPU, and the RNG state's round trip restores Python's random too."""
+import random
+
+import numpy as np
+import pytest
+import torch
+
+from rgsiam.config import Config
+from rgsiam.model import CompactCNN, build_backbone
+from rgsiam.rng import rng_state, set_rng_state
+from rgsiam.runtime import resolve_device
+
+
+def test_resize_equal_to_image_size_is_allowed():
+    cfg = Config(image_size=32, resize=32)  # resize >= image_size: a crop of the whole resized image
+    assert (cfg.image_size, cfg.resize) == (32, 32)
+
+
+def test_a_weights_file_with_extra_tensors_is_refused(tmp_path):
+    sd = CompactCNN().state_dict()
+    sd["head.weight"] = torch.zeros(7, 256)  # e.g. a pretraining head saved with the backbone
+    torch.save(sd, tmp_path / "w.pt")
+    with pytest.raises(ValueError, match="unexpected"):
+        build_backbone("compact", weights_path=tmp_path / "w.pt")
+
+
+def test_cpu_0_is_the_cpu():
+    assert resolve_device("cpu:0") == torch.device("cpu:0") and resolve_device("cpu:0").type == "cpu"
+
+
+def test_rng_state_round_trip_restores_every_generator():
+    s = rng_state()
+    a = (torch.rand(3), np.random.rand(3), [random.random() for _ in range(3)], random.gauss(0, 1))
+    set_rng_state(s)
+    b = (torch.rand(3), np.random.rand(3), [random.random() for _ in range(3)], random.gauss(0, 1))
+    assert torch.equal(a[0], b[0]) and np.array_equal(a[1], b[1]) and a[2] == b[2] and a[3] == b[3]
