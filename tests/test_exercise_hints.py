@@ -81,7 +81,8 @@ def test_the_generic_hint_of_05_2_does_not_state_the_answer(capsys):
     assert not ok and "same rotation as" not in line and "7°" in line  # the 7° is the statement's, not the answer
 
 
-@pytest.mark.parametrize("eid, answer, precision", [("02.3", 0.50, "two decimals"), ("09.2", 0.87, "three decimals")])
+@pytest.mark.parametrize("eid, answer, precision", [("02.3", 0.50, "two decimals"), ("09.2", 0.87, "three decimals"),
+                                                    ("09.2", 0.86, "three decimals")])
 def test_a_rounded_answer_gets_the_near_miss_hint(capsys, eid, answer, precision):
     ok, line = _line(capsys, eid, answer)
     assert not ok and line.startswith("close:") and precision in line, line
@@ -145,4 +146,4 @@ def test_01_4_an_answer_that_edits_its_inputs_is_checked_on_copies(capsys):
         a.zero_()
         return out
     ok, line = _line(capsys, "01.4", in_place)
-    assert "single (4,) quaternion" not in line, line
+    assert not ok and line.startswith("gradcheck failed"), line  # the in-place edit, found on the leaf inputs

@@ -21,7 +21,7 @@ def test_a_weights_file_with_extra_tensors_is_refused(tmp_path):
     sd = CompactCNN().state_dict()
     sd["head.weight"] = torch.zeros(7, 256)  # e.g. a pretraining head saved with the backbone
     torch.save(sd, tmp_path / "w.pt")
-    with pytest.raises(ValueError, match="unexpected"):
+    with pytest.raises(ValueError, match=r"unexpected \['head\.weight'\]"):
         build_backbone("compact", weights_path=tmp_path / "w.pt")
 
 

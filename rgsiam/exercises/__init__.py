@@ -18,7 +18,7 @@ when this package is imported.
 
 from __future__ import annotations
 
-from .core import EXERCISES, Exercise, check, is_blank, register
+from .core import EXERCISES, AnswerFormatError, Exercise, check, is_blank, register
 
 # importing a notebook's module registers its exercises
 from . import (  # noqa: F401
@@ -34,4 +34,4 @@ from . import (  # noqa: F401
     nb_10_image_similarity,
 )
 
-__all__ = ["Exercise", "EXERCISES", "register", "check", "is_blank"]
+__all__ = ["Exercise", "EXERCISES", "AnswerFormatError", "register", "check", "is_blank"]

@@ -101,8 +101,9 @@ def check(exercise_id: str, answer: Any) -> bool:
     """Check ``answer`` to exercise ``exercise_id``; print one line and return True if it is correct.
 
     Prints ``not answered yet`` for a blank answer, ``correct`` when the checker accepts it, else the checker's
-    hint. Never raises on the answer: an exception in the checker (or in the student's function) becomes a hint
-    line naming the error.
+    hint. Never raises on the answer: an answer of the wrong form (``AnswerFormatError``) prints the check's own
+    message, and any other exception in the checker (or in the student's function) becomes a hint line naming
+    the error.
     """
     if exercise_id not in EXERCISES:
         print(f"unknown exercise {exercise_id!r}; known: {', '.join(sorted(EXERCISES))}")

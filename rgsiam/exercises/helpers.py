@@ -96,7 +96,6 @@ def _float64(out: Any, what: str) -> None:
     if out.dtype != torch.float64:
         raise AnswerFormatError(f"{what} returned {out.dtype} for float64 inputs: create new tensors with the "
                                 "inputs' dtype (torch.zeros_like(q), or dtype=q.dtype)")
-    return out
 
 
 def _bool_pair(answer: Any) -> Optional[tuple]:

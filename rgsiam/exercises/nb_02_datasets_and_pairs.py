@@ -61,7 +61,8 @@ def _check_02_3(answer: Any) -> Optional[str]:
         return "the image is resized first (shorter side 256) and cropped after"
     if _close(a, 224 / 256, 0.005):
         return "256 is the *shorter* side (the height); the width becomes larger"
-    return _near_miss(a, ref, "two decimals") or "resize so that the height is 256 (the width scales too), then take the 224 crop"
+    return _near_miss(a, ref, "two decimals") or (
+        "resize so that the height is 256 (the width scales too), then take the 224 crop")
 
 
 @register("02.4", "02_datasets_and_pairs", "choice",

@@ -53,7 +53,7 @@ def _check_03_2(answer: Any) -> Optional[str]:
     value, where = _numbers(answer, 2)
     f, slope = f_and_slope(where)
     # three decimals, rounded correctly, put both within 4.4e-4 of the truth (the slope 1 - L exp(-s) is about
-    # s - argmin); two decimals, (-0.61, -1.61), are 5.7e-4 off
+    # s - argmin); two decimals, (-0.61, -1.61), are 5.6e-4 off
     if abs(slope) < 5e-4 and _close(value, f, 5e-4):
         return None
     f_swapped, slope_swapped = f_and_slope(value)

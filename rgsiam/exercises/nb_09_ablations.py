@@ -39,7 +39,7 @@ def _check_09_2(answer: Any) -> Optional[str]:
     v = _late_number(answer)
     if v is None:
         return "give one number"
-    if _late_close(v, want, rtol=2e-3):
+    if _late_close(v, want, rtol=0, atol=5e-4):  # three decimals, rounded correctly (0.86 is 8.7e-4 off)
         return None
     if _late_close(v, 1 / want, rtol=2e-3):
         return "the other way round: G+C+R divided by G (below 1 means the relative terms help)"
