@@ -25,3 +25,17 @@ def _restore_threads():
     yield
     if torch.get_num_threads() != before:
         torch.set_num_threads(before)
+
+
+@pytest.fixture(scope="session")
+def small_family(tmp_path_factory):
+    """``(root, [indoor member 0, outdoor member 1])``: two small pretraining-family scenes (48 px wide, 6 frames,
+    2 sequences), rendered once for every test module that pretrains on them."""
+    from rgsiam.data.family import FamilyScene
+
+    small = dict(width=48, height=36, frames=6, sequences=2, texture_size=64)
+    root = tmp_path_factory.mktemp("family")
+    members = [FamilyScene("indoor", 0, **small), FamilyScene("outdoor", 1, **dict(small, height=27))]
+    for m in members:
+        m.ensure(root)
+    return root, members

@@ -16,16 +16,7 @@ from rgsiam.features import CropFeatureCache, FrozenStem, crop_images, pair_forw
 from rgsiam.model import CompactCNN, SiameseNet
 from rgsiam.pretrain import FamilyBank, build_parser, pretrain, same_weights, save_weights
 
-SMALL = dict(width=48, height=36, frames=6, sequences=2, texture_size=64)
-
-
-@pytest.fixture(scope="module")
-def small_family(tmp_path_factory):
-    root = tmp_path_factory.mktemp("family")
-    members = [FamilyScene("indoor", 0, **SMALL), FamilyScene("outdoor", 1, **dict(SMALL, height=27))]
-    for m in members:
-        m.ensure(root)
-    return root, members
+SMALL = dict(width=48, height=36, frames=6, sequences=2, texture_size=64)  # as conftest's small_family
 
 
 def test_family_members_are_deterministic_and_distinct(small_family, tmp_path):

@@ -9,19 +9,7 @@ import torch
 from scipy.spatial.transform import Rotation
 
 import rgsiam.pretrain as P
-from rgsiam.data.family import FamilyScene
 from rgsiam.features import resized_bank
-
-SMALL = dict(width=48, height=36, frames=6, sequences=2, texture_size=64)
-
-
-@pytest.fixture(scope="module")
-def small_family(tmp_path_factory):
-    root = tmp_path_factory.mktemp("family")
-    members = [FamilyScene("indoor", 0, **SMALL), FamilyScene("outdoor", 1, **dict(SMALL, height=27))]
-    for m in members:
-        m.ensure(root)
-    return root, members
 
 
 @pytest.fixture(scope="module")
