@@ -1,5 +1,6 @@
 """Small contracts (from a mutation review): Config takes resize == image_size, a weights file with extra tensors
-is refused, cpu:0 is the CPU, and the RNG state's round trip restores Python's random too."""
+is refused, cpu:0 is the CPU, the RNG state's round trip restores Python's random too, and the compact CNN's
+convolutions start from Kaiming's fan-out init."""
 import random
 
 import numpy as np
@@ -35,3 +36,14 @@ def test_rng_state_round_trip_restores_every_generator():
     set_rng_state(s)
     b = (torch.rand(3), np.random.rand(3), [random.random() for _ in range(3)], random.gauss(0, 1))
     assert torch.equal(a[0], b[0]) and np.array_equal(a[1], b[1]) and a[2] == b[2] and a[3] == b[3]
+
+
+def test_compact_convolutions_are_kaiming_normal_with_fan_out():
+    """rgsiam.model.CompactCNN's stated init (fan-out, ReLU gain): std sqrt(2 / (c_out k^2)) in every block, which
+    fan-in would put 1.4-3.3 times higher (the square root of each block's c_out / c_in)."""
+    from torch import nn
+
+    torch.manual_seed(0)
+    for conv in (m for m in CompactCNN().modules() if isinstance(m, nn.Conv2d)):
+        fan_out = conv.out_channels * conv.kernel_size[0] * conv.kernel_size[1]
+        assert conv.weight.std().item() == pytest.approx((2.0 / fan_out) ** 0.5, rel=0.1), conv
