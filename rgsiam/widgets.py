@@ -5,11 +5,12 @@ when it is the last expression of a cell. The box also carries plain Python attr
 drive it without a browser: ``box.controls`` (name -> widget), ``box.figure`` (the latest Figure), ``box.info``
 (the latest text), ``box.n_updates`` and ``box.update()``. Changing a control's ``value`` redraws at once.
 
-Saved notebooks open clean: an explorer displays (``_ipython_display_``, a raw display) as one output whose
-bundle holds the widget view and a static PNG of its latest figure (``box.static_png``), and no ``text/plain``. JupyterLab renders the live widget when
-the kernel (or trusted saved widget state) has the model; an untrusted notebook, GitHub or nbviewer picks the
-PNG, the richest safe type, instead of the widget's raw ``VBox(children=...)`` text. Strict nbval skips both
-the widget-view and image/png types, so the cell's stored output and a fresh run compare equal.
+Saved notebooks open clean: an explorer displays (``_ipython_display_``, a raw display) as one output whose bundle
+holds the widget view and a static PNG of its latest figure (``box.static_png``), and no ``text/plain``. JupyterLab
+renders the live widget when the kernel (or trusted saved widget state) has the model; an untrusted notebook,
+GitHub or nbviewer picks the PNG, the richest safe type, instead of the widget's raw ``VBox(children=...)`` text.
+Strict nbval skips both the widget-view and image/png types, so the cell's stored output and a fresh run compare
+equal.
 """
 
 from __future__ import annotations

@@ -7,18 +7,11 @@ import math
 import numpy as np
 import pytest
 import torch
+from exercise_line import check_line as _line
 
 from rgsiam import exercises as X
 from rgsiam import geometry as G
 from rgsiam import losses as L
-
-
-def _line(capsys, exercise_id, answer):
-    ok = X.check(exercise_id, answer)
-    out = capsys.readouterr().out
-    assert out.count("\n") == 1, out
-    return ok, out.strip()
-
 
 # ---- the form of an answer: the check's parsing speaks, not "your answer raised" ----
 

@@ -8,6 +8,7 @@ import re
 import numpy as np
 import pytest
 import torch
+from exercise_line import check_line as _line
 
 from rgsiam import exercises as X
 from rgsiam import geometry as G
@@ -17,12 +18,6 @@ from rgsiam import losses as L
 # Framework
 # ----------------------------------------------------------------------------------------------------------
 
-
-def _line(capsys, exercise_id, answer):
-    ok = X.check(exercise_id, answer)
-    out = capsys.readouterr().out
-    assert out.count("\n") == 1 and out.endswith("\n"), f"check must print exactly one line, printed {out!r}"
-    return ok, out.strip()
 
 
 def _stub(a, b):

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import pytest
 import torch
+from exercise_line import check_line as _line
 
 from rgsiam import exercises as X
 from rgsiam import geometry as G
@@ -20,12 +21,6 @@ from test_exercises import assert_hint_hides  # noqa: E402  (the hint guard of n
 
 LATE = ("06", "07", "08", "09", "10")
 
-
-def _line(capsys, exercise_id, answer):
-    ok = X.check(exercise_id, answer)
-    out = capsys.readouterr().out
-    assert out.count("\n") == 1 and out.endswith("\n"), f"check must print exactly one line, printed {out!r}"
-    return ok, out.strip()
 
 
 def _wrong(capsys, exercise_id, answer, *words):

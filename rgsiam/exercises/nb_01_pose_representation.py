@@ -96,8 +96,9 @@ def _check_01_4(fn: Any) -> Optional[str]:
     b[-1] = -a[-1]                     # an antipodal pair
     a[0] = 0.0                         # a zero quaternion: the product is zero
     ref = G.qmul(a, b)
-    out = _tensor_like(fn(a.clone(), b.clone()), ref.shape, "hamilton(a, b)")  # clones: an in-place edit of the
-    if torch.allclose(out, ref, atol=1e-9):                                     # inputs stays the answer's own
+    # the answer gets copies, so an in-place edit of its inputs cannot change the check's own tensors
+    out = _tensor_like(fn(a.clone(), b.clone()), ref.shape, "hamilton(a, b)")
+    if torch.allclose(out, ref, atol=1e-9):
         try:
             single = fn(a[1].clone(), b[1].clone())
         except (IndexError, RuntimeError, ValueError):
