@@ -6,7 +6,8 @@ drive it without a browser: ``box.controls`` (name -> widget), ``box.figure`` (t
 (the latest text), ``box.n_updates`` and ``box.update()``. Changing a control's ``value`` redraws at once.
 
 Saved notebooks open clean: an explorer displays (``_ipython_display_``, a raw display) as one output whose bundle
-holds the widget view and a static PNG of its latest figure (``box.static_png``), and no ``text/plain``. JupyterLab
+holds the widget view and a static PNG of its latest figure with its text panel below it (``box.static_png``,
+encoded when displayed, not on every redraw), and no ``text/plain``. JupyterLab
 renders the live widget when the kernel (or trusted saved widget state) has the model; an untrusted notebook,
 GitHub or nbviewer picks the PNG, the richest safe type, instead of the widget's raw ``VBox(children=...)`` text.
 Strict nbval skips both the widget-view and image/png types, so the cell's stored output and a fresh run compare
@@ -16,7 +17,9 @@ equal.
 from __future__ import annotations
 
 import base64
+import html
 import io
+import textwrap
 from collections.abc import Callable, Mapping
 
 import ipywidgets as W
@@ -31,9 +34,22 @@ __all__ = ["Explorer", "orientation_explorer", "margin_explorer", "pair_browser"
 
 
 class Explorer(W.VBox):
-    """A VBox displayed as the widget view plus a static PNG of its latest figure (no text/plain)."""
+    """A VBox displayed as the widget view plus a static PNG of its latest figure and text (no text/plain)."""
 
-    static_png: bytes = b""
+    figure = None
+    info = ""
+    n_updates = 0
+    _png_cache: tuple = (-1, b"")
+
+    @property
+    def static_png(self) -> bytes:
+        """The latest figure with the text panel under it, as PNG bytes (``b""`` before the first draw); encoded
+        once per redraw, when first asked for."""
+        if self.figure is None:
+            return b""
+        if self._png_cache[0] != self.n_updates:
+            self._png_cache = (self.n_updates, _png(self.figure, self.info))
+        return self._png_cache[1]
 
     def _repr_mimebundle_(self, **kwargs):
         data = super()._repr_mimebundle_(**kwargs) or {}
@@ -47,9 +63,18 @@ class Explorer(W.VBox):
         display(self._repr_mimebundle_(), raw=True)
 
 
-def _png(fig) -> bytes:
+def _png(fig, text: str = "") -> bytes:
+    """``fig`` as PNG bytes at 72 dpi, with ``text`` (the explorer's panel) in 8-point monospace below the axes,
+    its lines wrapped to the figure's width (a character is about 0.6 em wide); the figure is left as it was."""
+    width = max(40, int(fig.get_figwidth() * 72 / (0.6 * 8)))
+    text = "\n".join(textwrap.fill(line, width, subsequent_indent="    ") or line for line in text.splitlines())
+    note = fig.text(0.02, 0.0, text, ha="left", va="top", family="monospace", fontsize=8) if text else None
     buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=72)
+    try:
+        fig.savefig(buf, format="png", dpi=72, bbox_inches="tight" if note else None)
+    finally:
+        if note is not None:
+            note.remove()
     return buf.getvalue()
 
 
@@ -58,13 +83,12 @@ def _explorer(controls: Mapping[str, W.Widget], render: Callable[..., tuple], ti
     out, text = W.Output(), W.HTML()
     children = ([W.HTML(f"<b>{title}</b>")] if title else []) + [*controls.values(), text, out]
     box = Explorer(children)
-    box.controls, box.figure, box.info, box.n_updates = dict(controls), None, "", 0
+    box.controls = dict(controls)
 
     def update(_change=None):
         fig, info = render(**{k: c.value for k, c in controls.items()})
-        box.figure, box.info = fig, info
-        box.static_png = _png(fig)  # the latest figure: what a cell that ends in the box stores
-        text.value = f"<pre>{info}</pre>"
+        box.figure, box.info = fig, info  # the latest figure and text: what a cell that ends in the box stores
+        text.value = f"<pre>{html.escape(info)}</pre>"
         with out:
             out.clear_output(wait=True)
             display(fig)

@@ -91,4 +91,38 @@ def test_explorer_displays_a_static_png_and_no_text_repr(monkeypatch):
     assert shown == [(data, True)]
     box.controls["yaw"].value = 0.0  # a redraw replaces the static figure with the new one
     assert box.static_png.startswith(b"\x89PNG") and box.static_png != first
-    assert box.static_png == widgets._png(box.figure)
+    assert box.static_png == widgets._png(box.figure, box.info)
+
+
+def test_static_png_holds_the_text_panel_and_is_encoded_once_per_redraw(monkeypatch):
+    """A reader without a kernel sees the text panel (quaternion, matrix, read-back) under the figure: the PNG is
+    taller than the figure alone by about the panel's seven lines, and the figure is left without the text. The
+    PNG is encoded when asked for, once per redraw, not on every slider move."""
+    import io
+
+    from PIL import Image
+
+    box = widgets.orientation_explorer()
+    assert box.info.count("\n") == 6  # seven lines: q, "R =", three rows, the read-back, the Jacobian rank
+    with_text = Image.open(io.BytesIO(box.static_png)).size
+    alone = Image.open(io.BytesIO(widgets._png(box.figure))).size
+    assert alone == (360, 360)  # 5 x 5 inches at 72 dpi
+    assert with_text[1] - alone[1] > 7 * 8  # seven lines of 8-point text at 72 dpi, and more
+    assert not box.figure.texts  # the panel's text was removed from the figure after saving
+    calls = []
+    real = widgets._png
+    monkeypatch.setattr(widgets, "_png", lambda fig, text="": calls.append(text) or real(fig, text))
+    for yaw in (1.0, 2.0, 3.0):
+        box.controls["yaw"].value = yaw
+    assert calls == []  # three redraws, nothing encoded
+    png = box.static_png
+    assert box.static_png is png and calls == [box.info]  # encoded once, for the latest figure and text
+    assert box.figure.axes[0].get_title().startswith("yaw 3°")  # the latest figure, not the first
+    assert widgets.Explorer().static_png == b""  # an explorer never drawn has no picture
+
+
+def test_text_panel_is_html_escaped():
+    """The panel is HTML: the gimbal-lock warning's "<-" (and any "<" or "&") is escaped, not parsed as a tag."""
+    box = widgets.orientation_explorer(pitch=90.0)
+    panel = next(c for c in box.children if isinstance(c, ipywidgets.HTML) and c.value.startswith("<pre>"))
+    assert "&lt;- GIMBAL LOCK" in panel.value and "<- GIMBAL" not in panel.value
