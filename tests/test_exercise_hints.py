@@ -29,6 +29,20 @@ def test_an_answer_of_the_wrong_form_is_named_without_blaming_the_answer(capsys,
         assert line.startswith(text), line
 
 
+@pytest.mark.parametrize("eid", ["06.1", "07.4", "08.1", "08.2", "09.1", "09.2", "10.1"])
+def test_a_numeric_string_gets_the_same_hint_in_the_late_checks(capsys, eid):
+    """Notebooks 06-10 phrase their own hint for a non-number; a number in quotes is told to drop them, as in 01-05,
+    and a string that is no number keeps the check's own hint."""
+    ok, line = _line(capsys, eid, "0.5")
+    assert (ok, line) == (False, "expected a number, got the string '0.5': write the number without quotes")
+    ok, line = _line(capsys, eid, "half")
+    assert not ok and line.startswith("give ") and "quotes" not in line, line
+
+
+def test_a_string_that_is_no_number_is_not_told_to_drop_quotes(capsys):
+    assert _line(capsys, "01.1", "abc") == (False, "expected a number, got the string 'abc'")
+
+
 def test_a_loss_returning_python_floats_is_named(capsys):
     ok, line = _line(capsys, "03.4", lambda x, q, x_true, q_true: (0.1, 0.2))
     assert (ok, line) == (False, "each loss must return a torch.Tensor, got float")

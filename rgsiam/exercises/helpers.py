@@ -21,11 +21,21 @@ def _number(answer: Any) -> float:
     if isinstance(answer, bool):
         raise AnswerFormatError("expected a number, got True/False")
     if isinstance(answer, (str, bytes)):
-        raise AnswerFormatError(f"expected a number, got the string {answer!r:.40}: write the number without quotes")
+        tail = ": write the number without quotes" if _numeric_text(answer) else ""
+        raise AnswerFormatError(f"expected a number, got the string {answer!r:.40}{tail}")
     try:
         return float(answer)
     except (TypeError, ValueError):
         raise AnswerFormatError(f"expected a number, got {type(answer).__name__} {answer!r:.40}") from None
+
+
+def _numeric_text(answer: Any) -> bool:
+    """Whether ``answer`` is a string (or bytes) that ``float`` reads, such as ``"104.5"``."""
+    try:
+        float(answer)
+    except (TypeError, ValueError):
+        return False
+    return isinstance(answer, (str, bytes))
 
 
 def _numbers(answer: Any, n: int) -> list[float]:
@@ -135,10 +145,13 @@ def _gradcheck(fn: Callable, inputs: tuple) -> Optional[str]:
 
 
 def _late_number(answer: Any) -> Optional[float]:
-    """:func:`_number`, but None instead of a ValueError (the late checks phrase their own hint)."""
+    """:func:`_number`, but None instead of a ValueError (the late checks phrase their own hint), except for a
+    numeric string such as ``"0.5"``, whose AnswerFormatError says to drop the quotes, as the early checks do."""
     try:
         return _number(answer)
     except ValueError:
+        if _numeric_text(answer):
+            raise
         return None
 
 
