@@ -267,6 +267,7 @@ def train_items(results: dict, json_path: Path, items: list, runs_dir: Path, pro
                     bar.set_postfix_str(rid)
                 t = time.perf_counter()
                 _clear_stale(runs_dir / rid, cfg)
+                resumed = (runs_dir / rid / "last.pt").is_file()  # fit goes on from it: wall_seconds is this part's
                 res = fit(cfg, out_dir=runs_dir / rid, resume=True, progress=False)
                 m = res["metrics"]
                 rec = {**info, "config": cfg.to_dict(),
@@ -281,6 +282,8 @@ def train_items(results: dict, json_path: Path, items: list, runs_dir: Path, pro
                     path.parent.mkdir(parents=True, exist_ok=True)
                     atomic_write_text(path, json.dumps(compact_history(res["history"])) + "\n")
                 rec["wall_seconds"] = round(time.perf_counter() - t, 2)
+                if resumed:
+                    rec["resumed"] = True  # rgsiam.report.run_time counts it as a lower bound
                 results["runs"][rid] = rec
                 results.setdefault("meta", {}).update({**machine_meta(), **(on_train or {})})  # what trained it
                 save_results(results, json_path, written=[rid])

@@ -13,7 +13,7 @@ from pathlib import Path
 from typing import Sequence
 
 from .evaluate import mean_std, to_markdown
-from .report import mean_std_text
+from .report import mean_std_text, run_time_text
 from .suite import FULL, GCR, SCENES, Run, run_id
 
 __all__ = ["PROTOCOL_RATIOS", "t_interval", "paired", "ratio_rows", "protocol_markdown", "curves_figure"]
@@ -219,9 +219,9 @@ def progress_markdown(results: dict, scenes: Sequence[str]) -> list[str]:
         if run_id(kind, run, seed) not in results.get("runs", {}):
             missing.setdefault((run.slug, kind), []).append(seed)
     done = len(jobs) - sum(len(v) for v in missing.values())
-    wall = sum(r.get("wall_seconds", 0) for r in results.get("runs", {}).values())
+    wall = run_time_text(results.get("runs", {}).values(), unit="h")
     text = (f"Stage C: {done} of the protocol's {len(jobs)} runs, in its priority order (`rgsiam.protocol.TIERS`), "
-            f"{wall / 3600:.1f} h of run time summed over the processes that ran them.")
+            f"run time summed over the processes that ran them: {wall}.")
     if missing:
         text += (" Not run yet (they continue with the same command): "
                  + "; ".join(f"{slug} {kind} seeds {', '.join(map(str, s))}" for (slug, kind), s in missing.items())

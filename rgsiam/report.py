@@ -227,6 +227,31 @@ def _save_figure(fig, path: Path) -> None:
     plt.close(fig)
 
 
+def run_time(records) -> tuple[float, int]:
+    """``(seconds, resumed)``: the wall time of run records summed, and how many of them were resumed.
+
+    A run resumed from its checkpoint records as ``wall_seconds`` only the process that finished it, while its
+    ``train_seconds`` add up every part (they travel in the checkpoint). A record marked ``resumed``, or with
+    less wall than training time, counts with the larger of the two, so with any resumed run the sum is a lower
+    bound (the earlier parts' loading and evaluation are not known)."""
+    total, resumed = 0.0, 0
+    for r in records:
+        wall, train = r.get("wall_seconds", 0.0), r.get("train_seconds", 0.0)
+        resumed += bool(r.get("resumed") or wall < train)
+        total += max(wall, train)
+    return total, resumed
+
+
+def run_time_text(records, unit: str = "min") -> str:
+    """:func:`run_time` in words: ``"439.5 min"``, or ``"at least 444.5 min (4 runs were resumed ...)"``."""
+    seconds, resumed = run_time(records)
+    value = f"{seconds / 60:.1f} min" if unit == "min" else f"{seconds / 3600:.1f} h"
+    if not resumed:
+        return value
+    runs = f"{resumed} runs were" if resumed > 1 else "1 run was"
+    return f"at least {value} ({runs} resumed from a checkpoint, and their earlier parts count with their training time only)"
+
+
 def _header_markdown(results: dict, seeds: int) -> list[str]:
     """Title, the command that wrote the results, how to read the cells, notes, and the time the runs took."""
     meta, runs = results.get("meta", {}), results.get("runs", {})
@@ -241,10 +266,9 @@ def _header_markdown(results: dict, seeds: int) -> list[str]:
     if meta.get("notes"):
         lines += [meta["notes"].strip(), ""]
     total_time = sum(r.get("train_seconds", 0) for r in runs.values())
-    wall_time = sum(r.get("wall_seconds", 0) for r in runs.values())
-    return lines + [f"Runs recorded: {len(runs)}, total training time {total_time / 60:.1f} min "
-                    f"(wall time of the runs, with data loading and evaluation, {wall_time / 60:.1f} min, summed "
-                    "over processes).", ""]
+    return lines + [f"Runs recorded: {len(runs)}, total training time {total_time / 60:.1f} min; wall time of the "
+                    f"runs, with data loading and evaluation, summed over processes: {run_time_text(runs.values())}.",
+                    ""]
 
 
 def _table_markdown(results: dict, tkey: str, scenes: Sequence[str], seeds: int, out: Path | None) -> list[str]:

@@ -215,10 +215,10 @@ def test_a_run_folder_of_other_settings_is_trained_afresh(tmp_path, capsys):
     short = train(cfg.replace(max_steps=2))
     assert "training it afresh" in capsys.readouterr().err
     fresh = fit(cfg.replace(max_steps=2), progress=False)["metrics"]
-    assert short["steps"] == 2 and short["median_pos"] == fresh["median_pos"]
+    assert short["steps"] == 2 and short["median_pos"] == fresh["median_pos"] and "resumed" not in short
     longer = train(cfg.replace(max_steps=4))  # the 2-step run is the beginning of the 4-step one: resumed
     assert "afresh" not in capsys.readouterr().err
-    assert longer["steps"] == 4
+    assert longer["steps"] == 4 and longer["resumed"] is True  # its wall_seconds time only this last part
     assert longer["median_pos"] == fit(cfg.replace(max_steps=4), progress=False)["metrics"]["median_pos"]
 
 
@@ -305,3 +305,19 @@ def test_the_baseline_section_says_which_frames_the_mean_is_of():
     old = {k: v for k, v in row.items() if k not in ("val_sequences", "held_out")}  # a row from before
     text = "\n".join(report._baseline_markdown({"baseline": {"indoor": old}, "runs": {}}, ["indoor"], 3))
     assert "the mean pose of the training set, against" in text
+
+
+def test_run_time_counts_a_resumed_run_with_its_training_time_and_says_at_least():
+    """A resumed record's wall_seconds time only its last process; its train_seconds add up all parts. The sum
+    takes the larger of the two for each run and says "at least" when any run was resumed."""
+    fresh = {"wall_seconds": 600.0, "train_seconds": 500.0}
+    cut = {"wall_seconds": 300.0, "train_seconds": 450.0}  # resumed, found by wall < train
+    marked = {"wall_seconds": 700.0, "train_seconds": 400.0, "resumed": True}  # resumed, long last part
+    assert ablate_report.run_time([fresh]) == (600.0, 0)
+    assert ablate_report.run_time([fresh, cut, marked]) == (600.0 + 450.0 + 700.0, 2)
+    assert ablate_report.run_time_text([fresh]) == "10.0 min"
+    assert ablate_report.run_time_text([fresh, cut]).startswith("at least 17.5 min (1 run was resumed from a checkpoint")
+    assert ablate_report.run_time_text([fresh, cut, marked], unit="h").startswith("at least 0.5 h (2 runs were resumed")
+    header = "\n".join(ablate_report._header_markdown({"runs": {"a": fresh, "b": cut}}, seeds=1))
+    assert ("total training time 15.8 min; wall time of the runs, with data loading and evaluation, summed over "
+            "processes: at least 17.5 min (1 run was resumed") in header
