@@ -249,7 +249,8 @@ def run_time_text(records, unit: str = "min") -> str:
     if not resumed:
         return value
     runs = f"{resumed} runs were" if resumed > 1 else "1 run was"
-    return f"at least {value} ({runs} resumed from a checkpoint, and their earlier parts count with their training time only)"
+    return (f"at least {value} ({runs} resumed from a checkpoint, and their earlier parts count with their training "
+            "time only)")
 
 
 def _header_markdown(results: dict, seeds: int) -> list[str]:

@@ -316,7 +316,7 @@ def test_run_time_counts_a_resumed_run_with_its_training_time_and_says_at_least(
     assert ablate_report.run_time([fresh]) == (600.0, 0)
     assert ablate_report.run_time([fresh, cut, marked]) == (600.0 + 450.0 + 700.0, 2)
     assert ablate_report.run_time_text([fresh]) == "10.0 min"
-    assert ablate_report.run_time_text([fresh, cut]).startswith("at least 17.5 min (1 run was resumed from a checkpoint")
+    assert ablate_report.run_time_text([fresh, cut]).startswith("at least 17.5 min (1 run was resumed from a")
     assert ablate_report.run_time_text([fresh, cut, marked], unit="h").startswith("at least 0.5 h (2 runs were resumed")
     header = "\n".join(ablate_report._header_markdown({"runs": {"a": fresh, "b": cut}}, seeds=1))
     assert ("total training time 15.8 min; wall time of the runs, with data loading and evaluation, summed over "
