@@ -321,3 +321,49 @@ def test_run_time_counts_a_resumed_run_with_its_training_time_and_says_at_least(
     header = "\n".join(ablate_report._header_markdown({"runs": {"a": fresh, "b": cut}}, seeds=1))
     assert ("total training time 15.8 min; wall time of the runs, with data loading and evaluation, summed over "
             "processes: at least 17.5 min (1 run was resumed") in header
+
+
+# ---- from a mutation review of suite, ablate and report (each test fails on its mutant) ----
+
+
+@pytest.mark.parametrize("tkey", list(TABLES))
+def test_job_config_carries_every_setting_of_the_run(tkey):
+    """A column's pairs, metric and terms reach its Config: without ``pairs`` the Random column trained on Next
+    pairs and its Next / Random ratio compared a run with itself."""
+    for _, run, *_ in TABLES[tkey][2]:
+        cfg = suite.job_config("tiny", "indoor", run, 2)
+        assert (cfg.terms, cfg.pairs, cfg.seed, cfg.scene) == (run.terms, run.pairs, 2, "indoor")
+        if "M" in run.terms.split("+"):
+            assert cfg.metric == run.metric
+
+
+def test_train_items_records_validation_and_training_summaries_under_their_names(tmp_path, monkeypatch):
+    """The record's ``val`` is fit's validation summary and ``train`` its training one (swapped, the report's
+    overfitting gap val / train would be inverted)."""
+    import rgsiam.train as T
+
+    cfg = suite.job_config("tiny", "indoor", Run("G"), 0, overrides={"max_steps": 1})
+    summary = dict(median_pos=0.7, median_rot=7.0, mean_pos=0.8, mean_rot=8.0, within={}, n=4)
+    metrics = dict(summary, val=dict(summary, median_pos=0.2), train=dict(summary, median_pos=0.1),
+                   train_seconds=1.0, steps=1)
+    monkeypatch.setattr(T, "fit", lambda c, **k: {"metrics": metrics})
+    path = tmp_path / "ablation.json"
+    res = ablate.load_results(path)
+    ablate.train_items(res, path, [("indoor/G-next/seed0", {"seed": 0}, cfg)], tmp_path / "runs", False, "test")
+    rec = json.loads(path.read_text())["runs"]["indoor/G-next/seed0"]
+    assert (rec["val"]["median_pos"], rec["train"]["median_pos"], rec["median_pos"]) == (0.2, 0.1, 0.7)
+
+
+def test_headline_ratios_divide_by_the_column_they_name():
+    """MDLoss / Siamese divides by the Siamese run and MDLoss / Triplet by the triplet run."""
+    runs = {run_id: {"median_pos": v, "median_rot": 1.0} for run_id, v in [
+        ("indoor/GCRM-md-next/seed0", 0.5), ("indoor/GCRM-siamese-next/seed0", 1.0),
+        ("indoor/GCRM-triplet-next/seed0", 2.0)]}
+    rs = {r["name"]: r["pos"] for r in ablate.headline_ratios({"runs": runs}, "indoor", seeds=1)}
+    assert rs["MDLoss / Siamese (G+C+R + metric)"] == [0.5]
+    assert rs["MDLoss / Triplet (G+C+R + metric)"] == [0.25]
+
+
+def test_mean_std_text_of_one_value_has_no_spread():
+    assert ablate.mean_std_text([0.5]) == "0.500"
+    assert ablate.mean_std_text([0.5, 0.7], digits=2) == "0.60 ± 0.14"

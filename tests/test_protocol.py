@@ -10,6 +10,7 @@ import pytest
 import torch
 
 from rgsiam import evidence, protocol_report
+from rgsiam.config import Config
 from rgsiam.protocol import PROTOCOL, Protocol, choose, protocol_jobs, run_protocol, selection_id
 from rgsiam.suite import FULL, GCR, Run, run_id
 
@@ -76,12 +77,22 @@ def test_paired_ratios_pair_by_seed_and_split():
     assert rows[0][:3] == ["full / G", "all", "1"] and rows[0][6] == "one seed"
     assert protocol_report._verdict(0.7, 0.9, 3) == "helps" and protocol_report._verdict(1.1, 1.3, 3) == "hurts"
     assert protocol_report._verdict(0.9, 1.1, 3) == "cannot tell"
+    # an interval that reaches 1 does not exclude it: neither "helps" nor "hurts"
+    assert protocol_report._verdict(0.5, 1.0, 3) == protocol_report._verdict(1.0, 1.2, 3) == "cannot tell"
+    zero_g = {"runs": {**runs, run_id("indoor", Run("G"), 0): rec(0.0, 2.0, 0.25)}}
+    assert protocol_report.paired(zero_g, "indoor", FULL, Run("G")) == ([], [])  # a zero denominator: no ratio
     nan = float("nan")
     assert protocol_report._verdict(nan, nan, 1) == "one seed" and protocol_report._verdict(nan, nan, 3) == "not finite"
     runs_inf = {**runs, **{k.replace("seed0", "seed1"): v for k, v in runs.items()}}
     runs_inf[run_id("indoor", FULL, 1)] = {**runs_inf[run_id("indoor", FULL, 1)], "median_pos": float("inf")}
     rows = protocol_report.ratio_rows({"runs": runs_inf}, "indoor")
     assert rows[0][:3] == ["full / G", "all", "2"] and rows[0][6] == "not finite"
+
+
+def test_loss_shares_are_means_over_the_steps():
+    """The share of a part is the mean of its per-step shares (three steps, so the median would differ)."""
+    steps = [{"L_x": 1.0, "L_Cx": v} for v in (0.1, 0.2, 0.9)]
+    assert evidence.loss_shares(steps) == pytest.approx({"L_Cx": 0.4})
 
 
 def test_loss_shares_and_the_active_share():
@@ -127,6 +138,35 @@ def test_feature_margins_by_hand():
     model.frozen.eval()
     evidence.feature_margins(model, test, alpha=10.0)
     assert model.training and not model.frozen.training  # each module's own mode back
+
+
+def test_feature_margins_weigh_the_orientation_by_alpha():
+    """Two frames 1 m and 90 degrees apart (about z): the margin is d_x + alpha d_q with d_q = ||q - q_ref||."""
+    c = math.cos(math.radians(45))
+    x, q = torch.tensor([[0.0, 0, 0], [1, 0, 0]]), torch.tensor([[1.0, 0, 0, 0], [c, 0, 0, c]])
+    items = [{"image": torch.zeros(3, 4, 4), "x": x[i], "q": q[i]} for i in range(2)]
+    test = _Frames(items, x=x, q=q, seq=[1, 1], frame=[0, 1])
+    d_q = math.sqrt((1 - c) ** 2 + c ** 2)  # 0.7654
+    for alpha in (10.0, 100.0):
+        fm = evidence.feature_margins(_FeatModel(), test, alpha=alpha)
+        assert fm["median_margin"] == pytest.approx(1 + alpha * d_q, rel=1e-6)
+
+
+def test_run_evidence_reads_the_training_frames_unaugmented_and_keys_the_mask_by_split(monkeypatch):
+    """The look-alike mask compares the test frames with the training part as evaluated (centre crops,
+    ``splits.train_eval``), not as trained on (random crops), and is memoised per validation split: two runs on
+    one scene with other validation sequences must not share a mask."""
+    seen = []
+    monkeypatch.setattr(evidence, "lookalike_mask", lambda kind, train, test, key: seen.append((train, key)) or
+                        torch.zeros(2, dtype=torch.bool))
+    monkeypatch.setattr(evidence, "feature_margins", lambda model, test, alpha: {})
+    cfg = Config.preset("tiny")
+    result = {"config": cfg, "model": None, "history": {"steps": []},
+              "evaluation": {"pos": torch.ones(2), "rot": torch.ones(2)}}
+    for val in ((2,), (1,)):
+        splits = SimpleNamespace(train="augmented", train_eval="centre crops", test=[0, 1], val_sequences=val)
+        evidence.run_evidence(result, splits)
+    assert [t for t, _ in seen] == ["centre crops"] * 2 and seen[0][1] != seen[1][1]
 
 
 def test_compact_history_means_per_epoch():
@@ -322,14 +362,15 @@ def test_a_shard_never_writes_back_a_stale_record(tmp_path):
 
 def test_the_report_reads_every_seed_recorded_not_the_first_ten(tmp_path):
     """A protocol of more than 10 seeds: the ratios, the per-split rows and the curves take all of them."""
-    seeds = [0, 3, 12, 25]
+    seeds = [0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 12, 25]  # twelve: more than ten, some above 10
     runs = {run_id("indoor", r, s): {"median_pos": pos * (1 + s / 100), "median_rot": 1.0}
             for s in seeds for r, pos in ((FULL, 0.5), (Run("G"), 1.0))}
     res = {"runs": runs}
     assert protocol_report._seeds(res) == seeds
     got, ratios = protocol_report.paired(res, "indoor", FULL, Run("G"))
-    assert got == seeds and ratios == pytest.approx([0.5] * 4)
-    assert len(protocol_report._records(res, "indoor", FULL)) == 4
+    assert got == seeds and ratios == pytest.approx([0.5] * 12)
+    assert len(protocol_report._records(res, "indoor", FULL)) == 12
+    assert protocol_report.ratio_rows(res, "indoor")[0][2] == "12"  # the seed count the ratio table prints
     for s in (12, 2):  # histories of seeds above 10, and none at seed 0
         path = tmp_path / "histories" / f"{run_id('indoor', FULL, s)}.json"
         path.parent.mkdir(parents=True, exist_ok=True)
