@@ -48,6 +48,17 @@ def synthetic_scene(cfg: Config):
     return SyntheticScene(kind=cfg.scene, size=cfg.scene_size, **cfg.scene_params)
 
 
+def check_validation_before_rendering(cfg: Config, scene) -> None:
+    """Refuse ``cfg.val_sequences`` that the synthetic ``scene`` would refuse once rendered (a test sequence,
+    every training sequence) from its parameters alone: a mistyped ``--val-sequences`` costs no render."""
+    if cfg.val_sequences:
+        from .data.splits import check_holdout
+        from .data.synthetic import training_sequences
+
+        check_holdout(cfg.val_sequences, training_sequences(scene.params),
+                      lambda: list(scene.params["test_sequences"]), f"the synthetic scene {scene.name}")
+
+
 def build_splits(cfg: Config) -> Splits:
     """The run's :class:`Splits`, with the preset's transforms.
 
@@ -68,6 +79,7 @@ def build_splits(cfg: Config) -> Splits:
                        for t in (True, False))
     if cfg.data == "synthetic":
         scene = synthetic_scene(cfg)
+        check_validation_before_rendering(cfg, scene)
         scene.ensure(cfg.root)
         load = lambda split, t: scene.dataset(split, transform=t, cache=cfg.cache, root=cfg.root)  # noqa: E731
     else:

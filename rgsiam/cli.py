@@ -54,9 +54,11 @@ def _render_first(cfg: Config, progress: bool) -> None:
     ``fit`` renders silently, so that a notebook's output does not depend on whether its scene was cached.
     Under torchrun only rank 0 shows the bar; the others wait on the scene's lock."""
     if cfg.data == "synthetic":
-        from .build import synthetic_scene
+        from .build import check_validation_before_rendering, synthetic_scene
 
-        synthetic_scene(cfg).ensure(cfg.root, progress=progress and int(os.environ.get("RANK", "0")) == 0)
+        scene = synthetic_scene(cfg)
+        check_validation_before_rendering(cfg, scene)
+        scene.ensure(cfg.root, progress=progress and int(os.environ.get("RANK", "0")) == 0)
 
 
 def _check_run_folder(out: Path, cfg: Config, resume: bool) -> None:

@@ -507,6 +507,11 @@ def test_train_reports_splits_and_evaluate_says_which_checkpoint(tmp_path, capsy
     assert (last["lookalike"]["max_pos"], last["lookalike"]["max_rot"]) == (1.0, 45.0)
     assert f"look-alike test frames (nearest training image by GIST taken > 1 m or > 45° away): " \
            f"{want['n_lookalike']} of {len(splits.test)}, median" in text
+    # --split train evaluates the training part as evaluation sees it (centre crops), not as trained (random crops)
+    assert main(["evaluate", "--checkpoint", str(out), "--no-progress", "--split", "train", "--json",
+                 str(tmp_path / "train.json")]) == 0
+    on_train = E.evaluate(model, splits.train_eval, nan="inf")["median_pos"]
+    assert json.loads((tmp_path / "train.json").read_text())["median_pos"] == pytest.approx(on_train, rel=1e-6)
     assert main(["evaluate", "--checkpoint", str(out), "--no-progress", "--no-lookalike", "--json",
                  str(tmp_path / "plain.json")]) == 0
     assert "look-alike" not in capsys.readouterr().out
@@ -936,3 +941,21 @@ def test_an_unknown_option_is_refused_by_its_command(capsys):
     err = capsys.readouterr().err.strip()
     assert e.value.code == 2 and err.startswith("rgsiam train: error: unrecognized arguments: --bogus")
     assert len(err.splitlines()) == 1
+
+
+@pytest.mark.parametrize("val, message", [("3", "[3] is a test sequence"), ("1 2", "holding out every training")])
+def test_a_bad_validation_sequence_is_refused_before_the_scene_is_rendered(tmp_path, capsys, val, message):
+    """On a fresh data folder: one line, exit 2 and nothing rendered (the check waited for the render, minutes on
+    the cpu preset, and the bar's lines broke the one-line error)."""
+    argv = ["train", "--preset", "tiny", "--root", str(tmp_path), "--max-steps", "1", "--val-sequences", *val.split()]
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and message in err, err
+    assert "the synthetic scene indoor-tiny" in err or val != "3", err  # named though not yet rendered
+    assert not [p for p in tmp_path.iterdir() if not p.name.startswith(".")]  # no scene folder
+
+
+def test_generate_renders_the_seed_asked_for(tmp_path, capsys):
+    assert main(["generate", "--scene", "indoor", "--size", "tiny", "--seed", "1", "--root", str(tmp_path)]) == 0
+    path = capsys.readouterr().out.split(": ", 1)[1].split()[0]
+    assert "-s1-" in path and json.loads((tmp_path / Path(path).name / "scene.json").read_text())["seed"] == 1

@@ -152,23 +152,31 @@ def holdout_sequences(base, sequences: Iterable[int]) -> tuple[SequenceSubset, S
     training sequence (a test sequence is named as such), or holding out every training sequence.
     """
     _check_train_split(base)
-    have = _sequences(base)
+    wanted = check_holdout(sequences, _sequences(base), lambda: _test_sequences(base), repr(base))
+    held = set(wanted)
+    val = [i for i, s in enumerate(base.seq) if int(s) in held]
+    rest = [i for i, s in enumerate(base.seq) if int(s) not in held]
+    return SequenceSubset(base, rest, "train"), SequenceSubset(base, val, "val")
+
+
+def check_holdout(sequences, have: list[int], test_sequences, name: str) -> list[int]:
+    """``sequences`` as the sorted validation sequence numbers to hold out of the training sequences ``have``;
+    ``ValueError`` for none, one that is not a training sequence (``test_sequences()``, called only then, names
+    the test sequences among them) or all of them. ``name`` is the dataset's, for the message. Shared by
+    :func:`holdout_sequences` and ``rgsiam.build``, which checks a synthetic scene's before rendering it."""
     wanted = sorted(set(_sequence_numbers(sequences)))
     if not wanted:
         raise ValueError("holdout_sequences needs at least one validation sequence")
     bad = [s for s in wanted if s not in have]
     if bad:
-        test = [s for s in bad if s in _test_sequences(base)]
+        test = [s for s in bad if s in test_sequences()]
         why = f"{test} {'is a test sequence' if len(test) == 1 else 'are test sequences'}, never used for " \
               "validation; " if test else ""
-        raise ValueError(f"validation sequence(s) {bad} not in the training split of {base!r}: {why}"
+        raise ValueError(f"validation sequence(s) {bad} not in the training split of {name}: {why}"
                          f"training sequences are {have}")
     if wanted == have:
         raise ValueError(f"holding out every training sequence {have} leaves nothing to train on")
-    held = set(wanted)
-    val = [i for i, s in enumerate(base.seq) if int(s) in held]
-    rest = [i for i, s in enumerate(base.seq) if int(s) not in held]
-    return SequenceSubset(base, rest, "train"), SequenceSubset(base, val, "val")
+    return wanted
 
 
 def default_validation(base) -> tuple[int, ...]:
