@@ -588,3 +588,94 @@ def test_a_scene_root_that_is_a_file_is_named_in_one_line(tmp_path, monkeypatch)
     with pytest.raises(NotADirectoryError, match="is a file, not a folder"):
         SyntheticScene("indoor", "tiny").ensure()
     assert (tmp_path / "last.pt").read_text() == "a checkpoint"
+
+
+# ---- from a mutation review of the renderer and the scene builders (each test fails on its mutant) ----
+
+
+def _atlas(**colours):
+    from rgsiam.data.textures import TextureAtlas
+
+    at = TextureAtlas(8)
+    ids = {k: at.add(k, torch.tensor(v, dtype=torch.float32)[:, None, None].expand(3, 8, 8).clone())
+           for k, v in colours.items()}
+    flat, off, n = at.build()
+    return (flat, off, n, 8), ids
+
+
+def test_pixel_rays_pass_through_pixel_centres():
+    from rgsiam.data.render import pixel_rays
+
+    want = torch.tensor([[-0.5, -0.5, 1.0], [0.5, -0.5, 1.0], [-0.5, 0.5, 1.0], [0.5, 0.5, 1.0]])
+    assert torch.equal(pixel_rays(2, 2, 1.0, 1.0, 1.0, 1.0), want)  # row-major, u then v, z = 1
+
+
+def test_a_point_light_lights_the_face_turned_towards_it():
+    """A white face 1 m ahead, lit by a unit light at the camera (radius 1 m), ambient 0.2: 0.2 + 1 / (1 + 1)."""
+    from rgsiam.data.render import BoxBuilder, Lighting, cast
+
+    atlas, ids = _atlas(white=(1.0, 1.0, 1.0))
+    b = BoxBuilder()
+    b.add("wall", (1, -1, -1), (2, 1, 1), ids["white"])
+    light = Lighting(ambient=0.2, lights=torch.tensor([[0.0, 0.0, 0.0, 1.0]]), radius=1.0)
+    col = cast(b.build(), atlas, light, torch.zeros(1, 3), torch.tensor([[1.0, 0.0, 0.0]]), 10.0)
+    assert torch.allclose(col, torch.full((1, 3), 0.7), atol=1e-4)
+
+
+def test_a_room_seen_from_inside_shows_the_wall_a_ray_reaches():
+    """In a shell room a ray along +x from the centre meets the +x wall (green), not the -x one (red)."""
+    from rgsiam.data.render import BoxBuilder, Lighting, cast
+
+    atlas, ids = _atlas(grey=(0.5, 0.5, 0.5), red=(1.0, 0.0, 0.0), green=(0.0, 1.0, 0.0))
+    b = BoxBuilder()
+    b.add("room", (0, 0, 0), (4, 4, 4), ids["grey"], shell=True,
+          faces={"-x": (ids["red"], 1.0, 1.0), "+x": (ids["green"], 1.0, 1.0)})
+    origin, dirs = torch.full((2, 3), 2.0), torch.tensor([[1.0, 0.0, 0.0], [-1.0, 0.0, 0.0]])
+    col = cast(b.build(), atlas, Lighting(ambient=1.0), origin, dirs, 10.0)
+    assert torch.allclose(col, torch.tensor([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0]]), atol=1e-4)
+
+
+def test_camera_matrix_pitch_up_raises_the_optical_axis():
+    R = camera_matrix(np.array([[0.0, 0.3, 0.0]]))[0]
+    assert np.allclose(R[:, 2], [np.cos(0.3), 0.0, np.sin(0.3)])  # forward: +x tilted up by 0.3 rad
+
+
+def test_the_street_s_buildings_depend_on_the_seed():
+    from rgsiam.data.scenes import build_outdoor
+
+    p = SyntheticScene(kind="outdoor", size="tiny").params
+    a, b = (build_outdoor(p, "medium", seed)[0] for seed in (0, 1))
+    assert a.names != b.names or not torch.equal(a.hi, b.hi)  # other buildings, or the same ones sized otherwise
+    assert torch.equal(a.hi, build_outdoor(p, "medium", 0)[0].hi)  # and the same seed, the same street
+
+
+def _small_scene(**params):
+    """The tiny indoor scene at 24x18 px (fast to render) with ``params`` overriding its own."""
+    scene = SyntheticScene(kind="indoor", size="tiny", width=24, height=18, **params)
+    C, ypr = scene.trajectories()[0]
+    return scene, C[:4], ypr[:4]
+
+
+def test_each_sequence_draws_its_own_exposure_drift_and_blur():
+    scene, C, ypr = _small_scene(noise=0.0)
+    one, two = scene.render_sequence(1, C, ypr), scene.render_sequence(2, C, ypr)  # one path, two sequences
+    assert not np.array_equal(one, two)
+    assert np.array_equal(one, scene.render_sequence(1, C, ypr))  # and the same sequence again is the same
+
+
+def test_each_frame_draws_its_own_noise():
+    noisy, C, ypr = _small_scene(noise=0.05, exposure_std=0.0, blur_prob=0.0)
+    clean, _, _ = _small_scene(noise=0.0, exposure_std=0.0, blur_prob=0.0)
+    still_C, still_ypr = np.repeat(C[:1], 2, 0), np.repeat(ypr[:1], 2, 0)  # two frames of one pose
+    residual = noisy.render_sequence(1, still_C, still_ypr).astype(int) - clean.render_sequence(1, still_C, still_ypr)
+    assert residual[0].any() and not np.array_equal(residual[0], residual[1])
+
+
+def test_a_blurred_frame_averages_towards_the_next_pose():
+    """With every frame blurred over the whole interval in two samples, frame i is the mean of the sharp frames i
+    and i + 1 (the shutter opens at frame i's pose and closes at the next one's)."""
+    blur, C, ypr = _small_scene(noise=0.0, exposure_std=0.0, blur_prob=1.0, blur_samples=2, blur_exposure=1.0)
+    sharp, _, _ = _small_scene(noise=0.0, exposure_std=0.0, blur_prob=0.0)
+    b, s = blur.render_sequence(1, C, ypr).astype(float), sharp.render_sequence(1, C, ypr).astype(float)
+    assert np.abs(b[0] - (s[0] + s[1]) / 2).max() <= 1.0  # uint8 rounding
+    assert np.abs(b[0] - (s[0] + s[1]) / 2).mean() < np.abs(b[0] - s[0]).mean() / 4
