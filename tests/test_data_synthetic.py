@@ -679,3 +679,40 @@ def test_a_blurred_frame_averages_towards_the_next_pose():
     b, s = blur.render_sequence(1, C, ypr).astype(float), sharp.render_sequence(1, C, ypr).astype(float)
     assert np.abs(b[0] - (s[0] + s[1]) / 2).max() <= 1.0  # uint8 rounding
     assert np.abs(b[0] - (s[0] + s[1]) / 2).mean() < np.abs(b[0] - s[0]).mean() / 4
+
+
+def test_retrieval_stats_by_hand():
+    """One test frame 0.1 m from training frame 0 whose thumbnail equals training frame 1's, 5 m away: it is
+    covered (a training frame is near in pose) and its look-alike is far, so the scene's aliased share is 1."""
+    from rgsiam.data.synthetic import _retrieval_stats
+
+    thumbs = torch.tensor([[1.0, 0, 0, 0], [0, 1.0, 0, 0], [0, 1.0, 0, 0]])
+    x = torch.tensor([[0.0, 0, 0], [5.0, 0, 0], [0.1, 0, 0]])
+    q = torch.tensor([[1.0, 0, 0, 0]] * 3)
+    st = _retrieval_stats(thumbs, x, q, ["train", "train", "test"], "indoor")
+    assert (st["retrieval_median_pos_m"], st["covered_share"], st["aliased_share"]) == (4.9, 1.0, 1.0)
+    assert st["mean_pose_median_pos_m"] == 2.4 and st["spatial_extent_m"] == [5.0, 0.0, 0.0]
+
+
+def _front_textures(boxes, prefix: str) -> list[int]:
+    """The street-facing face's texture of every box named ``prefix<k>`` (front -y on the +y side, +y on the -y)."""
+    return [int(boxes.tex[i][2 if boxes.hi[i][1] > 0 else 3]) for i, n in enumerate(boxes.names)
+            if n.startswith(prefix)]
+
+
+def test_aliasing_levels_repeat_what_they_say():
+    """The look-alikes each level is documented to add (data/README): posters in the room (none: 4 distinct,
+    low: one duplicate, medium: three alike, high: all alike), facades and signs in the street (none: all
+    distinct; low: one duplicate facade and sign; medium: two designs)."""
+    from collections import Counter
+
+    from rgsiam.data.scenes import _indoor_textures, build_outdoor
+
+    posters = {a: _indoor_textures(16, a)[3] for a in ("none", "low", "medium", "high")}
+    assert [sorted(Counter(p).values()) for p in posters.values()] == [[1, 1, 1, 1], [1, 1, 2], [1, 3], [4]]
+    p = SyntheticScene(kind="outdoor", size="tiny").params
+    fronts = {a: Counter(_front_textures(build_outdoor(p, a, 0)[0], "building")) for a in ("none", "low", "medium")}
+    signs = {a: Counter(_front_textures(build_outdoor(p, a, 0)[0], "sign")) for a in ("none", "low")}
+    assert max(fronts["none"].values()) == 1 and sorted(fronts["low"].values())[-2:] == [1, 2]
+    assert len(fronts["medium"]) == 2
+    assert max(signs["none"].values()) == 1 and sorted(signs["low"].values())[-1] == 2
