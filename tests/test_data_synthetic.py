@@ -716,3 +716,36 @@ def test_aliasing_levels_repeat_what_they_say():
     assert max(fronts["none"].values()) == 1 and sorted(fronts["low"].values())[-2:] == [1, 2]
     assert len(fronts["medium"]) == 2
     assert max(signs["none"].values()) == 1 and sorted(signs["low"].values())[-1] == 2
+
+
+def test_the_camera_looks_towards_the_table():
+    """The indoor walk's gaze turns to the wandering target near the table: for every sequence of the tiny room,
+    95 % of the frames look within 70 degrees of the look box's centre (36-66 on the cpu room; swapped atan2
+    arguments put it behind the camera, 90-180)."""
+    scene = SyntheticScene(kind="indoor", size="tiny")
+    for C, ypr in scene.trajectories():
+        look = scene._world[4]
+        to = (look[0] + look[1])[:2] / 2 - C[:, :2]
+        forward = np.stack([np.cos(ypr[:, 0]), np.sin(ypr[:, 0])], 1)
+        angle = np.degrees(np.arccos(np.clip((to * forward).sum(1) / np.linalg.norm(to, axis=1), -1, 1)))
+        assert np.percentile(angle, 95) < 70
+
+
+def test_family_posters_show_their_photo_to_the_room():
+    """Each pretraining-family poster carries a photo on its face towards the room and on no other face."""
+    from rgsiam.data.family import FamilyScene
+
+    for index in range(3):
+        scene = FamilyScene("indoor", index, width=48, height=36, frames=6, sequences=2, texture_size=64)
+        scene.trajectories()
+        boxes, atlas = scene._world[0], scene._world[1]
+        photo = {i for i, n in enumerate(atlas.names) if n.startswith("photo_")}
+        room_lo = boxes.lo[boxes.shell]
+        posters = [i for i, n in enumerate(boxes.names) if n.startswith("poster")]
+        assert posters
+        for i in posters:
+            lo, hi = boxes.lo[i], boxes.hi[i]
+            thin = int(torch.argmin(hi - lo))  # the axis across the wall
+            inward = 2 * thin + (1 if torch.isclose(lo[thin], room_lo[thin], atol=1e-3) else 0)  # -x,+x,-y,+y order
+            faces = [int(t) in photo for t in boxes.tex[i]]
+            assert faces[inward] and sum(faces) == 1, (boxes.names[i], faces)
