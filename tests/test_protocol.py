@@ -158,15 +158,16 @@ def test_run_evidence_reads_the_training_frames_unaugmented_and_keys_the_mask_by
     one scene with other validation sequences must not share a mask."""
     seen = []
     monkeypatch.setattr(evidence, "lookalike_mask", lambda kind, train, test, key: seen.append((train, key)) or
-                        torch.zeros(2, dtype=torch.bool))
+                        torch.tensor([True, False]))
     monkeypatch.setattr(evidence, "feature_margins", lambda model, test, alpha: {})
     cfg = Config.preset("tiny")
     result = {"config": cfg, "model": None, "history": {"steps": []},
               "evaluation": {"pos": torch.ones(2), "rot": torch.ones(2)}}
     for val in ((2,), (1,)):
         splits = SimpleNamespace(train="augmented", train_eval="centre crops", test=[0, 1], val_sequences=val)
-        evidence.run_evidence(result, splits)
+        ev = evidence.run_evidence(result, splits)
     assert [t for t, _ in seen] == ["centre crops"] * 2 and seen[0][1] != seen[1][1]
+    assert (ev["lookalike_share"], ev["n_lookalike"]) == (0.5, 1)  # one of the two test frames
 
 
 def test_compact_history_means_per_epoch():
