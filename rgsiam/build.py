@@ -14,8 +14,8 @@ from .config import Config
 from .losses import RGSiamLoss
 from .model import SiameseNet
 
-__all__ = ["Splits", "synthetic_scene", "build_splits", "build_datasets", "validation_sequences", "build_model",
-           "freeze", "build_loss", "build_optimizer", "build_scheduler", "follow_schedule", "check_root",
+__all__ = ["Splits", "synthetic_scene", "check_validation_before_rendering", "build_splits", "build_datasets",
+           "validation_sequences", "build_model", "freeze", "build_loss", "build_optimizer", "build_scheduler", "follow_schedule", "check_root",
            "build_crop_cache"]
 
 

@@ -231,26 +231,32 @@ def run_time(records) -> tuple[float, int]:
     """``(seconds, resumed)``: the wall time of run records summed, and how many of them were resumed.
 
     A run resumed from its checkpoint records as ``wall_seconds`` only the process that finished it, while its
-    ``train_seconds`` add up every part (they travel in the checkpoint). A record marked ``resumed``, or with
-    less wall than training time, counts with the larger of the two, so with any resumed run the sum is a lower
-    bound (the earlier parts' loading and evaluation are not known)."""
+    ``train_seconds`` add up every part (they travel in the checkpoint). A record marked ``resumed`` (``ablate``
+    marks them), or an older one with less wall than training time, counts with the larger of the two, and the
+    sum is then a lower bound: the earlier parts' loading and evaluation are not known. An older resumed record
+    whose last part outlasted all its training cannot be told apart and counts as it stands. A record without
+    ``wall_seconds`` counts with its training time and is not called resumed."""
     total, resumed = 0.0, 0
     for r in records:
-        wall, train = r.get("wall_seconds", 0.0), r.get("train_seconds", 0.0)
+        train = r.get("train_seconds", 0.0)
+        wall = r.get("wall_seconds", train)
         resumed += bool(r.get("resumed") or wall < train)
         total += max(wall, train)
     return total, resumed
 
 
 def run_time_text(records, unit: str = "min") -> str:
-    """:func:`run_time` in words: ``"439.5 min"``, or ``"at least 444.5 min (4 runs were resumed ...)"``."""
+    """:func:`run_time` in ``unit`` ("min" or "h"): ``"439.5 min"``, or ``"at least 444.5 min (4 runs were
+    resumed ...)"``."""
+    if unit not in ("min", "h"):
+        raise ValueError(f"unit must be 'min' or 'h', got {unit!r}")
     seconds, resumed = run_time(records)
     value = f"{seconds / 60:.1f} min" if unit == "min" else f"{seconds / 3600:.1f} h"
     if not resumed:
         return value
-    runs = f"{resumed} runs were" if resumed > 1 else "1 run was"
-    return (f"at least {value} ({runs} resumed from a checkpoint, and their earlier parts count with their training "
-            "time only)")
+    runs, its = (f"{resumed} runs were", "their") if resumed > 1 else ("1 run was", "its")
+    return (f"at least {value} ({runs} resumed from a checkpoint; {its} earlier parts are counted by training time "
+            "alone, without their loading and evaluation)")
 
 
 def _header_markdown(results: dict, seeds: int) -> list[str]:

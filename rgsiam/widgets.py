@@ -7,9 +7,9 @@ drive it without a browser: ``box.controls`` (name -> widget), ``box.figure`` (t
 
 Saved notebooks open clean: an explorer displays (``_ipython_display_``, a raw display) as one output whose bundle
 holds the widget view and a static PNG of its latest figure with its text panel below it (``box.static_png``,
-encoded when displayed, not on every redraw), and no ``text/plain``. JupyterLab
-renders the live widget when the kernel (or trusted saved widget state) has the model; an untrusted notebook,
-GitHub or nbviewer picks the PNG, the richest safe type, instead of the widget's raw ``VBox(children=...)`` text.
+encoded when displayed, not on every redraw), and no ``text/plain``. JupyterLab renders the live widget when the
+kernel (or trusted saved widget state) has the model; an untrusted notebook, GitHub or nbviewer picks the PNG, the
+richest safe type, instead of the widget's raw ``VBox(children=...)`` text.
 Strict nbval skips both the widget-view and image/png types, so the cell's stored output and a fresh run compare
 equal.
 """
@@ -65,7 +65,9 @@ class Explorer(W.VBox):
 
 def _png(fig, text: str = "") -> bytes:
     """``fig`` as PNG bytes at 72 dpi, with ``text`` (the explorer's panel) in 8-point monospace below the axes,
-    its lines wrapped to the figure's width (a character is about 0.6 em wide); the figure is left as it was."""
+    its lines wrapped to the figure's width (a character is about 0.6 em wide). With text the picture is cropped
+    to what is drawn (``bbox_inches="tight"``), so that the panel below the figure is kept. The figure is left as
+    it was; it may already be closed in pyplot (``savefig`` draws on its own canvas)."""
     width = max(40, int(fig.get_figwidth() * 72 / (0.6 * 8)))
     text = "\n".join(textwrap.fill(line, width, subsequent_indent="    ") or line for line in text.splitlines())
     note = fig.text(0.02, 0.0, text, ha="left", va="top", family="monospace", fontsize=8) if text else None

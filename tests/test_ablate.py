@@ -316,8 +316,17 @@ def test_run_time_counts_a_resumed_run_with_its_training_time_and_says_at_least(
     assert ablate_report.run_time([fresh]) == (600.0, 0)
     assert ablate_report.run_time([fresh, cut, marked]) == (600.0 + 450.0 + 700.0, 2)
     assert ablate_report.run_time_text([fresh]) == "10.0 min"
-    assert ablate_report.run_time_text([fresh, cut]).startswith("at least 17.5 min (1 run was resumed from a")
+    assert ablate_report.run_time_text([fresh, cut]) == ("at least 17.5 min (1 run was resumed from a checkpoint; its "
+                                                         "earlier parts are counted by training time alone, without "
+                                                         "their loading and evaluation)")
     assert ablate_report.run_time_text([fresh, cut, marked], unit="h").startswith("at least 0.5 h (2 runs were resumed")
+    assert ablate_report.run_time([{"train_seconds": 60.0}]) == (60.0, 0)  # no wall recorded: not "resumed"
+    with pytest.raises(ValueError, match="unit must be"):
+        ablate_report.run_time_text([fresh], unit="s")
+    from rgsiam import protocol_report
+
+    stage_c = " ".join(protocol_report.progress_markdown({"runs": {"indoor/G-next/seed0": cut}}, ["indoor"]))
+    assert "run time summed over the processes that ran them: at least 0.1 h (1 run was resumed" in stage_c
     header = "\n".join(ablate_report._header_markdown({"runs": {"a": fresh, "b": cut}}, seeds=1))
     assert ("total training time 15.8 min; wall time of the runs, with data loading and evaluation, summed over "
             "processes: at least 17.5 min (1 run was resumed") in header

@@ -19,6 +19,7 @@ from test_plots import FakePairs, fake_pred  # noqa: E402
 
 @pytest.fixture(autouse=True)
 def _close_figures():
+    plt.close("all")  # an earlier test module's open figure must not count as one an explorer left open
     yield
     plt.close("all")
 
@@ -105,8 +106,10 @@ def test_static_png_holds_the_text_panel_and_is_encoded_once_per_redraw(monkeypa
     box = widgets.orientation_explorer()
     assert box.info.count("\n") == 6  # seven lines: q, "R =", three rows, the read-back, the Jacobian rank
     with_text = Image.open(io.BytesIO(box.static_png)).size
-    alone = Image.open(io.BytesIO(widgets._png(box.figure))).size
-    assert alone == (360, 360)  # 5 x 5 inches at 72 dpi
+    assert Image.open(io.BytesIO(widgets._png(box.figure))).size == (360, 360)  # 5 x 5 inches at 72 dpi
+    buf = io.BytesIO()
+    box.figure.savefig(buf, format="png", dpi=72, bbox_inches="tight")  # the figure alone, cropped alike
+    alone = Image.open(buf).size
     assert with_text[1] - alone[1] > 7 * 8  # seven lines of 8-point text at 72 dpi, and more
     assert not box.figure.texts  # the panel's text was removed from the figure after saving
     calls = []

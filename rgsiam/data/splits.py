@@ -26,13 +26,13 @@ from __future__ import annotations
 
 import operator
 import warnings
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 
 from torch.utils.data import Dataset
 
 from .synthetic import PRESETS, training_sequences
 
-__all__ = ["SequenceSubset", "holdout_sequences", "default_validation", "SYNTHETIC_VALIDATION"]
+__all__ = ["SequenceSubset", "holdout_sequences", "check_holdout", "default_validation", "SYNTHETIC_VALIDATION"]
 
 
 def _last_training_sequence(params: dict) -> tuple[int, ...]:
@@ -159,7 +159,8 @@ def holdout_sequences(base, sequences: Iterable[int]) -> tuple[SequenceSubset, S
     return SequenceSubset(base, rest, "train"), SequenceSubset(base, val, "val")
 
 
-def check_holdout(sequences, have: list[int], test_sequences, name: str) -> list[int]:
+def check_holdout(sequences: Iterable[int], have: list[int], test_sequences: Callable[[], list[int]],
+                  name: str) -> list[int]:
     """``sequences`` as the sorted validation sequence numbers to hold out of the training sequences ``have``;
     ``ValueError`` for none, one that is not a training sequence (``test_sequences()``, called only then, names
     the test sequences among them) or all of them. ``name`` is the dataset's, for the message. Shared by
