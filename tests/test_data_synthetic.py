@@ -749,3 +749,14 @@ def test_family_posters_show_their_photo_to_the_room():
             inward = 2 * thin + (1 if torch.isclose(lo[thin], room_lo[thin], atol=1e-3) else 0)  # -x,+x,-y,+y order
             faces = [int(t) in photo for t in boxes.tex[i]]
             assert faces[inward] and sum(faces) == 1, (boxes.names[i], faces)
+
+
+def test_the_gaze_turns_the_short_way_round():
+    """The walk's smoothed yaw follows its target by the wrapped difference: where the direction to the target
+    crosses +-180 degrees (it does in the cpu room) the camera turns a few degrees, not nearly a full circle.
+    Every frame-to-frame yaw change stays below 0.5 rad (at most 0.14 in the cpu room; 1.56 unwrapped)."""
+    import math
+
+    for _, ypr in SyntheticScene(kind="indoor", size="cpu").trajectories():
+        step = [abs(math.remainder(d, 2 * math.pi)) for d in np.diff(ypr[:, 0])]
+        assert max(step) < 0.5
