@@ -15,8 +15,8 @@ from .losses import RGSiamLoss
 from .model import SiameseNet
 
 __all__ = ["Splits", "synthetic_scene", "check_validation_before_rendering", "build_splits", "build_datasets",
-           "validation_sequences", "build_model", "freeze", "build_loss", "build_optimizer", "build_scheduler", "follow_schedule", "check_root",
-           "build_crop_cache"]
+           "validation_sequences", "build_model", "freeze", "build_loss", "build_optimizer", "build_scheduler",
+           "follow_schedule", "check_root", "build_crop_cache"]
 
 
 class Splits(NamedTuple):

@@ -9,9 +9,8 @@ Saved notebooks open clean: an explorer displays (``_ipython_display_``, a raw d
 holds the widget view and a static PNG of its latest figure with its text panel below it (``box.static_png``,
 encoded when displayed, not on every redraw), and no ``text/plain``. JupyterLab renders the live widget when the
 kernel (or trusted saved widget state) has the model; an untrusted notebook, GitHub or nbviewer picks the PNG, the
-richest safe type, instead of the widget's raw ``VBox(children=...)`` text.
-Strict nbval skips both the widget-view and image/png types, so the cell's stored output and a fresh run compare
-equal.
+richest safe type, instead of the widget's raw ``VBox(children=...)`` text. Strict nbval skips both the
+widget-view and image/png types, so the cell's stored output and a fresh run compare equal.
 """
 
 from __future__ import annotations
