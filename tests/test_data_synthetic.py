@@ -345,6 +345,28 @@ def test_aliasing_levels_repeat_objects():
     assert len(fronts3) <= 2 < len(fronts0)
 
 
+def test_high_rooms_twins_are_their_objects_turned_180_degrees():
+    # every "_twin" is its object rotated 180 degrees about the room's vertical axis: corners mapped through the
+    # centre, x and y faces exchanged (the sideboard's tiled front then faces the room from the other wall)
+    sc = SyntheticScene("indoor", "tiny", aliasing="high")
+    sc.trajectories()
+    b = sc._world[0]
+    assert b.lo[b.shell].tolist() == [0, 0, 0]
+    W, D = b.hi[b.shell, :2].tolist()
+    idx = {n: i for i, n in enumerate(b.names)}
+    twins = [n for n in b.names if n.endswith("_twin")]
+    assert len(twins) == 3
+    turned = [1, 0, 3, 2, 4, 5]  # -x, +x, -y, +y, -z, +z after the turn
+    for n in twins:
+        i, j = idx[n[:-5]], idx[n]
+        lo, hi = b.lo[i].tolist(), b.hi[i].tolist()
+        assert b.lo[j].tolist() == pytest.approx([W - hi[0], D - hi[1], lo[2]])
+        assert b.hi[j].tolist() == pytest.approx([W - lo[0], D - lo[1], hi[2]])
+        assert b.tex[j].tolist() == [b.tex[i, k].item() for k in turned]
+    side, twin = b.tex[idx["sideboard"]].tolist(), b.tex[idx["sideboard_twin"]].tolist()
+    assert twin[1] == side[0] != twin[0]  # the tiles on +x of the twin by the x = 0 wall
+
+
 def test_textures_are_bundled_photographs():
     from rgsiam.data.textures import PHOTOS, photo, texture_sources
 
