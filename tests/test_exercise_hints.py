@@ -21,6 +21,8 @@ from rgsiam import losses as L
     ("01.1", "104.5", "expected a number, got the string '104.5': write the number without quotes"),
     ("06.1", "4096", None),
     ("03.2", "(-0.609, -1.609)", "expected 2 numbers, got the string"),
+    ("05.1", False, "expected a number, got True/False"),  # False is not the number 0, 05.1's answer
+    ("02.2", (0.5, -0.5, -0.5, -0.5, 0.0), "expected 4 numbers, got 5"),
 ])
 def test_an_answer_of_the_wrong_form_is_named_without_blaming_the_answer(capsys, eid, answer, text):
     ok, line = _line(capsys, eid, answer)
@@ -52,6 +54,12 @@ def test_an_error_of_the_answers_own_code_is_still_reported_as_raised(capsys):
     def bad(a, b):
         raise ValueError("my own bug")
     assert _line(capsys, "01.4", bad) == (False, "your answer raised ValueError: my own bug")
+
+
+def test_a_multi_line_error_message_is_printed_on_one_line(capsys):
+    def bad(a, b):
+        raise ValueError("my own bug\n  on two lines")
+    assert _line(capsys, "01.4", bad) == (False, "your answer raised ValueError: my own bug on two lines")
 
 
 @pytest.mark.parametrize("eid", ["07.1", "07.2", "08.3", "06.3"])

@@ -124,6 +124,13 @@ WRONG = [  # (id, answer, a word the hint must contain)
     ("05.3", True, "rotated axis"),
     # the right answer rounded too early: told so, not sent back to the concept
     ("01.1", 104.0, "one decimal"), ("03.1", 0.77, "three decimals"), ("03.2", (-0.6, -1.6), "three decimals"),
+    # rounded the wrong way (104.4775 and 0.76537): half a unit of the digit asked for passes, not a whole one
+    ("01.1", 104.4, "one decimal"), ("03.1", 0.766, "three decimals"), ("03.1", 0.764, "three decimals"),
+    # the other slips the checks name
+    ("01.1", RIGHT["01.1"] / 2, "half the angle"), ("01.1", 360 - RIGHT["01.1"], "360°"),
+    ("02.1", 0, "still needs a reference"), ("02.2", (-0.5, -0.5, -0.5, -0.5), "negating all four"),
+    ("02.3", 0.875, "shorter"), ("04.3", 5, "each stream"), ("05.1", 2 * math.sqrt(5.25), "common"),
+    ("05.2", 3.5, "neither doubled"),
 ]
 
 
@@ -146,6 +153,14 @@ GIVEAWAYS = [  # (id, answer, texts the hint must not contain)
     ("01.3", 20.0, ("size is right", "roll - yaw", "yaw - roll", "-20")),
     ("01.3", 40.0, ("size is right", "roll - yaw", "yaw - roll", "-20")),
 ]
+
+
+# a little off is still wrong: the checks' tolerances stay within the precision the statement asks for
+@pytest.mark.parametrize("eid, answer", [("01.2", 8.5), ("01.3", -19.0), ("03.2", (-0.62, -1.609)),
+                                         ("03.2", (-0.609, -1.62)), ("05.2", 7.4)])
+def test_answers_a_little_off_are_not_correct(capsys, eid, answer):
+    ok, line = _line(capsys, eid, answer)
+    assert not ok and line not in ("correct", "not answered yet"), line
 
 
 @pytest.mark.parametrize("eid, answer, banned", GIVEAWAYS)
@@ -224,6 +239,7 @@ def test_beta_and_parameter_counts_against_the_module(capsys):
     assert "inverse" in _line(capsys, "03.3", 1 / beta)[1]
     assert "five times larger" in _line(capsys, "03.3", beta / 5)[1]
     assert "squared" in _line(capsys, "03.3", beta * 5)[1]
+    assert not _line(capsys, "03.3", 1.1 * beta)[0]  # 10 % off: not within the check's 5 %
     m = SiameseNet("resnet50")
     n = count_parameters(m)
     assert _line(capsys, "04.2", n + count_parameters(m.backbone) + count_parameters(m.gpru)) == (True, "correct")
@@ -262,6 +278,10 @@ def hamilton_detached(a, b):
     (hamilton_batch_only, "single (4,)"),
     (hamilton_detached, "gradients"),
     (lambda a, b: G.qmul(a, b)[..., :3], "shape"),
+    (lambda a, b: G.qmul(a, b) if a.dim() > 1 else G.qmul(b, a), "single (4,)"),  # a single pair computed otherwise
+    (lambda a, b: G.qmul(a.reshape(-1, 4), b.reshape(-1, 4)), "single (4,)"),  # (1, 4) for one pair
+    (lambda a, b: torch.cat((-G.qmul(a, b)[..., :1], G.qmul(a, b)[..., 1:]), -1), "(x, y, z) is right but w"),
+    (lambda a, b: G.qmul(a, b).detach() + 0 * (a + b), "gradients do not"),  # right values, zero gradient
 ])
 def test_hamilton_rejects(capsys, fn, word):
     ok, line = _line(capsys, "01.4", fn)
@@ -327,6 +347,11 @@ def test_booleans_computed_in_numpy_or_torch_are_accepted(capsys, eid, answer):
     assert "True or False" in _line(capsys, "05.3", torch.tensor([True, False]))[1]
 
 
+@pytest.mark.parametrize("answer", [torch.tensor(0.0), np.float64(0.0), np.int64(0)])
+def test_a_number_is_not_taken_for_a_boolean(capsys, answer):
+    assert _line(capsys, "05.3", answer) == (False, "answer True or False")
+
+
 def test_orientation_error_accepts(capsys):
     assert _line(capsys, "01.5", G.rotation_error_deg) == (True, "correct")
     assert _line(capsys, "01.5", err_right) == (True, "correct")
@@ -366,6 +391,7 @@ def test_global_loss_accepts(capsys):
     (lambda x, q, xr, qr: (xr - x, G.qmul(G.qconj(qr), q)), "wrong sign"),
     (lambda x, q, xr, qr: (x - xr, G.qmul(G.qconj(qr), q)), "hemisphere"),  # the product kept off w >= 0
     (lambda x, q, xr, qr: (torch.zeros_like(x), torch.zeros_like(q)), "x_rel is wrong"),
+    (lambda x, q, xr, qr: tuple(t.detach() for t in G.relative_pose(x, q, xr, qr)), "gradcheck"),
 ])
 def test_relative_pose_rejects(capsys, fn, word):
     ok, line = _line(capsys, "05.4", fn)
@@ -397,6 +423,7 @@ def _rel(xp, qp, xrp, qrp, norm=True, order=False):
                                        torch.minimum(_l2(_rel(xp, qp, xrp, qrp, order=True), qr),
                                                      _l2(_rel(xp, qp, xrp, qrp, order=True), -qr)).mean()),
      "wrong order"),  # sign-invariant as asked, but the product reversed
+    (lambda *a: tuple(t.detach() for t in L.relative_pose_loss(*a)), "gradcheck"),  # right values, no gradient
 ])
 def test_rel_loss_rejects(capsys, fn, word):
     ok, line = _line(capsys, "05.5", fn)

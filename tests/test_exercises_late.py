@@ -137,6 +137,14 @@ def _rr_hemisphere(xp, qp, x, q):  # the prediction flipped onto w >= 0: not sig
     return (x - xp).norm(dim=1).mean(), (q - G.qhemisphere(G.qnormalize(qp))).norm(dim=1).mean()
 
 
+def _rr_frobenius(xp, qp, x, q):  # one norm over the whole batch
+    return (x - xp).norm(), L.relative_regression_loss(xp, qp, x, q)[1]
+
+
+def _rr_half_detached(xp, qp, x, q):  # right values, no gradient to q_pred
+    return L.relative_regression_loss(xp, qp.detach(), x, q)
+
+
 def _rr_numpy(xp, qp, x, q):  # right values through numpy: no gradient
     lx, lq = L.relative_regression_loss(xp.detach(), qp.detach(), x, q)
     return torch.tensor(lx.item(), dtype=torch.float64), torch.tensor(lq.item(), dtype=torch.float64)
@@ -146,6 +154,7 @@ def _rr_numpy(xp, qp, x, q):  # right values through numpy: no gradient
     (_rr_unnormalised, ["normalise"]), (_rr_sum, ["summed"]), (_rr_squared, ["square"]),
     (_rr_swapped, ["swapped"]), (_rr_zeros, ["0"]), (_rr_sqrt, ["sqrt"]), (_rr_numpy, ["gradient"]),
     (_rr_literal, ["-q_rel"]), (_rr_hemisphere, ["flipping", "-q_rel"]),
+    (_rr_frobenius, ["per pair"]), (_rr_half_detached, ["gradient is not"]),
 ])
 def test_06_3_rejects_wrong_relative_regression_losses(capsys, fn, words):
     _wrong(capsys, "06.3", fn, *words)
@@ -210,6 +219,19 @@ def _md_hemisphere_dq(f, f_ref, x, q, x_ref, q_ref, alpha=10.0):
     return torch.clamp(m - (f - f_ref).norm(dim=1), min=0).pow(2).sum() / (2 * f.shape[0])
 
 
+def _md_other_default(f, f_ref, x, q, x_ref, q_ref, alpha=1.0):
+    return L.metric_distance_loss(f, f_ref, x, q, x_ref, q_ref, alpha)
+
+
+def _md_per_pair(f, f_ref, x, q, x_ref, q_ref, alpha=10.0):  # the hinges, not their sum / 2N
+    d, dx, dq, n = _parts(f, f_ref, x, q, x_ref, q_ref, alpha)
+    return torch.clamp(dx + alpha * dq - d, min=0).pow(2) / 2
+
+
+def _md_half_detached(f, f_ref, x, q, x_ref, q_ref, alpha=10.0):  # right values, no gradient to f_ref
+    return L.metric_distance_loss(f, f_ref.detach(), x, q, x_ref, q_ref, alpha)
+
+
 def _md_detached(f, f_ref, x, q, x_ref, q_ref, alpha=10.0):
     return L.metric_distance_loss(f.detach(), f_ref.detach(), x, q, x_ref, q_ref, alpha).detach()
 
@@ -218,7 +240,8 @@ def _md_detached(f, f_ref, x, q, x_ref, q_ref, alpha=10.0):
     (_md_mean, ["2N", "mean"]), (_md_no_square, ["square"]), (_md_no_hinge, ["clamp"]),
     (_md_wrong_sign, ["wrong sign"]), (_md_literal_dq, ["-q", "quat_distance"]), (_md_zeros, ["0"]),
     (_md_fixed_alpha, ["alpha"]), (_md_sqrt, ["sqrt"]), (_md_no_default, ["default"]), (_md_detached, ["gradient"]),
-    (_md_hemisphere_dq, ["hemisphere", "min("]),
+    (_md_hemisphere_dq, ["hemisphere", "min("]), (_md_other_default, ["default alpha must be 10.0"]),
+    (_md_per_pair, ["must return a scalar"]), (_md_half_detached, ["gradient is not"]),
 ])
 def test_07_1_rejects_wrong_metric_distance_losses(capsys, fn, words):
     _wrong(capsys, "07.1", fn, *words)
@@ -270,10 +293,14 @@ def _tr_other_default(a, p, n, margin=1.0):
     return L.triplet_loss(a, p, n, margin=margin)
 
 
+def _tr_half_detached(a, p, n, margin=1e-3):  # right values, no gradient to f_n
+    return L.triplet_loss(a, p, n.detach(), margin=margin)
+
+
 @pytest.mark.parametrize("fn, words", [
     (_tr_unsquared, ["squared"]), (_tr_mean, ["sums"]), (_tr_no_hinge, ["hinge"]), (_tr_wrong_sign, ["wrong sign"]),
     (_tr_fixed_margin, ["margin"]), (_tr_zeros, ["0"]), (_tr_no_default, ["default value"]),
-    (_tr_other_default, ["default margin must be 1e-3"]),
+    (_tr_other_default, ["default margin must be 1e-3"]), (_tr_half_detached, ["gradient is not"]),
 ])
 def test_07_2_rejects_wrong_triplet_losses(capsys, fn, words):
     _wrong(capsys, "07.2", fn, *words)
@@ -288,6 +315,7 @@ def test_07_values_hint_the_likely_mistakes(capsys):
     _wrong(capsys, "07.4", 0.1 + 10 * th / 2, "not the half angle")  # close to the right 5.276, but not it
     _wrong(capsys, "07.4", 0.1 + 20 * math.sin(th / 2), "*half*")
     _wrong(capsys, "07.4", 20 * math.sin(th / 4), "d_x")
+    _wrong(capsys, "07.4", 0.1 + 10 * 60.0, "not the angle")  # the angle in degrees
     _wrong(capsys, "07.4", 5.3, "within 2 %", "three significant digits")  # the right 5.276 rounded too early
     assert _line(capsys, "07.4", 5.28) == (True, "correct")
 
@@ -339,13 +367,17 @@ def _cl_weighted_md(L_x, L_q, L_md, s_x, s_q):
     return L_x * torch.exp(-s_x) + s_x + (L_q + L_md) * torch.exp(-s_q) + s_q
 
 
+def _cl_off(L_x, L_q, L_md, s_x, s_q):  # 0.01 off: not within the check's precision
+    return comprehensive_loss(L_x, L_q, L_md, s_x, s_q) + 0.01
+
+
 def _cl_float(L_x, L_q, L_md, s_x, s_q):
     return torch.tensor(comprehensive_loss(L_x, L_q, L_md, s_x, s_q).detach().item(), dtype=torch.float64)
 
 
 @pytest.mark.parametrize("fn, words", [
     (_cl_no_reg, ["regularisers"]), (_cl_plus_exp, ["exp(-s)"]), (_cl_no_md, ["MDLoss"]),
-    (_cl_weighted_md, ["unweighted"]), (_cl_float, ["gradient"]),
+    (_cl_weighted_md, ["unweighted"]), (_cl_float, ["gradient"]), (_cl_off, ["L = L_x exp(-s_x)"]),
 ])
 def test_08_3_rejects_wrong_comprehensive_losses(capsys, fn, words):
     _wrong(capsys, "08.3", fn, *words)
@@ -359,6 +391,8 @@ def test_08_3_rejects_wrong_comprehensive_losses(capsys, fn, words):
 def test_09_hints(capsys):
     _wrong(capsys, "09.1", 42, "trained once")
     _wrong(capsys, "09.1", 5, "scenes and seeds")
+    _wrong(capsys, "09.1", 10, "scenes and seeds")  # the seeds left out
+    _wrong(capsys, "09.1", 15, "scenes and seeds")  # the scenes left out
     _wrong(capsys, "09.2", 0.230 / 0.198, "other way round")
     _wrong(capsys, "09.2", 9.89 / 10.34, "orientation")
     _wrong(capsys, "09.2", 0.177 / 0.230, "Ours / G")
@@ -376,7 +410,7 @@ def test_09_hints(capsys):
 def test_10_hints(capsys):
     _wrong(capsys, "10.1", 18, "number of filters")
     _wrong(capsys, "10.1", 36, "4 blocks")
-    _wrong(capsys, "10.2", "StMarysChurch", "ratio")
+    _wrong(capsys, "10.2", "StMarysChurch", "ratio", "largest Next distance")
     _wrong(capsys, "10.2", "Chess", "7-Scenes scene")
     _wrong(capsys, "10.2", "KingsCollege", "Next / Random")
     _wrong(capsys, "10.2", "7-Scenes", "Cambridge scene name")

@@ -21,7 +21,7 @@ def _check_01_1(answer: Any) -> Optional[str]:
     qz = G.axis_angle_to_quat(torch.tensor([0.0, 0.0, math.pi / 2], dtype=torch.float64))
     ref = math.degrees(G.quat_to_axis_angle(G.qmul(qz, qx)).norm().item())
     a = _number(answer)
-    if _close(a, ref, 0.1):
+    if _close(a, ref, 0.05):  # half a unit of the one decimal asked for: only 104.5 passes, not 104.4
         return None
     if _close(a, 150.0, 0.1):
         return ("two turns add up to their sum only when they share an axis: compute qmul(qz90, qx60) and read "
@@ -103,7 +103,8 @@ def _check_01_4(fn: Any) -> Optional[str]:
             single = fn(a[1].clone(), b[1].clone())
         except (IndexError, RuntimeError, ValueError):
             single = None
-        if not isinstance(single, torch.Tensor) or not torch.allclose(single, ref[1], atol=1e-9):
+        if (not isinstance(single, torch.Tensor) or single.shape != ref[1].shape
+                or not torch.allclose(single, ref[1], atol=1e-9)):  # allclose alone broadcasts a (1, 4)
             return "batches work but a single (4,) quaternion does not: index the last dimension, q[..., 0]"
         return _gradcheck(fn, (a[:4], b[:4]))
     if torch.allclose(out, G.qmul(b, a), atol=1e-9):

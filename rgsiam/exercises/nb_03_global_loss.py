@@ -23,7 +23,7 @@ def _check_03_1(answer: Any) -> Optional[str]:
     q_hat = G.qmul(q, G.axis_angle_to_quat(torch.tensor([[0.0, 0.0, theta]], dtype=torch.float64)))
     ref = L.global_loss(torch.zeros(1, 3), q_hat, torch.zeros(1, 3), q)[1].item()
     a = _number(answer)
-    if _close(a, ref, 1e-3):
+    if _close(a, ref, 5e-4):  # half a unit of the three decimals asked for: 0.765 passes, 0.764 and 0.766 do not
         return None
     if _close(a, 2 * math.sin(theta / 2), 1e-3):
         return ("that is the chord of the rotation angle itself; a unit quaternion holds cos and sin of *half* the "
