@@ -24,7 +24,9 @@ class DeferInterrupt:
         self.pending, self.old = False, None
         if threading.current_thread() is threading.main_thread():
             # getsignal gives None for a handler not set from Python: put Python's default back then
-            self.old = signal.getsignal(signal.SIGINT) or signal.default_int_handler
+            # (SIG_DFL is 0 and SIG_IGN 1, so test for None, not for truth)
+            old = signal.getsignal(signal.SIGINT)
+            self.old = signal.default_int_handler if old is None else old
             signal.signal(signal.SIGINT, self._handler)
         return self
 

@@ -959,3 +959,83 @@ def test_generate_renders_the_seed_asked_for(tmp_path, capsys):
     assert main(["generate", "--scene", "indoor", "--size", "tiny", "--seed", "1", "--root", str(tmp_path)]) == 0
     path = capsys.readouterr().out.split(": ", 1)[1].split()[0]
     assert "-s1-" in path and json.loads((tmp_path / Path(path).name / "scene.json").read_text())["seed"] == 1
+
+
+def test_bench_steps_alternates_and_reports_paired_medians_of_the_timed_repeats(monkeypatch):
+    """bench_steps with fake steps on a fake clock: two warm-up repeats left out, the order of the two steps
+    alternating, and the ratio and extra time the medians of the per-repeat ratio and difference (not of the
+    medians: 3.0 / 3.0 would say 1.0)."""
+    from types import SimpleNamespace
+
+    mod = _bench_module()
+    clock, order = [0.0], []
+    times = [(50.0, 40.0), (30.0, 70.0), (2.0, 1.0), (6.0, 4.0), (3.0, 3.0)]  # (siamese, plain) per repeat
+
+    def step(name, k):
+        def run():
+            clock[0] += times[order.count(name)][k]
+            order.append(name)
+        return run
+
+    monkeypatch.setattr(mod, "make_steps", lambda cfg, device: (step("s", 0), step("p", 1), False, False))
+    monkeypatch.setattr(mod, "time", SimpleNamespace(perf_counter=lambda: clock[0], process_time=lambda: clock[0]))
+    cfg = Config.preset("tiny")
+    r = mod.bench_steps(cfg, torch.device("cpu"), repeats=3, warmup=2)
+    assert "".join(order) == "spps" "spps" "sp"
+    assert (r["siamese_s"], r["plain_s"]) == (3.0, 3.0)
+    assert (r["ratio"], r["extra_ms"], r["cpu_ratio"]) == (1.5, 1000.0, 1.5)  # medians of 2, 1.5, 1 and 1, 2, 0 s
+    assert r["train_images_per_s"] == 2 * cfg.batch_size / 3.0 and r["images_per_step"] == 2 * cfg.batch_size
+
+
+def test_bench_loader_counts_both_images_of_each_pair(monkeypatch):
+    from types import SimpleNamespace
+
+    import rgsiam.data
+    import rgsiam.train
+
+    mod = _bench_module()
+
+    class Pairs(torch.utils.data.Dataset):
+        def __init__(self, base, strategy, seed):
+            pass
+
+        def __len__(self):
+            return 10
+
+        def __getitem__(self, i):
+            return {"image": torch.zeros(3, 4, 4), "image_ref": torch.zeros(3, 4, 4)}
+
+    monkeypatch.setattr(rgsiam.train, "build_datasets", lambda cfg: (None, None, None))
+    monkeypatch.setattr(rgsiam.data, "PairDataset", Pairs)
+    ticks = iter(range(100))
+    monkeypatch.setattr(mod, "time", SimpleNamespace(perf_counter=lambda: float(next(ticks))))  # 1 s per pass
+    out = mod.bench_loader(Config.preset("tiny", batch_size=2, num_workers=0, cache=False), max_batches=3)
+    assert out == {"cold_images_per_s": 12.0, "warm_images_per_s": 12.0, "pairs": 10}  # 3 batches of 2 pairs
+
+
+def test_bench_render_compares_the_loader_and_names_the_narrowest_head():
+    from rgsiam.arguments import build_parser
+
+    mod = _bench_module()
+    base = dict(backbone="compact", image_size=64, batch_size=32, cpu_ratio=1.1, train_images_per_s=1000.0,
+                threads=2, amp=True, channels_last=True)
+    r = lambda s, p: dict(base, siamese_s=s, plain_s=p, ratio=s / p, extra_ms=1000 * (s - p))  # noqa: E731
+    machine = dict(preset="cpu", command="c", date="d", cpu="x", cores=2, threads=2, torch="2", python="3",
+                   platform="linux", device="cpu", amp=True, channels_last=True, backbone="compact", image_size=64,
+                   batch_size=32, num_workers=0, cache=True, load_start=0.1, load_end=0.2)
+    sweep = {"compact, 64 px, hidden 256": r(0.058, 0.050), "compact, 64 px, hidden 128": r(0.055, 0.050)}
+    text = mod.render({"machine": machine, "steps": {"cpu": r(0.060, 0.050)}, "sweep": sweep,
+                       "loader": {"cold_images_per_s": 300.0, "warm_images_per_s": 4000.0},
+                       "latency": {"latency_fp32_ms": 1.5}})
+    assert "Loader/consumption (warm): 4.0x" in text  # 4000 images/s against 1000 consumed
+    assert "from 1024 to 128 takes the extra time from 10.0 to 5.0 ms" in text  # the narrowest, not the first
+    quick = build_parser().parse_args(["bench", "--quick", "--repeats", "3"])
+    assert mod.bench_command(quick) == "python -m rgsiam bench --preset cpu --quick"  # --quick ignores --repeats
+
+
+def test_bench_exit_status_says_whether_the_paper_model_met_the_bound(tmp_path, monkeypatch):
+    _fake_bench(monkeypatch)  # every step timed at ratio 1.20, above the 1.10 bound
+    out = tmp_path / "bench.md"
+    assert main(["bench", "--preset", "tiny", "--also", "--threads", "1", "--out", str(out)]) == 1  # paper timed
+    assert "ABOVE 1.10" in out.read_text()
+    assert main(["bench", "--preset", "tiny", "--no-paper", "--threads", "1", "--out", str(out)]) == 0  # no verdict

@@ -208,3 +208,28 @@ def test_random_pairs_negatives_follow_each_epochs_references():
         pd.set_epoch(epoch)
         for i, (r, n) in enumerate(zip(pd.ref_index.tolist(), pd.neg_index.tolist())):
             assert b.seq[n] == b.seq[r] and n != r and n != i, (epoch, i, r, n)
+
+
+def test_the_shorter_side_is_resized_and_the_centre_cropped():
+    """A horizontal ramp 100 x 200 (value = column / 199): the shorter side goes to 40 and the width to 80 (the
+    aspect kept, not squashed to 40 x 40); the test crop is the middle 32 of those 80 columns, i.e. the
+    original's columns about 62-139 (values 0.31-0.70)."""
+    ramp = torch.linspace(0, 1, 200).expand(3, 100, 200).contiguous()
+    x = torch.from_numpy(unnormalize(small_transforms(32, train=False, resize=40)(ramp)))[..., 0]
+    assert x[:, 0].mean().item() == pytest.approx(0.31, abs=0.02)
+    assert x[:, -1].mean().item() == pytest.approx(0.70, abs=0.02)
+
+
+def test_the_default_resize_is_the_papers_ratio_and_tiny_crops_are_refused():
+    from torchvision.transforms import v2
+
+    resize = [s for s in small_transforms(64, train=True).transforms if isinstance(s, v2.Resize)]
+    assert [r.size for r in resize] == [[73]]  # round(64 * 256 / 224)
+    with pytest.raises(ValueError, match="at least 8"):
+        small_transforms(4, train=False)
+
+
+def test_the_normalisation_is_imagenets():
+    """The statistics the ImageNet-pretrained backbones were trained with (torchvision's), not just whatever the
+    module defines: every other test reads the constants from the module itself."""
+    assert IMAGENET_MEAN == (0.485, 0.456, 0.406) and IMAGENET_STD == (0.229, 0.224, 0.225)

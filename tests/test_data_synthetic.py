@@ -782,3 +782,60 @@ def test_the_gaze_turns_the_short_way_round():
     for _, ypr in SyntheticScene(kind="indoor", size="cpu").trajectories():
         step = [abs(math.remainder(d, 2 * math.pi)) for d in np.diff(ypr[:, 0])]
         assert max(step) < 0.5
+
+
+def test_value_noise_spans_zero_to_one_and_depends_on_the_seed():
+    from rgsiam.data.textures import value_noise
+
+    a = value_noise(32, 0)
+    assert a.shape == (32, 32) and a.min().item() == 0.0 and a.max().item() == pytest.approx(1.0, abs=1e-6)
+    assert torch.equal(a, value_noise(32, 0)) and not torch.equal(a, value_noise(32, 1))
+
+
+def test_photographs_are_cropped_to_their_centre_square():
+    from PIL import Image
+
+    from rgsiam.data.textures import _photo_file, photo
+
+    img = np.asarray(Image.open(_photo_file("chelsea")).convert("RGB"))  # 451 x 300: wider than tall
+    h, w = img.shape[:2]
+    s = min(h, w)
+    top, left = (h - s) // 2, (w - s) // 2
+    centre = Image.fromarray(img[top:top + s, left:left + s]).resize((32, 32), Image.LANCZOS)
+    want = torch.from_numpy(np.asarray(centre).copy()).permute(2, 0, 1).float() / 255
+    assert w > h and torch.allclose(photo("chelsea", 32), want)
+
+
+def test_stand_ins_differ_from_one_photograph_to_the_next(no_skimage):
+    with pytest.warns(UserWarning, match="scikit-image"):
+        brick, grass = no_skimage.photo("brick", 16), no_skimage.photo("grass", 16)
+    assert not torch.allclose(brick, grass)
+
+
+def test_tiles_alternate_along_both_axes():
+    from rgsiam.data.textures import tiles
+
+    t = tiles(32, 4, seed=0, c1=(0.8, 0.8, 0.8), c2=(0.2, 0.2, 0.2))
+    centre = [[t[0, 8 * r + 4, 8 * c + 4].item() for c in range(2)] for r in range(2)]  # tile centres
+    assert centre[0][0] > 0.6 and centre[1][1] > 0.6 and centre[0][1] < 0.3 and centre[1][0] < 0.3
+
+
+def test_texture_atlas_adds_a_name_once_and_stacks_each_mip_level_down_to_min_size():
+    from rgsiam.data.textures import TextureAtlas
+
+    at = TextureAtlas(8, min_size=4)
+    a = torch.rand(3, 8, 8)
+    assert at.add("a", a) == 0 and at.add("b", torch.rand(3, 8, 8)) == 1 and at.add("a", torch.zeros(3, 8, 8)) == 0
+    flat, off, n = at.build()
+    assert n == 2 and off.tolist() == [0, 2 * 64] and flat.shape == (2 * 64 + 2 * 16, 3)  # levels 8 and 4 only
+    assert torch.equal(flat[:64].reshape(8, 8, 3).permute(2, 0, 1), a)
+    level1 = flat[128:144].reshape(4, 4, 3).permute(2, 0, 1)  # texture 0 at level 1: the means of 2 x 2 pixels
+    assert torch.allclose(level1, torch.nn.functional.avg_pool2d(a[None], 2)[0])
+
+
+def test_texture_kinds_name_stand_ins_procedural_and_everything_else_a_photograph():
+    from rgsiam.data.textures import PHOTOS, STAND_IN, texture_kinds
+
+    kinds = texture_kinds({"brick": STAND_IN, "grass": "/site-packages/skimage/data/grass.png"})
+    assert kinds == {n: "procedural" if n == "brick" else "photo" for n in PHOTOS}
+    assert texture_kinds(None) == {n: "photo" for n in PHOTOS}  # a scene.json without the record

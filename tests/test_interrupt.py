@@ -36,3 +36,42 @@ def test_an_error_without_a_ctrl_c_is_not_disguised():
         with DeferInterrupt():
             os.kill(os.getpid(), signal.SIGINT)
             raise ValueError("not a collective")
+
+
+def test_a_handler_not_set_from_python_is_replaced_by_pythons_default(monkeypatch):
+    """signal.getsignal gives None for a SIGINT handler installed outside Python: the block must still leave a
+    working Ctrl-C behind (Python's default), never its own deferring handler."""
+    before = signal.getsignal(signal.SIGINT)
+    monkeypatch.setattr(signal, "getsignal", lambda signum: None)
+    try:
+        with DeferInterrupt():
+            pass
+        monkeypatch.undo()
+        assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    finally:
+        signal.signal(signal.SIGINT, before or signal.default_int_handler)
+
+
+@pytest.mark.parametrize("handler", [signal.SIG_DFL, signal.SIG_IGN])
+def test_the_default_and_ignoring_handlers_are_restored_as_they_were(handler):
+    # SIG_DFL is 0: a test for truth would put Python's KeyboardInterrupt handler in its place
+    before = signal.getsignal(signal.SIGINT)
+    try:
+        signal.signal(signal.SIGINT, handler)
+        with DeferInterrupt():
+            pass
+        assert signal.getsignal(signal.SIGINT) is handler
+    finally:
+        signal.signal(signal.SIGINT, before or signal.default_int_handler)
+
+
+def test_a_second_ctrl_c_interrupts_at_once():
+    """A hung step (a collective waiting for a rank that stopped) must stay stoppable: the second Ctrl-C does not
+    wait for the end of the block."""
+    done = []
+    with pytest.raises(KeyboardInterrupt):
+        with DeferInterrupt():
+            os.kill(os.getpid(), signal.SIGINT)
+            os.kill(os.getpid(), signal.SIGINT)
+            done.append("the rest of the step")
+    assert done == []

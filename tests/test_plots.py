@@ -194,3 +194,55 @@ def test_pair_grid_on_a_real_pair_dataset():
     assert shown.shape[-1] == 3 and 0 <= shown.min() and shown.max() <= 1
     assert np.allclose(shown[:, :want.shape[1]], want, atol=1e-6)
     assert ax.get_title().startswith("0 -> 1:")
+
+
+def test_trajectory_details_a_reader_relies_on():
+    """One ground-truth legend entry without ``seq`` too, finite 3-D limits despite a failed (NaN) prediction, the
+    highlighted frame's own errors, and a highlight just past the end refused by name."""
+    pred = fake_pred()
+    one = plots.trajectory_topdown(pred, error_lines=False).axes[0]
+    assert [t.get_text() for t in one.get_legend().get_texts()] == ["ground truth", "predicted"]
+    ax3 = plots.trajectory_3d(fake_pred(nan=True)).axes[0]
+    assert np.isfinite([*ax3.get_xlim(), *ax3.get_ylim(), *ax3.get_zlim()]).all()
+    text = plots.trajectory_topdown(pred, highlight=7).axes[0].texts[0].get_text()
+    d = float((pred["x_pred"][7] - pred["x"][7]).norm())
+    assert text == f"frame 7: {d:.3f} m, {math.degrees(0.05):.2f}°"
+    with pytest.raises(ValueError, match="highlight"):
+        plots.trajectory_topdown(pred, highlight=len(pred["x"]))
+
+
+def test_error_cdf_guides_and_medians_are_those_of_their_panel():
+    from rgsiam.geometry import position_error
+
+    b = fake_pred(nan=True)
+    ax_p, ax_r = plots.error_cdf({"B": b}).axes
+    guides = lambda ax: sorted(ln.get_xdata()[0] for ln in ax.get_lines() if ln.get_linestyle() == ":")  # noqa: E731
+    assert guides(ax_p) == [0.25, 0.5] and guides(ax_r) == [2.0, 5.0]  # (position m, orientation °) pairs
+    pos = np.nan_to_num(plots.to_numpy(position_error(b["x_pred"], b["x"])), nan=np.inf)  # failed: infinite
+    assert ax_p.get_legend().get_texts()[0].get_text() == f"B (median {np.median(pos):.3g})"
+
+
+def test_pair_grid_spreads_its_pairs_and_gives_each_its_rotation_angle():
+    ds = FakePairs(5)  # consecutive poses 72° apart about z
+    titles = [ax.get_title() for ax in plots.pair_grid(ds, n=3).axes if ax.get_title()]
+    assert [t.split(":")[0] for t in titles] == ["0 -> 1", "2 -> 3", "4 -> 5"]  # evenly spaced, ends included
+    assert plots.relative_motion(ds[0])[1] == pytest.approx(72.0) and titles[0].endswith(", 72.0°")
+
+
+def test_average_error_bars_orientation_panel_and_bar_positions():
+    cfg = {"G": (0.23, 10.3), "G+C": ([0.2, 0.22], [9.9, 10.1]), "Ours": (0.18, 9.4)}
+    ax_p, ax_r = plots.average_error_bars(cfg, paper={"G": (0.230, 10.34), "Ours": (0.177, 9.39)}).axes
+    assert [p.get_height() for p in ax_r.patches[:3]] == pytest.approx([10.3, 10.0, 9.4])
+    centres = [p.get_x() + p.get_width() / 2 for p in ax_p.patches]
+    assert centres == pytest.approx([-0.2, 0.8, 1.8, 0.2, 1.2, 2.2])  # ours left of the paper's, side by side
+
+
+def test_draw_camera_frustum_lies_ahead_of_the_camera_with_the_up_tick_above():
+    fig = plt.figure()
+    ax = fig.add_subplot(projection="3d")
+    q = axis_angle_to_quat(torch.tensor([0.0, math.pi / 2, 0.0]))  # camera z -> world x, camera y (down) -> world y
+    arts = plots.draw_camera(ax, [1.0, 2.0, 3.0], q, scale=2.0)
+    corners = np.array([np.array(a.get_data_3d())[:, 1] for a in arts[:4]])  # far ends of the four edges
+    assert np.allclose(corners.mean(axis=0), [3.0, 2.0, 3.0], atol=1e-6)  # centre + scale * optical axis
+    apex = np.array(arts[5].get_data_3d())[:, 1]
+    assert np.allclose(apex - (corners[0] + corners[1]) / 2, [0.0, -0.5, 0.0], atol=1e-6)  # up: camera -y

@@ -129,3 +129,13 @@ def test_an_infinite_validation_median_is_marked_not_dropped():
     assert "orientation median infinite (most frames failed)" in labels
     clean = plots.training_curves(_full_history())
     assert not [ln for ax in clean.axes for ln in ax.get_lines() if ln.get_marker() == "^"]
+
+
+def test_training_curves_draw_each_series_against_the_step():
+    h = _full_history()
+    fig = plots.training_curves(h)
+    steps = [s["step"] for s in h["steps"]]
+    for ln, k in zip(fig.axes[3].get_lines(), ("s_x", "s_q")):
+        assert (ln.get_label(), list(ln.get_xdata()), list(ln.get_ydata())) == (k, steps, [s[k] for s in h["steps"]])
+    gx = fig.axes[0].get_lines()[0]
+    assert list(gx.get_xdata()) == steps and list(gx.get_ydata()) == [s["L_Gx"] for s in h["steps"]]

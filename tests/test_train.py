@@ -789,3 +789,46 @@ def test_the_cosine_schedule_stays_at_zero_past_its_end():
     from rgsiam.build import _cosine
     assert _cosine(10, 10) == pytest.approx(0.0, abs=1e-15)
     assert _cosine(15, 10) == pytest.approx(0.0, abs=1e-15) and _cosine(20, 10) == pytest.approx(0.0, abs=1e-15)
+
+
+def test_setup_on_cuda_joins_with_nccl_on_the_local_rank(monkeypatch):
+    """Several GPUs per node: NCCL, and the GPU of LOCAL_RANK (the global RANK of a second node's process names a
+    GPU its machine may not have)."""
+    import torch.distributed as tdist
+
+    from rgsiam import distributed
+
+    monkeypatch.setenv("WORLD_SIZE", "4")
+    monkeypatch.setenv("RANK", "3")
+    monkeypatch.setenv("LOCAL_RANK", "1")
+    calls = []
+    monkeypatch.setattr(distributed, "resolve_device", lambda name: torch.device("cuda"))
+    monkeypatch.setattr(tdist, "is_initialized", lambda: False)
+    monkeypatch.setattr(tdist, "init_process_group", lambda backend=None, **kw: calls.append(("init", backend)))
+    monkeypatch.setattr(tdist, "get_rank", lambda: 3)
+    monkeypatch.setattr(tdist, "get_world_size", lambda: 4)
+    monkeypatch.setattr(torch.cuda, "set_device", lambda d: calls.append(("device", d)))
+    assert distributed.setup("cuda") == (3, 4, torch.device("cuda", 1), True)
+    assert calls == [("init", "nccl"), ("device", 1)]
+
+
+def test_trainstep_runs_the_loss_outside_autocast():
+    """Under bf16 autocast only the network runs in bf16: the loss (and the pose units' outputs it reads) runs in
+    float32, as TrainStep's docstring says."""
+    from torch import nn
+
+    from rgsiam.step import TrainStep
+    seen = []
+
+    class Spy(nn.Module):
+        def forward(self, a, b, c=None):
+            seen.append(("model", torch.is_autocast_enabled("cpu")))
+            return a
+
+    class Loss(nn.Module):
+        def forward(self, out, batch):
+            seen.append(("loss", torch.is_autocast_enabled("cpu")))
+            return torch.zeros(()), {}
+
+    TrainStep(Spy(), Loss(), "cpu", amp=True)({"image": torch.zeros(1), "image_ref": torch.zeros(1)})
+    assert seen == [("model", True), ("loss", False)]

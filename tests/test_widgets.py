@@ -129,3 +129,18 @@ def test_text_panel_is_html_escaped():
     box = widgets.orientation_explorer(pitch=90.0)
     panel = next(c for c in box.children if isinstance(c, ipywidgets.HTML) and c.value.startswith("<pre>"))
     assert "&lt;- GIMBAL LOCK" in panel.value and "<- GIMBAL" not in panel.value
+
+
+def test_trajectory_viewer_highlights_the_selected_frame_and_its_prediction():
+    pred = fake_pred(20)
+    box = widgets.trajectory_viewer(pred)
+    box.controls["frame"].value = 7
+    assert box.figure.axes[0].texts[-1].get_text().startswith("frame 7: ")  # the figure marks frame 7, not 0
+    assert f"predicted ({', '.join(f'{v:+.3f}' for v in pred['x_pred'][7].tolist())}) m" in box.info
+
+
+def test_orientation_explorer_reads_yaw_as_a_turn_about_z_and_margin_explorer_shows_the_hinge_zero():
+    box = widgets.orientation_explorer(yaw=90.0, pitch=0.0, roll=0.0)
+    assert "q (w, x, y, z) = (+0.7071, +0.0000, +0.0000, +0.7071)" in box.info
+    box = widgets.margin_explorer(alpha=100.0, d_x=0.1, d_q=0.05)  # margin 5.1, beyond the default d_max of 3
+    assert box.figure.axes[0].get_lines()[0].get_xdata().max() >= 5.1
