@@ -1,17 +1,19 @@
 """Two torch processes on one small CPU: how much OpenMP's spin-waiting costs, and what its settings buy.
 
     python benchmarks/oversubscription.py [--threads 2] [--steps 200] [--preset tiny]
-        [--settings default OMP_WAIT_POLICY=PASSIVE GOMP_SPINCOUNT=10000]
+        [--settings default OMP_WAIT_POLICY=PASSIVE "default & threads=1"]
 
-A notebook's training cell sets two torch threads (its first cell); a second process doing the same on a
-2-core machine (another notebook training, a test run) makes each OpenMP thread spin while it waits for its
-partner, which the other process's threads need the core for. Each worker here trains the preset's full model
-(fwd + bwd + Adam on one batch of random images of the preset's size and batch) for ``--steps`` steps after 20
-warm-up steps and prints its milliseconds per step. For each setting (``VAR=VALUE`` pairs joined by commas,
-put in the workers' environment; ``default``: OMP_WAIT_POLICY and GOMP_SPINCOUNT unset) the script runs one
-worker alone, then two side by side, and prints a markdown table. torch's wheels use GNU OpenMP (libgomp),
-which reads these variables when torch starts, which is why workers are subprocesses. Run it on an otherwise
-idle machine.
+Each notebook's first cell sets two torch threads; a second process doing the same on a 2-core machine
+(another notebook training, a test run) makes each OpenMP thread spin while it waits for its partner, and the
+other process's threads need that core. Each worker trains the preset's full model (fwd + bwd + Adam on one
+batch of random images of the preset's size and batch) for ``--steps`` steps after 20 warm-up steps and
+reports its milliseconds per step; workers side by side start their timed steps together (each waits, after
+its warm-up, until all have warmed up). A setting is ``VAR=VALUE`` pairs joined by commas, put in the worker's
+environment (``default``: OMP_WAIT_POLICY and GOMP_SPINCOUNT unset; ``threads=N`` sets the worker's torch
+threads instead). For each setting the script runs one worker alone, then two side by side; ``"A & B"`` runs
+a worker under A beside one under B (no alone time). It prints a markdown table. torch's wheels use GNU OpenMP
+(libgomp), which reads these variables when torch loads it, which is why workers are subprocesses. Run it on
+an otherwise idle machine.
 """
 
 from __future__ import annotations
@@ -27,8 +29,9 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def work(preset: str, threads: int, steps: int, warmup: int = 20) -> float:
-    """Seconds per training step of the preset's full model on random pairs, after ``warmup`` steps."""
+def work(preset: str, threads: int, steps: int, warmup: int = 20, ready=None) -> float:
+    """Seconds per training step of the preset's full model on random pairs, after ``warmup`` steps;
+    ``ready()`` is called between the warm-up and the timed steps (the side-by-side start)."""
     import torch
 
     sys.path.insert(0, str(ROOT))
@@ -50,6 +53,8 @@ def work(preset: str, threads: int, steps: int, warmup: int = 20) -> float:
     t0 = 0.0
     for i in range(warmup + steps):
         if i == warmup:
+            if ready is not None:
+                ready()
             t0 = time.perf_counter()
         total, _ = step(b)
         opt.zero_grad(set_to_none=True)
@@ -58,28 +63,57 @@ def work(preset: str, threads: int, steps: int, warmup: int = 20) -> float:
     return (time.perf_counter() - t0) / steps
 
 
-def environment(setting: str) -> dict:
-    """The workers' environment for ``setting``: ``"default"`` or ``"VAR=VALUE,VAR=VALUE"``."""
+def environment(setting: str, threads: int) -> tuple[dict, int]:
+    """``(environment, torch threads)`` of a worker under ``setting``: ``"default"`` or
+    ``"VAR=VALUE,VAR=VALUE"`` (``threads=N`` gives the threads instead of ``threads``)."""
     env = {k: v for k, v in os.environ.items() if k not in ("OMP_WAIT_POLICY", "GOMP_SPINCOUNT")}
     if setting != "default":
         for item in setting.split(","):
-            key, eq, value = item.partition("=")
+            key, eq, value = item.strip().partition("=")
             if not eq or not key:
                 raise ValueError(f"a setting is 'default' or VAR=VALUE[,VAR=VALUE], not {item!r}")
-            env[key] = value
-    return env
+            if key == "threads":
+                if not value.isdigit() or int(value) < 1:
+                    raise ValueError(f"threads= takes a count of at least 1, not {value!r}")
+                threads = int(value)
+            else:
+                env[key] = value
+    return env, threads
 
 
-def launch(setting: str, copies: int, a) -> list[float]:
-    """Start ``copies`` workers at once under ``setting``; their seconds per step."""
-    env = environment(setting)
-    cmd = [sys.executable, __file__, "--worker", "--preset", a.preset, "--threads", str(a.threads),
-           "--steps", str(a.steps)]
-    procs = [subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, text=True) for _ in range(copies)]
+def launch(settings: list[str], a) -> list[float]:
+    """Start one worker per entry of ``settings`` at once; their seconds per step, timed from a common start."""
+    procs = []
+    for setting in settings:
+        env, threads = environment(setting, a.threads)
+        cmd = [sys.executable, __file__, "--worker", "--preset", a.preset, "--threads", str(threads),
+               "--steps", str(a.steps)]
+        procs.append(subprocess.Popen(cmd, env=env, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True))
+    for p in procs:  # each says "ready" after its warm-up and waits
+        if p.stdout.readline().strip() != "ready":
+            raise SystemExit(f"a worker failed before its timed steps under {settings}")
+    for p in procs:
+        p.stdin.write("go\n")
+        p.stdin.flush()
     outs = [p.communicate()[0] for p in procs]
     if any(p.returncode for p in procs):
-        raise SystemExit(f"a worker failed under {setting}")
+        raise SystemExit(f"a worker failed under {settings}")
     return [json.loads(o.strip().splitlines()[-1])["step"] for o in outs]
+
+
+def row(spec: str, a) -> str:
+    """One markdown row: a setting alone and two side by side, or ``"A & B"`` side by side."""
+    if "&" in spec:
+        pair = launch([part.strip() for part in spec.split("&")], a)
+        return f"| {spec} | - | {' / '.join(f'{v * 1e3:.1f}' for v in pair)} | - |"
+    alone = launch([spec], a)[0]
+    pair = launch([spec, spec], a)
+    return f"| {spec} | {alone * 1e3:.1f} | {' / '.join(f'{v * 1e3:.1f}' for v in pair)} | {max(pair) / alone:.2f} |"
+
+
+def _handshake() -> None:
+    print("ready", flush=True)
+    sys.stdin.readline()
 
 
 def main(argv=None) -> int:
@@ -88,27 +122,30 @@ def main(argv=None) -> int:
     p.add_argument("--threads", type=int, default=2, help="torch threads per worker")
     p.add_argument("--steps", type=int, default=200, help="timed steps per worker, after 20 warm-up steps")
     p.add_argument("--settings", nargs="+", default=["default", "OMP_WAIT_POLICY=PASSIVE"],
-                   help="'default' or VAR=VALUE[,VAR=VALUE] for the workers' environment, each measured")
+                   help="each 'default' or VAR=VALUE[,VAR=VALUE] (threads=N for the torch threads), or 'A & B' for "
+                        "two different workers side by side")
     p.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
     a = p.parse_args(argv)
     if a.threads < 1 or a.steps < 1:
         p.error("--threads and --steps must be at least 1")
     if a.worker:
-        print(json.dumps({"step": work(a.preset, a.threads, a.steps)}))
+        print(json.dumps({"step": work(a.preset, a.threads, a.steps, ready=_handshake)}))
         return 0
-    for setting in a.settings:
+    for spec in a.settings:
+        parts = [part.strip() for part in spec.split("&")]
+        if len(parts) > 2:
+            p.error(f"'A & B' names two settings, not {len(parts)}: {spec!r}")
         try:
-            environment(setting)  # refuse a malformed one before any run
+            for part in parts:
+                environment(part, a.threads)  # refuse a malformed one before any run
         except ValueError as e:
             p.error(str(e))
-    print(f"| setting | alone ms/step | two side by side ms/step | slowdown |  ({a.preset} preset, "
-          f"{a.threads} threads each, {a.steps} steps, {os.cpu_count()} CPUs)")
+    print(f"{a.preset} preset, {a.threads} torch threads a worker unless a setting says threads=, {a.steps} timed "
+          f"steps, {os.cpu_count()} CPUs\n")
+    print("| setting | alone ms/step | two side by side ms/step | slowdown |")
     print("|:---|---:|---:|---:|")
-    for setting in a.settings:
-        alone = launch(setting, 1, a)[0]
-        pair = launch(setting, 2, a)
-        both = " / ".join(f"{v * 1e3:.1f}" for v in pair)
-        print(f"| {setting} | {alone * 1e3:.1f} | {both} | {max(pair) / alone:.2f} |", flush=True)
+    for spec in a.settings:
+        print(row(spec, a), flush=True)
     return 0
 
 

@@ -9,14 +9,14 @@ from rgsiam.interrupt import DeferInterrupt
 
 
 def test_a_ctrl_c_inside_the_block_is_raised_when_it_ends():
-    before = signal.getsignal(signal.SIGINT)  # Python's default, or SIG_IGN under nohup
+    before = signal.getsignal(signal.SIGINT)  # Python's default, or SIG_IGN in a shell script's background job
     done = []
     with pytest.raises(KeyboardInterrupt):
         with DeferInterrupt():
             os.kill(os.getpid(), signal.SIGINT)
             done.append("the rest of the step")
     assert done == ["the rest of the step"]
-    assert signal.getsignal(signal.SIGINT) == (before or signal.default_int_handler)  # the handler is put back
+    assert signal.getsignal(signal.SIGINT) == (signal.default_int_handler if before is None else before)  # put back
 
 
 def test_a_collective_that_fails_after_a_ctrl_c_stops_as_interrupted():
@@ -49,7 +49,7 @@ def test_a_handler_not_set_from_python_is_replaced_by_pythons_default(monkeypatc
         monkeypatch.undo()
         assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
     finally:
-        signal.signal(signal.SIGINT, before or signal.default_int_handler)
+        signal.signal(signal.SIGINT, signal.default_int_handler if before is None else before)
 
 
 @pytest.mark.parametrize("handler", [signal.SIG_DFL, signal.SIG_IGN])
@@ -62,7 +62,7 @@ def test_the_default_and_ignoring_handlers_are_restored_as_they_were(handler):
             pass
         assert signal.getsignal(signal.SIGINT) is handler
     finally:
-        signal.signal(signal.SIGINT, before or signal.default_int_handler)
+        signal.signal(signal.SIGINT, signal.default_int_handler if before is None else before)
 
 
 def test_a_second_ctrl_c_interrupts_at_once():
