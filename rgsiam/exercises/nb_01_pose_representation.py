@@ -105,7 +105,8 @@ def _check_01_4(fn: Any) -> Optional[str]:
             single = None
         if (not isinstance(single, torch.Tensor) or single.shape != ref[1].shape
                 or not torch.allclose(single, ref[1], atol=1e-9)):  # allclose alone broadcasts a (1, 4)
-            return "batches work but a single (4,) quaternion does not: index the last dimension, q[..., 0]"
+            return ("batches work but a single (4,) quaternion does not give a (4,) result: index the last "
+                    "dimension, q[..., 0]")
         return _gradcheck(fn, (a[:4], b[:4]))
     if torch.allclose(out, G.qmul(b, a), atol=1e-9):
         return "that is b * a: the Hamilton product does not commute, the vector part's cross product changes sign"
