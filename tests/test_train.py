@@ -760,6 +760,7 @@ def test_trainstep_runs_the_model_under_bf16_autocast_when_asked(amp):
 
     TrainStep(Spy(), Loss(), "cpu", amp=amp)({"image": torch.zeros(1), "image_ref": torch.zeros(1)})
     assert seen[0][0] is amp and (not amp or seen[0][1] == torch.bfloat16)
+    assert seen[1] == ("loss", False)  # only the network runs in bf16: the loss reads float32 outputs
 
 
 def test_load_checkpoint_rebuilds_the_model_without_pretrained_weights(tmp_path, monkeypatch):
@@ -810,25 +811,3 @@ def test_setup_on_cuda_joins_with_nccl_on_the_local_rank(monkeypatch):
     monkeypatch.setattr(torch.cuda, "set_device", lambda d: calls.append(("device", d)))
     assert distributed.setup("cuda") == (3, 4, torch.device("cuda", 1), True)
     assert calls == [("init", "nccl"), ("device", 1)]
-
-
-def test_trainstep_runs_the_loss_outside_autocast():
-    """Under bf16 autocast only the network runs in bf16: the loss (and the pose units' outputs it reads) runs in
-    float32, as TrainStep's docstring says."""
-    from torch import nn
-
-    from rgsiam.step import TrainStep
-    seen = []
-
-    class Spy(nn.Module):
-        def forward(self, a, b, c=None):
-            seen.append(("model", torch.is_autocast_enabled("cpu")))
-            return a
-
-    class Loss(nn.Module):
-        def forward(self, out, batch):
-            seen.append(("loss", torch.is_autocast_enabled("cpu")))
-            return torch.zeros(()), {}
-
-    TrainStep(Spy(), Loss(), "cpu", amp=True)({"image": torch.zeros(1), "image_ref": torch.zeros(1)})
-    assert seen == [("model", True), ("loss", False)]
