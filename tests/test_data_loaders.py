@@ -415,3 +415,24 @@ def test_sevenscenes_image_names_follow_the_pose_files(seven):
     assert tr[3]["image"].shape == (3, 6, 8)
     with pytest.warns(UserWarning, match="chess//train: 5 frames, the official split has 4000"):
         SevenScenes(root, "chess/", "train")  # the scene named with a trailing slash is still chess
+
+
+def test_share_images_refuses_uncached_datasets_a_cache_of_1_beside_true_and_a_copy_of_the_scene(seven):
+    import shutil
+
+    root, _ = seven
+    with pytest.raises(ValueError, match="cached alike"):
+        SevenScenes(root, "chess", "train").share_images(SevenScenes(root, "chess", "train"))
+    with pytest.raises(ValueError, match="cached alike"):  # 1 == True, but cache=1 resizes to 1 pixel
+        SevenScenes(root, "chess", "train", cache=1).share_images(SevenScenes(root, "chess", "train", cache=True))
+    shutil.copytree(root / "chess", root / "copy" / "chess")  # the same paths in another folder
+    with pytest.raises(ValueError, match="same frames of the same folder"):
+        SevenScenes(root / "copy", "chess", "train", cache=True).share_images(
+            SevenScenes(root, "chess", "train", cache=True))
+
+
+def test_a_missing_scene_lists_the_folders_beside_it_but_not_hidden_ones(seven):
+    root, _ = seven
+    (root / ".ipynb_checkpoints").mkdir()
+    with pytest.raises(FileNotFoundError, match=r"kitchen does not exist; folders in .*: \['chess'\]"):
+        SevenScenes(root, "kitchen", "train")

@@ -317,6 +317,12 @@ def test_bad_settings():
     ("indoor", dict(wall_margin=3.0), "wall_margin=3.0 must be less than half the room's smaller side"),
     ("outdoor", dict(street_length=2), "street_length=2 must be more than 6 m"),
     ("outdoor", dict(half_width=0.5), "half_width=0.5 must be more than 1.5 m"),
+    ("indoor", dict(frames=True), "frames=True must be a positive integer"),  # a bool is no count
+    # the edges of the ranges
+    ("indoor", dict(wall_margin=1.5), r"wall_margin=1.5 must be less than half the room's smaller side \(1.5 m\)"),
+    ("indoor", dict(eye_height=[1.2, 2.5]), r"eye_height=\[1.2, 2.5\] must be inside \(0, 2.5\)"),
+    ("outdoor", dict(street_length=6.0), "street_length=6.0 must be more than 6 m"),
+    ("outdoor", dict(half_width=1.5), "half_width=1.5 must be more than 1.5 m"),
 ])
 def test_scene_parameters_out_of_range_are_refused_naming_them(kind, value, message):
     with pytest.raises(ValueError, match=f"scene parameter {message}"):
@@ -839,3 +845,101 @@ def test_texture_kinds_name_stand_ins_procedural_and_everything_else_a_photograp
     kinds = texture_kinds({"brick": STAND_IN, "grass": "/site-packages/skimage/data/grass.png"})
     assert kinds == {n: "procedural" if n == "brick" else "photo" for n in PHOTOS}
     assert texture_kinds(None) == {n: "photo" for n in PHOTOS}  # a scene.json without the record
+
+
+def _zq(deg):  # a rotation by deg about z, (4,)
+    from rgsiam.geometry import axis_angle_to_quat
+
+    return axis_angle_to_quat(torch.tensor([0.0, 0.0, np.radians(deg)]))
+
+
+def test_retrieval_stats_count_orientation_and_take_torch_s_lower_median():
+    """Test frame a has a training frame 0.1 m and 10 deg away (covered) and looks like one 60 deg off (far);
+    test frame b has one 0.1 m but 30 deg away: not covered. Of two test frames torch's median is the lower
+    one (data/README.md); the extent spans every frame."""
+    from rgsiam.data.synthetic import _retrieval_stats
+
+    e = torch.eye(4)
+    thumbs = torch.stack([e[1], e[0], e[2], e[0], e[2]])  # training A1, A2, B1; test a (like A2), b (like B1)
+    x = torch.tensor([[0.1, 0, 0], [0.0, 0, 0], [3.1, 0, 0], [0.0, 0, 0], [3.2, 0, 0]])
+    q = torch.stack([_zq(10), _zq(60), _zq(30), _zq(0), _zq(0)])
+    st = _retrieval_stats(thumbs, x, q, ["train"] * 3 + ["test"] * 2, "indoor")
+    assert (st["covered_share"], st["aliased_share"]) == (0.5, 1.0)
+    assert (st["retrieval_median_pos_m"], st["retrieval_median_rot_deg"]) == (0.0, 30.0)  # of 0, 0.1 m; 60, 30 deg
+    assert st["mean_pose_median_pos_m"] == 1.067 and st["spatial_extent_m"] == [3.2, 0.0, 0.0]
+
+
+def test_retrieval_stats_match_thumbnails_by_pattern_not_brightness_or_contrast():
+    # the test thumbnail is training frame 0's pattern 100 brighter; frame 1 is flat and frame 2 a stronger
+    # other pattern, both 5 m away: zero-mean, unit-norm thumbnails retrieve frame 0, 0.1 m away
+    from rgsiam.data.synthetic import _retrieval_stats
+
+    p = torch.tensor([0.0, 0, 0, 1])
+    thumbs = torch.stack([p, torch.full((4,), 100.0), torch.tensor([0.0, 0, 10, 10]), p + 100])
+    x = torch.tensor([[0.1, 0, 0], [5.0, 0, 0], [5.0, 0, 0], [0.0, 0, 0]])
+    st = _retrieval_stats(thumbs, x, torch.tensor([[1.0, 0, 0, 0]] * 4), ["train"] * 3 + ["test"], "indoor")
+    assert (st["retrieval_median_pos_m"], st["aliased_share"]) == (0.1, 0.0)
+
+
+def test_retrieval_stats_outdoors_use_the_street_s_distances():
+    # a test frame 2 m from a training frame, looking like another 8 m away: covered (3 m) and not aliased
+    # (10 m) outdoors; indoors (0.3 m) it is not covered at all
+    from rgsiam.data.synthetic import _retrieval_stats
+
+    e = torch.eye(4)
+    args = (torch.stack([e[0], e[1], e[1]]), torch.tensor([[2.0, 0, 0], [8.0, 0, 0], [0.0, 0, 0]]),
+            torch.tensor([[1.0, 0, 0, 0]] * 3), ["train", "train", "test"])
+    outdoor, indoor = _retrieval_stats(*args, "outdoor"), _retrieval_stats(*args, "indoor")
+    assert (outdoor["covered_share"], outdoor["aliased_share"]) == (1.0, 0.0)
+    assert (indoor["covered_share"], indoor["aliased_share"]) == (0.0, None)
+
+
+def test_the_retrieval_thumbnails_are_16_wide_and_12_high(tmp_path):
+    from rgsiam.data import synthetic
+    from rgsiam.data.base import read_image
+
+    sc = SyntheticScene("indoor", "tiny", **SMALL)  # 32 x 24 pixels: a thumbnail cell is 2 x 2 of them
+    C, ypr = sc.trajectories()[0]
+    _, (small, _, _, _) = synthetic._write_sequence(sc, tmp_path, 1, C, ypr, "train")
+    imgs = torch.stack([read_image(tmp_path / f"seq-01/frame-{i:06d}.color.png")
+                        for i in range(SMALL["frames"])]).float()  # (6, 3, 24, 32)
+    want = imgs.reshape(-1, 3, 12, 2, 16, 2).mean((3, 5)).flatten(1)
+    assert small.shape == (SMALL["frames"], 576) and torch.allclose(small, want, atol=1e-4)
+
+
+def test_intrinsics_centre_the_principal_point_and_outdoors_use_a_phone_s_focal():
+    k = SyntheticScene("outdoor", "tiny").intrinsics  # 80 x 45
+    assert (k["fx"], k["fy"]) == (pytest.approx(0.87 * 80), pytest.approx(0.87 * 80))
+    assert (k["cx"], k["cy"]) == (40.0, 22.5)
+    k = SyntheticScene("indoor", "tiny").intrinsics  # 80 x 60
+    assert (k["fy"], k["cy"]) == (pytest.approx(585 * 80 / 640), 30.0)
+
+
+def test_ranges_accept_their_closed_edges_and_bad_splits_or_sizes_are_refused():
+    # shares may be 1, a [low, high] range one value, and only the floor's sides bound the wall margin
+    SyntheticScene("indoor", "tiny", blur_prob=1.0, blur_exposure=1.0, look_height=[1.0, 1.0], wall_margin=1.3)
+    for tests in ([0], [4]):  # the tiny scene has sequences 1..3
+        with pytest.raises(ValueError, match="test_sequences .* must be distinct sequence numbers"):
+            SyntheticScene("indoor", "tiny", test_sequences=tests)
+    with pytest.raises(ValueError, match="unknown scene kind/size 'indoor'/'huge'"):
+        SyntheticScene("indoor", "huge")
+
+
+def test_a_scene_json_of_another_version_kind_seed_aliasing_or_parameters_is_not_valid(tmp_path):
+    sc = SyntheticScene("indoor", "tiny", **SMALL)
+    path = sc.ensure(tmp_path)
+    meta = json.loads((path / "scene.json").read_text())
+    for key, value in (("version", meta["version"] + 1), ("kind", "outdoor"), ("seed", 1), ("aliasing", "high"),
+                       ("params", dict(meta["params"], noise=0.5))):
+        (path / "scene.json").write_text(json.dumps(dict(meta, **{key: value})))
+        assert not sc.is_valid(path), key
+    (path / "scene.json").write_text(json.dumps(meta))
+    assert sc.is_valid(path)
+
+
+def test_rgsiam_data_may_start_with_a_tilde(tmp_path, monkeypatch):
+    from rgsiam.data.synthetic import default_root
+
+    monkeypatch.setenv("HOME", str(tmp_path))
+    monkeypatch.setenv("RGSIAM_DATA", "~/scenes")
+    assert default_root() == tmp_path / "scenes"

@@ -398,3 +398,30 @@ def test_mean_pose_baseline_takes_its_medians_as_summarize_does():
     assert pos == pytest.approx(2.5) and rot == pytest.approx(25.0, abs=1e-3)
     s = ev.summarize([1.0, 2.0, 3.0, 10.0], [10.0, 20.0, 30.0, 100.0])
     assert (s["median_pos"], s["median_rot"]) == (pytest.approx(pos), pytest.approx(rot, abs=1e-3))
+
+
+def test_mean_pose_baseline_refuses_an_empty_training_part():
+    from types import SimpleNamespace
+
+    empty = SimpleNamespace(x=torch.zeros(0, 3), q=torch.zeros(0, 4))
+    test = SimpleNamespace(x=torch.zeros(2, 3), q=torch.tensor([[1.0, 0, 0, 0]] * 2))
+    with pytest.raises(ValueError, match="got 0 training and 2 test frames"):
+        ev.mean_pose_baseline(empty, test)
+
+
+def test_evaluate_passes_its_thresholds_to_the_summary():
+    res = ev.evaluate(FakeNet(offset=1.0), FakeScene(4), thresholds=[(2.0, 1.0), (1.0, 1.0)])  # sqrt(3) m off
+    assert res["within"] == {"2m/1deg": 1.0, "1m/1deg": 0.0}
+
+
+def test_an_average_over_a_missing_orientation_is_missing_and_mixed_seed_columns_are_refused():
+    t = ev.results_table({"Chess": {"Vidloc": (0.18, None)}, "Fire": {"Vidloc": (0.26, 12.0)}})
+    assert t[-1] == ["Average", "0.220m, N/A"]  # not the mean of the scenes that have one
+    for fire in ((0.3, 6.0), ([0.3], [6.0])):  # a single value, or one seed beside two
+        with pytest.raises(ValueError, match="cannot average a column"):
+            ev.results_table({"Chess": {"A": ([0.1, 0.2], [4.0, 6.0])}, "Fire": {"A": fire}})
+
+
+def test_markdown_aligns_the_scene_column_left_and_the_numbers_right():
+    md = ev.to_markdown(ev.results_table({"Chess": {"G": (0.135, 7.62), "Ours": (0.099, 5.19)}}))
+    assert md.splitlines()[1] == "|:---|---:|---:|"

@@ -224,3 +224,53 @@ def test_the_resize_is_antialiased():
     got = G.gist(x, size=32, boundary=16)
     assert torch.allclose(got, G.gist(aa, size=32, boundary=16), atol=1e-5)
     assert not torch.allclose(got, G.gist(plain, size=32, boundary=16), atol=1e-3)
+
+
+def test_matches_the_numpy_rederivation_at_other_orientations_blocks_and_cut_off():
+    # 6 and 4 orientations set the Gabor widths and angles per scale; 3 blocks of 64 pixels are uneven (LMgist's
+    # fix(linspace): 21, 21, 22); fc reaches prefilt's whitening
+    x = camera_crops()[2:, :, :64, :64]
+    ours = G.gist(x, size=64, orientations=(6, 4), blocks=3, fc=2.0, boundary=16)[0].double().numpy()
+    img = x[0, 0].double().numpy()
+    ref = _lmgist_numpy(255 * (img - img.min()) / (img.max() - img.min()), 64, (6, 4), 3, 16, fc=2.0)
+    assert ours.shape == (90,) and np.abs(ours - ref).max() < 1e-4 * np.abs(ref).max()
+
+
+def test_the_longer_side_is_rounded_and_an_odd_margin_floored_as_in_imresizecrop():
+    import torch.nn.functional as F
+
+    # 20 x 31 to 16: the longer side becomes round(31 * 0.8) = 25 (not 24), the crop starts at floor(9 / 2) = 4
+    x = torch.rand(1, 1, 20, 31, generator=torch.Generator().manual_seed(3))
+
+    def resized(w):
+        return F.interpolate(x, size=(16, w), mode="bilinear", align_corners=False, antialias=True)
+
+    got = G.gist(x, size=16, boundary=8)
+    assert torch.allclose(got, G.gist(resized(25)[..., 4:20].contiguous(), size=16, boundary=8), atol=1e-5)
+    for wrong in (resized(24)[..., 4:20], resized(25)[..., 5:21]):
+        assert not torch.allclose(got, G.gist(wrong.contiguous(), size=16, boundary=8), atol=1e-3)
+
+
+def test_settings_out_of_range_and_empty_datasets_are_refused_naming_them():
+    x = torch.rand(1, 32, 32)
+    with pytest.raises(ValueError, match="size must be even and >= 16"):
+        G.gist(x, size=8, boundary=4)
+    with pytest.raises(ValueError, match=r"boundary must be in \[0, size\], got 33"):
+        G.gist(x, size=32, boundary=33)
+    with pytest.raises(ValueError, match="chunk must be >= 1, got 0"):
+        G.gist(x, size=32, boundary=16, chunk=0)
+    with pytest.raises(ValueError, match="symmetric padding of 5/5 pixels needs an axis of at least that length"):
+        G.prefilter(255 * torch.rand(1, 4, 4))
+    empty = type("Empty", (), {"__len__": lambda self: 0, "image": lambda self, i: None})()
+    for describe in (G.dataset_gist, G.image_gist):
+        with pytest.raises(ValueError, match="the dataset is empty"):
+            describe(empty)
+
+
+def test_gist_distance_describes_colour_and_grey_images():
+    g = torch.Generator().manual_seed(5)
+    a, b = torch.rand(2, 3, 32, 32, generator=g), torch.rand(2, 3, 32, 32, generator=g)
+    want = (G.gist(a, size=32, boundary=16) - G.gist(b, size=32, boundary=16)).norm(dim=1)
+    assert torch.allclose(G.gist_distance(a, b, size=32, boundary=16), want, atol=1e-5)
+    grey = G.gist_distance(a.mean(1), b.mean(1), size=32, boundary=16)  # (B, H, W) images, not descriptors
+    assert grey.shape == (2,) and torch.allclose(grey, want, atol=1e-3)

@@ -93,3 +93,38 @@ def test_a_negative_index_is_the_frame_counted_from_the_end():
     last, neg = pairs[len(pairs) - 1], pairs[-1]
     assert neg["index"] == last["index"] == len(pairs) - 1
     assert neg["ref_index"] == last["ref_index"] == 3
+
+
+@pytest.mark.filterwarnings("ignore:7-Scenes chess/train")  # three frames, not the official 4000
+def test_the_first_frame_counted_from_the_end_is_in_range_and_len_is_not(chess):
+    ds = SevenScenes(chess, "chess", "train")
+    assert ds[-3]["index"] == 0 and ds[-3]["path"] == ds[0]["path"]
+    with pytest.raises(IndexError, match="index 3 out of range for 3 frames"):
+        ds[3]
+
+
+@pytest.mark.filterwarnings("ignore:7-Scenes chess/train")  # three frames, not the official 4000
+def test_a_cache_size_rounds_the_longer_side_and_the_pixel_values(chess):
+    # 6 x 8 to a shorter side of 5: 5 x round(6.67) = 7; the resized white frame stays exactly white (the
+    # interpolation gives 254.99998 in places, which a cast without rounding makes 254)
+    ds = SevenScenes(chess, "chess", "train", cache=5)
+    white, black = ds[1]["image"], ds[0]["image"]
+    assert white.shape == (3, 5, 7) and white.min().item() == 1.0 and black.max().item() == 0.0
+
+
+def test_grey_and_rgba_images_are_read_as_rgb_and_a_truncated_one_is_named(tmp_path):
+    from rgsiam.data.base import read_image
+
+    grey = (20 * np.arange(12)).astype(np.uint8).reshape(3, 4)
+    Image.fromarray(grey, "L").save(tmp_path / "grey.png")
+    rgba = np.zeros((3, 4, 4), np.uint8)
+    rgba[..., 0], rgba[..., 3] = 200, 255
+    Image.fromarray(rgba, "RGBA").save(tmp_path / "rgba.png")
+    g, a = read_image(tmp_path / "grey.png"), read_image(tmp_path / "rgba.png")
+    assert g.shape == a.shape == (3, 3, 4) and all(torch.equal(g[c], torch.from_numpy(grey)) for c in range(3))
+    assert (a[0] == 200).all() and (a[1:] == 0).all()
+    Image.fromarray(np.random.RandomState(0).randint(0, 256, (40, 40, 3), dtype=np.uint8)).save(tmp_path / "full.png")
+    data = (tmp_path / "full.png").read_bytes()
+    (tmp_path / "cut.png").write_bytes(data[:len(data) // 2])  # PIL: OSError "image file is truncated"
+    with pytest.raises(ValueError, match="cut.png cannot be decoded"):
+        read_image(tmp_path / "cut.png")

@@ -179,3 +179,28 @@ def test_a_lookalike_frame_lies_strictly_farther_than_the_threshold():
     fr = lookalike_frames(torch.eye(2), torch.eye(2), torch.tensor([[1.0, 0, 0], [1.5, 0, 0]]),
                              torch.stack([_zq(0), _zq(0)]), torch.zeros(2, 3), torch.stack([_zq(0), _zq(0)]))
     assert fr["pos"].tolist() == [1.0, 1.5] and fr["mask"].tolist() == [False, True]
+
+
+def test_nearest_neighbours_compares_in_float64():
+    # 0.001 and 0.0005 from the query: float32 rounds both training rows to the same distance
+    query = torch.tensor([[1e4 + 0.001]], dtype=torch.float64)
+    idx, dist = nearest_neighbours(query, torch.tensor([[1e4], [1e4 + 0.0015]], dtype=torch.float64))
+    assert idx.tolist() == [1] and dist.item() == pytest.approx(0.0005, rel=1e-3)
+
+
+def test_lookalike_summary_takes_its_thresholds_and_negative_thresholds_are_refused():
+    pos, rot = torch.tensor([0.1, 2.0, 0.3, 4.0, 6.0]), torch.tensor([1.0, 30.0, 3.0, 50.0, 10.0])
+    s = lookalike_summary(pos, rot, torch.tensor([False, True, False, True, True]), thresholds=[(3.0, 40.0)])
+    assert s["all"]["within"] == {"3m/40deg": 0.6} and s["lookalike"]["within"] == {"3m/40deg": pytest.approx(1 / 3)}
+    with pytest.raises(ValueError, match="max_pos and max_rot must be >= 0"):
+        lookalike_frames(TEST_F, TRAIN_F, TEST_X, TEST_Q, TRAIN_X, TRAIN_Q, max_pos=-1.0)
+
+
+def test_lookalike_evaluation_refuses_predictions_of_the_test_frames_in_another_order():
+    q0 = _zq(0)[None]
+    train = _Images(["v", "h"], torch.tensor([[0.0, 0, 0], [3.0, 0, 0]]), q0.repeat(2, 1))
+    test = _Images(["h", "v", "v"], torch.tensor([[0.0, 0, 0], [0.1, 0, 0], [0.0, 0.5, 0]]), q0.repeat(3, 1))
+    feats = (torch.tensor([[0.0, 1], [1.0, 0], [1.0, 0]]), torch.tensor([[1.0, 0], [0.0, 1]]))
+    pred = {"x": test.x.flip(0), "q": test.q, "x_pred": test.x, "q_pred": test.q}  # the same shape, reversed
+    with pytest.raises(ValueError, match="same test dataset"):
+        lookalike_evaluation(pred, train, test, features=feats)

@@ -2,6 +2,7 @@
 
 import json
 import os
+import pickle
 import shlex
 import shutil
 
@@ -129,6 +130,41 @@ def test_corrupted_weights_give_a_clear_error(tmp_path, monkeypatch):
     with pytest.raises(W.WeightsChecksumError, match="cannot read the checksum"):
         W.load_shipped(path=bad)
 
+
+
+def test_shipped_path_refuses_an_unshipped_backbone_and_names_the_recipe_of_a_missing_file(tmp_path, monkeypatch):
+    with pytest.raises(ValueError, match=r"no shipped weights for backbone 'resnet18'; shipped: \['compact'\]"):
+        W.load_shipped("resnet18")
+    monkeypatch.setattr(W, "HERE", tmp_path)  # an install without the file
+    with pytest.raises(FileNotFoundError, match="are missing; recreate them with `python -m rgsiam pretrain"):
+        W.load_shipped("compact")
+
+
+def test_load_shipped_compares_the_whole_checksum_of_a_readable_record(tmp_path):
+    src = W.shipped_path("compact")
+    path = tmp_path / "w.pt"
+    shutil.copy(src, path)
+    sha = W.sha256_of(src)
+    unreadable = ("{not json", '{"recipe": "r"}', "[]", "null", '{"sha256": 5}')  # the last three: TypeErrors
+    for record, message in ([(r, "cannot read the checksum") for r in unreadable]
+                            + [(json.dumps({"sha256": sha[:16] + "0" * 48}), "corrupt or was replaced")]):
+        path.with_suffix(".json").write_text(record)
+        with pytest.raises(W.WeightsChecksumError, match=message):
+            W.load_shipped(path=path)
+
+
+def test_load_shipped_checks_before_it_unpickles_and_unpickles_tensors_only(tmp_path):
+    data = W.shipped_path("compact").read_bytes()
+    cut = tmp_path / "cut.pt"
+    cut.write_bytes(data[:len(data) // 2])  # truncated: a checksum error, not torch's
+    cut.with_suffix(".json").write_text(json.dumps({"sha256": W.sha256_of(W.shipped_path("compact"))}))
+    with pytest.raises(W.WeightsChecksumError, match="corrupt or was replaced"):
+        W.load_shipped(path=cut)
+    code = tmp_path / "code.pt"
+    torch.save(torch.nn.Linear(2, 2), code)  # a pickled module whose record matches: still refused
+    code.with_suffix(".json").write_text(json.dumps({"sha256": W.sha256_of(code)}))
+    with pytest.raises(pickle.UnpicklingError, match="Weights only load failed"):
+        W.load_shipped(path=code)
 
 def test_save_weights_round_trip(tmp_path):
     res = dict(state_dict=CompactCNN().state_dict(), losses=[1.0, 0.5], objective="pose", steps=2, batch_size=8,

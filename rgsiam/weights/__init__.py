@@ -58,7 +58,9 @@ def load_shipped(backbone: str = "compact", path=None) -> dict:
     meta_path = path.with_suffix(".json")
     try:
         want = json.loads(meta_path.read_text())["sha256"]
-    except (OSError, ValueError, KeyError) as e:
+        if not isinstance(want, str):
+            raise TypeError(f"sha256 is {want!r}, not a hex digest")
+    except (OSError, ValueError, KeyError, TypeError) as e:  # TypeError: a record that is no JSON object
         raise WeightsChecksumError(f"cannot read the checksum of {path} from {meta_path}: {e}") from None
     got = sha256_of(path)
     if got != want:
