@@ -898,7 +898,7 @@ def test_the_retrieval_thumbnails_are_16_wide_and_12_high(tmp_path):
     from rgsiam.data import synthetic
     from rgsiam.data.base import read_image
 
-    sc = SyntheticScene("indoor", "tiny", **SMALL)  # 32 x 24 pixels: a thumbnail cell is 2 x 2 of them
+    sc = SyntheticScene("indoor", "tiny", **SMALL, texture_size=32)  # 32 x 24 pixels: a thumbnail cell is 2 x 2
     C, ypr = sc.trajectories()[0]
     _, (small, _, _, _) = synthetic._write_sequence(sc, tmp_path, 1, C, ypr, "train")
     imgs = torch.stack([read_image(tmp_path / f"seq-01/frame-{i:06d}.color.png")
@@ -926,7 +926,7 @@ def test_ranges_accept_their_closed_edges_and_bad_splits_or_sizes_are_refused():
 
 
 def test_a_scene_json_of_another_version_kind_seed_aliasing_or_parameters_is_not_valid(tmp_path):
-    sc = SyntheticScene("indoor", "tiny", **SMALL)
+    sc = SyntheticScene("indoor", "tiny", **SMALL, texture_size=32)
     path = sc.ensure(tmp_path)
     meta = json.loads((path / "scene.json").read_text())
     for key, value in (("version", meta["version"] + 1), ("kind", "outdoor"), ("seed", 1), ("aliasing", "high"),
