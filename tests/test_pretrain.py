@@ -131,7 +131,6 @@ def test_corrupted_weights_give_a_clear_error(tmp_path, monkeypatch):
         W.load_shipped(path=bad)
 
 
-
 def test_shipped_path_refuses_an_unshipped_backbone_and_names_the_recipe_of_a_missing_file(tmp_path, monkeypatch):
     with pytest.raises(ValueError, match=r"no shipped weights for backbone 'resnet18'; shipped: \['compact'\]"):
         W.load_shipped("resnet18")
@@ -165,6 +164,7 @@ def test_load_shipped_checks_before_it_unpickles_and_unpickles_tensors_only(tmp_
     code.with_suffix(".json").write_text(json.dumps({"sha256": W.sha256_of(code)}))
     with pytest.raises(pickle.UnpicklingError, match="Weights only load failed"):
         W.load_shipped(path=code)
+
 
 def test_save_weights_round_trip(tmp_path):
     res = dict(state_dict=CompactCNN().state_dict(), losses=[1.0, 0.5], objective="pose", steps=2, batch_size=8,
